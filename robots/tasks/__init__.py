@@ -1,0 +1,7 @@
+"""Simulated tasks with progress stages. Importing this package registers the built-in tasks."""
+
+from robots.tasks import stack_cup as _stack_cup  # noqa: F401  (registers "stack_cup")
+from robots.tasks.base import ProgressTracker, Task, TaskStatus
+from robots.tasks.registry import make_task, register_task, task_names
+
+__all__ = ["ProgressTracker", "Task", "TaskStatus", "make_task", "register_task", "task_names"]
