@@ -24,10 +24,11 @@ class StackCup(Task):
     instruction = "Use the right hand to grasp the red cup and stack it into the blue cup."
     stages = ("grasp_cup", "stack_cup")
 
-    # Initial-condition randomization (rig base frame, m): both cups in front of the right arm.
-    region_x = (0.36, 0.52)
-    region_y = (-0.34, -0.02)
-    min_separation = 0.14
+    # Initial-condition randomization (rig base frame, m): both cups in front of the right arm, the red
+    # one nearer the robot and to the right, the blue one farther and to the left.
+    red_region = ((0.36, 0.46), (-0.34, -0.18))  # (x range, y range)
+    blue_region = ((0.50, 0.58), (-0.22, -0.02))
+    min_separation = 0.13
     lift_height = 0.02  # P1: the red cup's bottom at least this far above the table
     align_tol = 0.015  # P2: horizontal offset between the cup axes
     max_tilt_deg = 20.0  # P2: both cups upright within this angle
@@ -57,9 +58,10 @@ class StackCup(Task):
 
     def sample_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """(red xy, blue xy) at least ``min_separation`` apart."""
+        (rx, ry), (bx, by) = self.red_region, self.blue_region
         for _ in range(1000):
-            a = rng.uniform([self.region_x[0], self.region_y[0]], [self.region_x[1], self.region_y[1]])
-            b = rng.uniform([self.region_x[0], self.region_y[0]], [self.region_x[1], self.region_y[1]])
+            a = rng.uniform([rx[0], ry[0]], [rx[1], ry[1]])
+            b = rng.uniform([bx[0], by[0]], [bx[1], by[1]])
             if np.linalg.norm(a - b) >= self.min_separation:
                 return a, b
         raise RuntimeError("could not place the cups apart; the region is too small")
