@@ -172,6 +172,15 @@ def build_rig_spec(desc: RigDescription | None = None, options: SceneOptions | N
         pos=[desc.table_center_x, 0, -0.02], rgba=[0.72, 0.6, 0.45, 1],
         contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, friction=[0.9, 0.01, 0.001],
     )  # fmt: skip
+    # Room walls: cameras that look past the table see a wall, not the empty background.
+    for i, (pos, size) in enumerate(
+        [((1.9, 0, 0.5), (0.02, 2.2, 1.6)), ((-1.3, 0, 0.5), (0.02, 2.2, 1.6)),
+         ((0.3, 2.2, 0.5), (1.6, 0.02, 1.6)), ((0.3, -2.2, 0.5), (1.6, 0.02, 1.6))]
+    ):  # fmt: skip
+        world.add_geom(
+            name=f"wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(size), pos=list(pos),
+            rgba=[0.82, 0.83, 0.85, 1], contype=0, conaffinity=0,
+        )  # fmt: skip
     for i, (x, y) in enumerate([(0.35, 0.8), (0.9, -0.8)]):
         light = world.add_light(name=f"light{i}", pos=[x, y, 1.6], dir=[0, -0.3 * np.sign(y), -1])
         light.castshadow = options.shadows

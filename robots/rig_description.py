@@ -59,7 +59,7 @@ def _default_cameras() -> tuple[CameraSpec, ...]:
     tilt = np.deg2rad(12.0)
     fwd = (float(np.sin(tilt)), 0.0, float(np.cos(tilt)))
     return (
-        CameraSpec("head", "world", (-0.20, 0.0, 0.95), (0.75, 0.0, -1.15), (0.0, 0.0, 1.0), 58.0),
+        CameraSpec("head", "world", (-0.10, 0.0, 1.20), (0.60, -0.05, -1.20), (0.0, 0.0, 1.0), 58.0),
         CameraSpec("left_wrist", root_link("left"), (-0.085, 0.0, 0.03), fwd, (-1.0, 0.0, 0.0), 70.0),
         CameraSpec("right_wrist", root_link("right"), (-0.085, 0.0, 0.03), fwd, (-1.0, 0.0, 0.0), 70.0),
     )

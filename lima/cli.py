@@ -1,0 +1,47 @@
+"""``lima``: train, eval, demo and dashboard. Thin wiring over the library APIs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+PENDING = {
+    "train": "training the LiMA policy (issue #5)",
+    "eval": "closed-loop evaluation (issue #6)",
+    "dashboard": "the viser dashboard (issue #7)",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="lima", description="LiMA: train, evaluate and demo the policy on the rig.")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="run the main job on the simulated rig and write a report")
+    d.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    d.add_argument("--seed", type=int, default=0, help="task initial-condition seed")
+    d.add_argument("--image-size", type=int, default=224, help="camera resolution, px (square)")
+    d.add_argument("--quick", action="store_true", help="smaller images and montage, for CI")
+    t = sub.add_parser("train", help="train LiMA on recorded episodes (not yet available)")
+    t.add_argument("--data", type=Path)
+    t.add_argument("--preset", choices=["tiny", "paper"], default="tiny")
+    t.add_argument("--out", type=Path)
+    e = sub.add_parser("eval", help="evaluate a policy in closed loop (not yet available)")
+    e.add_argument("--policy")
+    e.add_argument("--task", default="stack_cup")
+    sub.add_parser("dashboard", help="open the browser dashboard (not yet available)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command in PENDING:
+        print(f"lima {args.command}: {PENDING[args.command]} is not implemented yet.", file=sys.stderr)
+        return 2
+    if args.command == "demo":
+        from lima.demo import DemoConfig, run_demo
+
+        size = 96 if args.quick else args.image_size
+        rows = 4 if args.quick else 8
+        result = run_demo(DemoConfig(out=args.out, seed=args.seed, image_size=size, montage_rows=rows))
+        return 0 if result.control_steps > 0 else 1
+    return 2
