@@ -14,7 +14,9 @@ PENDING = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lima", description="LiMA: train, evaluate and demo the policy on the rig.")
+    p = argparse.ArgumentParser(
+        prog="lima", description="LiMA: train, evaluate and demo the policy on the rig."
+    )
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="run the main job on the simulated rig and write a report")
     d.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")

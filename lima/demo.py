@@ -76,7 +76,7 @@ def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
         wall0 = time.perf_counter()
         captured: list[tuple[float, dict[str, np.ndarray]]] = []
         steps = [0]
-        total_estimate = int(round(grasp.duration * rig.fps * 2))
+        total_estimate = round(grasp.duration * rig.fps * 2)
         sample_every = max(1, total_estimate // cfg.montage_rows)
 
         def on_step(r: SimRig, k: int) -> None:

@@ -12,7 +12,9 @@ PENDING = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lima-retarget", description="Calibrate operators and check retargeting.")
+    p = argparse.ArgumentParser(
+        prog="lima-retarget", description="Calibrate operators and check retargeting."
+    )
     sub = p.add_subparsers(dest="command", required=True)
     for name, what in PENDING.items():
         sub.add_parser(name, help=f"{what} (not yet available)")

@@ -17,7 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--task", default=None, help="also add this task's objects to rig.xml (e.g. stack_cup)")
     ex.add_argument(
         "--hand-model", type=Path, default=None,
-        help="folder of the vendor's official SharpaWave model (holds left_sharpa_wave/, right_sharpa_wave/); "
+        help="folder of the vendor's official SharpaWave model (holds left_/right_sharpa_wave/); "
         "default: the generated hand",
     )  # fmt: skip
     sub.add_parser("tasks", help="list the registered simulated tasks")

@@ -16,7 +16,9 @@ from robots.tasks import make_task
 from robots.urdf_io import write_urdf
 
 
-def export_rig(out_dir: str | Path, description: RigDescription | None = None, task: str | None = None) -> list[Path]:
+def export_rig(
+    out_dir: str | Path, description: RigDescription | None = None, task: str | None = None
+) -> list[Path]:
     """Write the MJCF and URDF files into ``out_dir``; returns the written paths."""
     desc = description or RigDescription()
     out = Path(out_dir)
@@ -29,5 +31,7 @@ def export_rig(out_dir: str | Path, description: RigDescription | None = None, t
     written[0].write_text(spec.to_xml())
     for side in SIDES:
         written.append(write_urdf(desc.arm_hand_tree(side), out / f"{side}_ur5_sharpa_wave.urdf"))
-        written.append(write_urdf(sharpa_wave_hand(side, desc.hand_model_dir), out / f"{side}_sharpa_wave.urdf"))
+        written.append(
+            write_urdf(sharpa_wave_hand(side, desc.hand_model_dir), out / f"{side}_sharpa_wave.urdf")
+        )
     return written

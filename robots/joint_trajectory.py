@@ -46,5 +46,7 @@ class JointTrajectory:
             return self.keyframes[-1].copy()
         i = int(np.searchsorted(self.times, t, side="right")) - 1
         s = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
-        s = s**3 * (10 - 15 * s + 6 * s * s)  # minimum-jerk profile: zero velocity and acceleration at keyframes
+        s = s**3 * (
+            10 - 15 * s + 6 * s * s
+        )  # minimum-jerk profile: zero velocity and acceleration at keyframes
         return self.keyframes[i] + s * (self.keyframes[i + 1] - self.keyframes[i])

@@ -51,7 +51,8 @@ def solve_wrist_pose(
     site = model.site(wrist_site(side)).id
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
     err_p = err_r = np.inf
-    for it in range(1, iterations + 1):
+    it = 0
+    for it in range(1, iterations + 1):  # noqa: B007  (reported in the result)
         data.qpos[qadr] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)

@@ -140,7 +140,9 @@ class KinematicTree:
                 return j
         raise DescriptionError(f"{self.name}: no joint named {name!r}")
 
-    def renamed(self, link_map: dict[str, str], joint_map: dict[str, str], name: str | None = None) -> KinematicTree:
+    def renamed(
+        self, link_map: dict[str, str], joint_map: dict[str, str], name: str | None = None
+    ) -> KinematicTree:
         """A copy with links and joints renamed (names not in the maps stay)."""
         links = {
             link_map.get(k, k): dataclasses.replace(v, name=link_map.get(k, k)) for k, v in self.links.items()
@@ -160,7 +162,9 @@ class KinematicTree:
         """This tree with ``other`` attached under ``parent_link`` through the fixed ``joint``."""
         clash = set(self.links) & set(other.links)
         if clash:
-            raise DescriptionError(f"cannot graft {other.name} onto {self.name}: shared links {sorted(clash)}")
+            raise DescriptionError(
+                f"cannot graft {other.name} onto {self.name}: shared links {sorted(clash)}"
+            )
         if joint.parent != parent_link or joint.child != other.root:
             raise DescriptionError("graft joint must go from parent_link to the other tree's root")
         return KinematicTree(

@@ -84,7 +84,9 @@ def _add_shape(body: mujoco.MjsBody, spec: mujoco.MjSpec, shape: Shape, *, colli
     return geom
 
 
-def add_tree(spec: mujoco.MjSpec, parent: mujoco.MjsBody, tree: KinematicTree, T_parent_root: np.ndarray) -> None:
+def add_tree(
+    spec: mujoco.MjSpec, parent: mujoco.MjsBody, tree: KinematicTree, T_parent_root: np.ndarray
+) -> None:
     """Add ``tree`` under ``parent`` as MuJoCo bodies (one per link, fixed joints become welds)."""
     arm_rgba, hand_rgba = [0.62, 0.66, 0.72, 1.0], [0.55, 0.58, 0.66, 1.0]
 
@@ -193,7 +195,9 @@ def build_rig_spec(desc: RigDescription | None = None, options: SceneOptions | N
         flange.add_site(name=wrist_site(side), size=[0.008, 0, 0], rgba=[1, 0.2, 0.2, 0.6], group=4)
         for finger in FINGERS:
             tip = spec.body(f"{side}_{finger}_fingertip")
-            tip.add_site(name=fingertip_site(side, finger), size=[0.004, 0, 0], rgba=[0.2, 1, 0.2, 0.8], group=4)
+            tip.add_site(
+                name=fingertip_site(side, finger), size=[0.004, 0, 0], rgba=[0.2, 1, 0.2, 0.8], group=4
+            )
     _add_actuators(spec, trees)
 
     for cam in desc.cameras:

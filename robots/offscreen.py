@@ -16,7 +16,9 @@ import numpy as np
 
 
 def _gl_context_class():
-    backend = os.environ.get("MUJOCO_GL", "").lower().strip() or ("glfw" if os.environ.get("DISPLAY") else "egl")
+    backend = os.environ.get("MUJOCO_GL", "").lower().strip() or (
+        "glfw" if os.environ.get("DISPLAY") else "egl"
+    )
     try:
         if backend == "egl":
             from mujoco.egl import GLContext
@@ -37,7 +39,9 @@ def _gl_context_class():
 class CameraRenderer:
     """Renders a model's named cameras to (H, W, 3) uint8 arrays."""
 
-    def __init__(self, model: mujoco.MjModel, height: int, width: int, *, shadows: bool = False, samples: int = 0):
+    def __init__(
+        self, model: mujoco.MjModel, height: int, width: int, *, shadows: bool = False, samples: int = 0
+    ):
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise ValueError(
                 f"image {width}x{height} exceeds the model's offscreen buffer "
@@ -62,7 +66,11 @@ class CameraRenderer:
     def render(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
         if self._ctx is None:
             raise RuntimeError("renderer is closed")
-        cam_id = camera if isinstance(camera, int) else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        cam_id = (
+            camera
+            if isinstance(camera, int)
+            else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        )
         if cam_id < 0:
             raise ValueError(f"unknown camera {camera!r}")
         self._cam.fixedcamid = cam_id

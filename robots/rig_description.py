@@ -123,5 +123,3 @@ def home_configuration() -> np.ndarray:
         q[ARM_SLICES[side]] = HOME_ARM[side]
         q[HAND_SLICES[side]] = 0.0
     return q
-
-

@@ -17,8 +17,8 @@ import numpy as np
 
 from robots.errors import CommandError
 from robots.layout import JOINT_NAMES, as_vector, joint_limits
-from robots.offscreen import CameraRenderer
 from robots.mjcf_scene import SceneOptions, build_rig_spec, fingertip_site, wrist_site
+from robots.offscreen import CameraRenderer
 from robots.rig import CommandFilter, CommandReport, Observation, Rig
 from robots.rig_description import RigDescription, home_configuration
 from robots.rotations import matrix_to_quat
@@ -47,7 +47,9 @@ class SimRigConfig:
             raise ValueError(f"max_physics_dt must be in (0, 0.01] s, got {self.max_physics_dt}")
         h, w = self.image_size
         if not (isinstance(h, int) and isinstance(w, int) and 16 <= h <= 2160 and 16 <= w <= 3840):
-            raise ValueError(f"image_size must be (height, width) ints in [16, 2160] x [16, 3840], got {self.image_size}")
+            raise ValueError(
+                f"image_size must be (height, width) ints in [16, 2160] x [16, 3840], got {self.image_size}"
+            )
 
 
 class SimRig(Rig):
@@ -64,7 +66,9 @@ class SimRig(Rig):
         h, w = config.image_size
         spec = build_rig_spec(
             config.description,
-            SceneOptions(timestep=self.physics_dt, shadows=config.shadows, offscreen_size=(max(w, 640), max(h, 480))),
+            SceneOptions(
+                timestep=self.physics_dt, shadows=config.shadows, offscreen_size=(max(w, 640), max(h, 480))
+            ),
         )
         self.task: Task | None = make_task(config.task) if config.task else None
         if self.task is not None:
@@ -199,5 +203,3 @@ class SimRig(Rig):
             self.close()
         except Exception:
             pass
-
-

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from robots.errors import DescriptionError
-from robots.rotations import matrix_to_rpy
 from robots.kinematic_tree import Inertial, Joint, KinematicTree, Link, Shape
+from robots.rotations import matrix_to_rpy
 
 
 def _floats(text: str | None, n: int, default: float = 0.0) -> tuple[float, ...]:
@@ -40,7 +40,9 @@ def resolve_mesh_path(filename: str, urdf_dir: Path, package_dirs: Sequence[Path
         for cand in (urdf_dir / rest, urdf_dir.parent / rest):
             if cand.exists() and (urdf_dir.name == pkg or urdf_dir.parent.name == pkg):
                 return cand.resolve()
-        raise DescriptionError(f"mesh {filename!r} not found under package dirs {[str(p) for p in package_dirs]}")
+        raise DescriptionError(
+            f"mesh {filename!r} not found under package dirs {[str(p) for p in package_dirs]}"
+        )
     if filename.startswith("file://"):
         filename = filename[len("file://") :]
     path = Path(filename)

@@ -54,7 +54,9 @@ def _shape(lo: np.ndarray, hi: np.ndarray) -> tuple:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--models", type=Path, required=True, help="folder holding left_sharpa_wave/ and right_sharpa_wave/")
+    ap.add_argument(
+        "--models", type=Path, required=True, help="folder holding left_sharpa_wave/ and right_sharpa_wave/"
+    )
     args = ap.parse_args()
     print('"""SharpaWave hand numbers, read from the vendor\'s official URDF (BSD) by')
     print("scripts/gen_sharpa_wave_data.py. Do not edit by hand: regenerate.\n")
@@ -76,8 +78,21 @@ def main() -> None:
             hi = float(lim.get("upper")) if lim is not None else 0.0
             eff = float(lim.get("effort")) if lim is not None else 0.0
             vel = float(lim.get("velocity")) if lim is not None else 0.0
-            joints.append((j.get("name"), j.get("type"), j.find("parent").get("link"),
-                           j.find("child").get("link"), xyz, rpy, axis, lo, hi, eff, vel))
+            joints.append(
+                (
+                    j.get("name"),
+                    j.get("type"),
+                    j.find("parent").get("link"),
+                    j.find("child").get("link"),
+                    xyz,
+                    rpy,
+                    axis,
+                    lo,
+                    hi,
+                    eff,
+                    vel,
+                )
+            )
         links = []
         for link in root.findall("link"):
             inertial = link.find("inertial")

@@ -15,7 +15,9 @@ PENDING = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lima-teleop", description="Teleoperate the rig and record demonstrations.")
+    p = argparse.ArgumentParser(
+        prog="lima-teleop", description="Teleoperate the rig and record demonstrations."
+    )
     sub = p.add_subparsers(dest="command", required=True)
     for name, what in PENDING.items():
         sub.add_parser(name, help=f"{what} (not yet available)")

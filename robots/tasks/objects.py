@@ -24,7 +24,9 @@ class CupGeometry:
 
     def __post_init__(self) -> None:
         if not 0 < self.bottom_radius <= self.top_radius:
-            raise ValueError(f"cup radii must satisfy 0 < bottom <= top, got {self.bottom_radius}, {self.top_radius}")
+            raise ValueError(
+                f"cup radii must satisfy 0 < bottom <= top, got {self.bottom_radius}, {self.top_radius}"
+            )
         if self.segments < 6:
             raise ValueError(f"cup segments must be >= 6, got {self.segments}")
 
@@ -41,7 +43,9 @@ class CupGeometry:
         return self.wall / slope
 
 
-def add_cup(spec: mujoco.MjSpec, name: str, rgba: list[float], geom: CupGeometry | None = None) -> CupGeometry:
+def add_cup(
+    spec: mujoco.MjSpec, name: str, rgba: list[float], geom: CupGeometry | None = None
+) -> CupGeometry:
     """Add a free-floating cup body called ``name`` (bottom disk + tilted wall boxes)."""
     g = geom or CupGeometry()
     body = spec.worldbody.add_body(name=name)
@@ -63,7 +67,9 @@ def add_cup(spec: mujoco.MjSpec, name: str, rgba: list[float], geom: CupGeometry
         parts.append(("box", [g.wall / 2, half_w, slant / 2], pos, quat))
         total_area += 4 * half_w * slant / 2
     bottom_area = np.pi * g.bottom_radius**2
-    parts.append(("cyl", [g.bottom_radius, g.wall / 2, 0], np.array([0, 0, g.wall / 2]), np.array([1, 0, 0, 0.0])))
+    parts.append(
+        ("cyl", [g.bottom_radius, g.wall / 2, 0], np.array([0, 0, g.wall / 2]), np.array([1, 0, 0, 0.0]))
+    )
     density = g.mass / ((total_area + bottom_area) * g.wall)
     for i, (kind, size, pos, quat) in enumerate(parts):
         geom = body.add_geom(

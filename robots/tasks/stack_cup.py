@@ -52,9 +52,7 @@ class StackCup(Task):
             ids[f"{key}_qadr"], ids[f"{key}_vadr"] = model.jnt_qposadr[jid], model.jnt_dofadr[jid]
         self._ids = ids
         right_root = model.body("right_hand_flange").id
-        self._right_hand_bodies = {
-            b for b in range(model.nbody) if _is_descendant(model, b, right_root)
-        }
+        self._right_hand_bodies = {b for b in range(model.nbody) if _is_descendant(model, b, right_root)}
 
     def sample_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """(red xy, blue xy) at least ``min_separation`` apart."""
@@ -108,7 +106,11 @@ class StackCup(Task):
         blue_R = data.xmat[self._ids[BASE]].reshape(3, 3)
         contacts = self._contacts(model, data)
         hand_on_red = ("hand", "red") in contacts
-        lifted = red_p[2] >= self.lift_height and ("red", "table") not in contacts and ("blue", "red") not in contacts
+        lifted = (
+            red_p[2] >= self.lift_height
+            and ("red", "table") not in contacts
+            and ("blue", "red") not in contacts
+        )
         grasp = bool(hand_on_red and lifted)
 
         cos_tilt = np.cos(np.deg2rad(self.max_tilt_deg))
@@ -118,7 +120,9 @@ class StackCup(Task):
         offset = float(np.hypot(rel[0], rel[1]))
         nested = self.cup.wall * 0.5 <= rel[2] <= self.cup.height
         stacked = bool(upright and offset <= self.align_tol and nested)
-        return TaskStatus({"grasp_cup": grasp, "stack_cup": stacked}, success=bool(stacked and not hand_on_red))
+        return TaskStatus(
+            {"grasp_cup": grasp, "stack_cup": stacked}, success=bool(stacked and not hand_on_red)
+        )
 
 
 def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:

@@ -57,14 +57,18 @@ class StackCupScript:
     def _solve(self, p_wrist: np.ndarray, q_from: np.ndarray, hand: float) -> np.ndarray:
         res = solve_wrist_pose(self.model, q_from, "right", p_wrist, R_GRASP)
         if not res.converged:
-            raise RuntimeError(f"keyframe at {np.round(p_wrist, 3)} unreachable (error {res.position_error:.3f} m)")
+            raise RuntimeError(
+                f"keyframe at {np.round(p_wrist, 3)} unreachable (error {res.position_error:.3f} m)"
+            )
         out = res.q.copy()
         out[HAND_SLICES["right"]] = closed_hand(hand)
         return out
 
     @staticmethod
     def _wrist_beside(p_cup: np.ndarray, dx: float = 0.0, dz: float = 0.0) -> np.ndarray:
-        return np.array([p_cup[0] - PALM_TO_CUP_AXIS + dx, p_cup[1] + FINGER_REACH, p_cup[2] + GRASP_HEIGHT + dz])
+        return np.array(
+            [p_cup[0] - PALM_TO_CUP_AXIS + dx, p_cup[1] + FINGER_REACH, p_cup[2] + GRASP_HEIGHT + dz]
+        )
 
     def grasp_phase(self) -> JointTrajectory:
         q = self.rig.target
@@ -75,7 +79,9 @@ class StackCupScript:
         grip = at.copy()
         grip[HAND_SLICES["right"]] = closed_hand(1.0)
         lift = self._solve(self._wrist_beside(red, dz=0.13), grip, 1.0)
-        return JointTrajectory.from_segments(q, [(1.5, above), (1.0, pre), (0.8, at), (0.8, grip), (1.2, lift)])
+        return JointTrajectory.from_segments(
+            q, [(1.5, above), (1.0, pre), (0.8, at), (0.8, grip), (1.2, lift)]
+        )
 
     def place_phase(self) -> JointTrajectory:
         q = self.rig.target
@@ -104,7 +110,7 @@ class StackCupScript:
 
 def play(rig: SimRig, trajectory: JointTrajectory, on_step=None) -> None:
     """Command ``trajectory`` at the rig's rate, calling ``on_step(rig, k)`` after each control step."""
-    n = int(round(trajectory.duration * rig.fps))
+    n = round(trajectory.duration * rig.fps)
     for k in range(n):
         rig.command(trajectory.at((k + 1) / rig.fps))
         rig.step()
