@@ -32,6 +32,7 @@ UR5_KP = (2500.0, 2500.0, 1800.0, 400.0, 400.0, 300.0)
 UR5_ARMATURE = (0.4, 0.4, 0.3, 0.08, 0.08, 0.05)
 UR5_DAMPRATIO = 1.0
 _MESH_EXTS = (".stl", ".obj", ".msh")
+LIMIT_TIMECONST = 0.004  # s, joint-limit constraint time constant (MuJoCo's default 0.02 is soft)
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ def add_tree(
             j = body.add_joint(name=joint.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(joint.axis))
             j.range = [joint.lower, joint.upper]
             j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            j.solref_limit = [LIMIT_TIMECONST, 1.0]  # stiff end stops: contact loads barely push past them
             if joint.name.split("_", 1)[1] in ARM_JOINTS:
                 j.armature = UR5_ARMATURE[ARM_JOINTS.index(joint.name.split("_", 1)[1])]
             else:

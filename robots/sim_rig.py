@@ -182,8 +182,9 @@ class SimRig(Rig):
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the robot to ``q`` (within limits) and hold it there: for tests and scripted resets."""
         q = as_vector(q, "joint positions")
-        if not self.limits.contains(q):
+        if not self.limits.contains(q, tol=1e-3):  # measured states may sit a hair past a limit
             raise CommandError("joint positions outside the joint limits; clamp them first")
+        q = self.limits.clip(q)
         self.data.qpos[self._qadr] = q
         self.data.qvel[self._vadr] = 0.0
         self.data.ctrl[:] = q

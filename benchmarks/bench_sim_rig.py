@@ -1,0 +1,178 @@
+"""SimRig performance on one core: physics real-time factor, render time per camera, and the full rig
+(physics + three cameras) at 30 fps — side by side with MuJoCo's stock ``mujoco.Renderer`` as the peer,
+at its default 4x multisampling, on the same scene without and with shadows.
+
+    .venv/bin/python -m benchmarks.bench_sim_rig [--out benchmarks/results/sim_rig.md] [--cpu 0]
+
+Pins the process (and Mesa llvmpipe's rasterizer threads) to one core before any GL context exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+
+def _pin(cpu: int) -> None:
+    os.sched_setaffinity(0, {cpu})
+    os.environ["LP_NUM_THREADS"] = "0"  # llvmpipe: rasterize on the calling thread only
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _time(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/sim_rig.md"))
+    ap.add_argument("--cpu", type=int, default=0, help="core to pin to")
+    ap.add_argument("--steps", type=int, default=300, help="control steps per measurement (30 fps)")
+    ap.add_argument("--frames", type=int, default=40, help="frame sets per render measurement")
+    args = ap.parse_args()
+    _pin(args.cpu)
+
+    import mujoco
+
+    from benchmarks.machine import describe
+    from robots.offscreen import CameraRenderer
+    from robots.sim_rig import SimRig, SimRigConfig
+    from robots.tasks.stack_cup_script import StackCupScript
+
+    results: dict = {"machine": describe(), "pinned_cpu": args.cpu}
+
+    # 1. physics alone, during a scripted Stack Cup episode (contacts, grasp)
+    rig = SimRig(SimRigConfig(render=False))
+    rig.reset(1)
+    script = StackCupScript(rig)
+    traj = script.grasp_phase()
+    n = min(args.steps, round(traj.duration * rig.fps))
+    t0 = time.perf_counter()
+    for k in range(n):
+        rig.command(traj.at((k + 1) / rig.fps))
+        rig.step()
+    wall = time.perf_counter() - t0
+    results["physics"] = {
+        "control_steps": n,
+        "substeps_per_control_step": rig.n_substeps,
+        "physics_dt_s": rig.physics_dt,
+        "ms_per_control_step": 1000 * wall / n,
+        "real_time_factor": (n / rig.fps) / wall,
+    }
+
+    # 2. render time per camera: ours against the stock renderer, same model and state
+    cams = rig.camera_names
+    shadow_rig = SimRig(SimRigConfig(render=False, shadows=True))
+    shadow_rig.reset(1)
+    shadow_rig.data.qpos[:] = rig.data.qpos  # same state, cups included
+    mujoco.mj_forward(shadow_rig.model, shadow_rig.data)
+    render = {}
+    for h, w in ((128, 128), (224, 224), (480, 640)):
+        ours = CameraRenderer(rig.model, h, w)
+        for c in cams:
+            ours.render(rig.data, c)
+        t_ours = _time(lambda r=ours: [r.render(rig.data, c) for c in cams], args.frames)
+        ours.close()
+        per_cam = {"ours": statistics.median(t_ours) / len(cams)}
+        for label, r_ in (("stock", rig), ("stock_shadows", shadow_rig)):
+            r_.model.vis.quality.offsamples = 4  # MuJoCo's default
+            stock = mujoco.Renderer(r_.model, h, w)
+
+            def stock_set(r=stock, d=r_.data):
+                for c in cams:
+                    r.update_scene(d, camera=c)
+                    r.render()
+
+            stock_set()
+            per_cam[label] = statistics.median(_time(stock_set, args.frames)) / len(cams)
+            stock.close()
+        render[f"{h}x{w}"] = {
+            "ours_ms_per_camera": 1000 * per_cam["ours"],
+            "stock_ms_per_camera": 1000 * per_cam["stock"],
+            "stock_shadows_ms_per_camera": 1000 * per_cam["stock_shadows"],
+            "speedup_vs_stock": per_cam["stock"] / per_cam["ours"],
+            "speedup_vs_stock_shadows": per_cam["stock_shadows"] / per_cam["ours"],
+        }
+    results["render"] = render
+
+    # 3. the full rig: physics + three 224x224 cameras every control step at 30 fps
+    full = SimRig(SimRigConfig(image_size=(224, 224)))
+    full.reset(1)
+    traj = StackCupScript(full).grasp_phase()
+    n = min(args.steps, round(traj.duration * full.fps))
+    full.observe()
+    t0 = time.perf_counter()
+    for k in range(n):
+        full.command(traj.at((k + 1) / full.fps))
+        full.step()
+        full.observe()
+    wall = time.perf_counter() - t0
+    results["full_rig_224_3cams_30fps"] = {
+        "control_steps": n,
+        "ms_per_control_step": 1000 * wall / n,
+        "budget_ms": 1000 / full.fps,
+        "real_time_factor": (n / full.fps) / wall,
+    }
+    full.close()
+    shadow_rig.close()
+    rig.close()
+    _write(args.out, results)
+
+
+def _write(path: Path, r: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
+    m = r["machine"]
+    lines = [
+        "# SimRig performance (one core)",
+        "",
+        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to CPU {r['pinned_cpu']}; "
+        f"Python {m['python']}, MuJoCo {m.get('mujoco')}, {m['platform']}. Rendering: EGL on Mesa llvmpipe, "
+        "one rasterizer thread.",
+        "",
+        "Command: `.venv/bin/python -m benchmarks.bench_sim_rig`",
+        "",
+        "## Physics (scripted Stack Cup grasp, contacts included)",
+        "",
+        f"- {r['physics']['substeps_per_control_step']} steps of {r['physics']['physics_dt_s'] * 1000:.2f} ms per "
+        f"30 fps control step: {r['physics']['ms_per_control_step']:.2f} ms per control step, "
+        f"real-time factor **{r['physics']['real_time_factor']:.1f}x**",
+        "",
+        "## Render time per camera (median of frame sets of 3 cameras)",
+        "",
+        "Ours: `robots.offscreen.CameraRenderer` (no multisampling, no shadows). Peer: `mujoco.Renderer`",
+        "at MuJoCo's default 4x multisampling, on the same scene without and with shadows.",
+        "",
+        "| H x W | ours, ms | stock, ms | stock + shadows, ms | stock / ours | stock + shadows / ours |",
+        "|---|---|---|---|---|---|",
+    ]
+    for res, v in r["render"].items():
+        lines.append(
+            f"| {res} | {v['ours_ms_per_camera']:.2f} | {v['stock_ms_per_camera']:.2f} | "
+            f"{v['stock_shadows_ms_per_camera']:.2f} | {v['speedup_vs_stock']:.2f}x | "
+            f"{v['speedup_vs_stock_shadows']:.2f}x |"
+        )
+    f = r["full_rig_224_3cams_30fps"]
+    lines += [
+        "",
+        "## Full rig: physics + three 224x224 cameras every control step",
+        "",
+        f"- {f['ms_per_control_step']:.1f} ms per control step against a {f['budget_ms']:.1f} ms budget at 30 fps: "
+        f"real-time factor **{f['real_time_factor']:.2f}x** (target: > 1)",
+        "",
+    ]
+    path.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
