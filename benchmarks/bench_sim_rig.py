@@ -131,7 +131,7 @@ def main() -> None:
 def _write(path: Path, r: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
-    m = r["machine"]
+    m, ph = r["machine"], r["physics"]
     lines = [
         "# SimRig performance (one core)",
         "",
@@ -143,9 +143,9 @@ def _write(path: Path, r: dict) -> None:
         "",
         "## Physics (scripted Stack Cup grasp, contacts included)",
         "",
-        f"- {r['physics']['substeps_per_control_step']} steps of {r['physics']['physics_dt_s'] * 1000:.2f} ms per "
-        f"30 fps control step: {r['physics']['ms_per_control_step']:.2f} ms per control step, "
-        f"real-time factor **{r['physics']['real_time_factor']:.1f}x**",
+        f"- {ph['substeps_per_control_step']} steps of {ph['physics_dt_s'] * 1000:.2f} ms per "
+        f"30 fps control step: {ph['ms_per_control_step']:.2f} ms per control step, "
+        f"real-time factor **{ph['real_time_factor']:.1f}x**",
         "",
         "## Render time per camera (median of frame sets of 3 cameras)",
         "",
@@ -166,8 +166,8 @@ def _write(path: Path, r: dict) -> None:
         "",
         "## Full rig: physics + three 224x224 cameras every control step",
         "",
-        f"- {f['ms_per_control_step']:.1f} ms per control step against a {f['budget_ms']:.1f} ms budget at 30 fps: "
-        f"real-time factor **{f['real_time_factor']:.2f}x** (target: > 1)",
+        f"- {f['ms_per_control_step']:.1f} ms per control step against a {f['budget_ms']:.1f} ms budget "
+        f"at 30 fps: real-time factor **{f['real_time_factor']:.2f}x** (target: > 1)",
         "",
     ]
     path.write_text("\n".join(lines))
