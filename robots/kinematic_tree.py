@@ -158,6 +158,11 @@ class KinematicTree:
         ]
         return KinematicTree(name or self.name, links, joints)
 
+    def without_shapes(self) -> KinematicTree:
+        """The same kinematics and inertials with no collision or visual shapes (for IK models)."""
+        links = {k: dataclasses.replace(v, collisions=(), visuals=()) for k, v in self.links.items()}
+        return KinematicTree(self.name, links, list(self.joints))
+
     def graft(self, other: KinematicTree, parent_link: str, joint: Joint) -> KinematicTree:
         """This tree with ``other`` attached under ``parent_link`` through the fixed ``joint``."""
         clash = set(self.links) & set(other.links)

@@ -112,6 +112,19 @@ class RigDescription:
         )
         return arm.graft(hand, f"{side}_{TOOL_LINK}", mount)
 
+    def arm_wrist_tree(self, side: Side) -> KinematicTree:
+        """One arm up to the hand's flange frame (no finger joints), kinematics only: for wrist IK."""
+        arm = ur5_arm(f"{side}_").without_shapes()
+        flange = root_link(side)
+        hand = sharpa_wave_hand(side, self.hand_model_dir)
+        stub = KinematicTree(
+            f"{side}_flange", {flange: dataclasses.replace(hand.links[flange], collisions=(), visuals=())}
+        )
+        mount = Joint(
+            f"{side}_hand_mount", "fixed", f"{side}_{TOOL_LINK}", flange, (0.0, 0.0, 0.0), self.hand_mount_rpy
+        )
+        return arm.graft(stub, f"{side}_{TOOL_LINK}", mount)
+
     def arm_base_link(self, side: Side) -> str:
         return f"{side}_{BASE_LINK}"
 

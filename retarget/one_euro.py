@@ -1,0 +1,66 @@
+"""The One-Euro filter (Casiez et al., CHI 2012): low lag when moving, strong smoothing when still.
+
+The cutoff frequency rises with speed, ``fc = min_cutoff + beta * |dx/dt|``; its first-order lag is
+``1 / (2 pi fc)``, which :attr:`OneEuroFilter.lag_s` reports for the last sample (the largest over the
+channels), so the added latency is visible, not guessed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class OneEuroConfig:
+    min_cutoff: float = 1.5  # Hz, cutoff when still (lower: smoother, more lag at rest)
+    beta: float = 0.05  # speed coefficient (higher: less lag when moving)
+    d_cutoff: float = 1.0  # Hz, cutoff of the derivative estimate
+    enabled: bool = True  # False: pass samples through unchanged
+
+    def __post_init__(self) -> None:
+        for name in ("min_cutoff", "d_cutoff"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 Hz, got {getattr(self, name)}")
+        if self.beta < 0:
+            raise ValueError(f"beta must be >= 0, got {self.beta}")
+
+
+def _alpha(cutoff: np.ndarray | float, dt: float) -> np.ndarray | float:
+    tau = 1.0 / (2 * np.pi * cutoff)
+    return 1.0 / (1.0 + tau / dt)
+
+
+class OneEuroFilter:
+    """Filters a vector signal sample by sample; time stamps in seconds."""
+
+    def __init__(self, config: OneEuroConfig | None = None):
+        self.config = config or OneEuroConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self._x: np.ndarray | None = None
+        self._dx: np.ndarray | None = None
+        self._t: float | None = None
+        self.lag_s = 0.0
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if not self.config.enabled:
+            return x.copy()
+        if self._x is None or self._t is None or t <= self._t:
+            # first sample, or a repeated/out-of-order time stamp: restart from it (never divide by dt <= 0)
+            self._x, self._dx, self._t = x.copy(), np.zeros_like(x), t
+            self.lag_s = 0.0
+            return x.copy()
+        dt = t - self._t
+        dx = (x - self._x) / dt
+        a_d = _alpha(self.config.d_cutoff, dt)
+        self._dx = a_d * dx + (1 - a_d) * self._dx
+        cutoff = self.config.min_cutoff + self.config.beta * np.abs(self._dx)
+        a = _alpha(cutoff, dt)
+        self._x = a * x + (1 - a) * self._x
+        self._t = t
+        self.lag_s = float(np.max(1.0 / (2 * np.pi * cutoff)))
+        return self._x.copy()

@@ -1,0 +1,198 @@
+"""``Retargeter``: one OperatorFrame in, one full 56-vector command plus diagnostics out.
+
+Per side, every frame:
+1. the wrist and glove samples pass :class:`~retarget.input_guard.SampleGuard` (else that part holds);
+2. they are smoothed by One-Euro filters (their added lag is reported);
+3. the wrist maps through the clutch: while engaged, the tracker's motion since the moment of
+   engagement, turned into the rig frame by the calibration profile and scaled, moves the robot's wrist
+   from where it was at that moment; released, or after any hold, the next engagement re-anchors;
+4. PlaCo solves the arm (joint and velocity limits, posture), warm-started from the last command;
+5. the glove maps to the 22 hand joints, then fingertip refinement closes intended pinches;
+6. every joint is clamped to its limits and to the per-step change limit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from retarget.hand_map import HandRetargeter
+from retarget.input_guard import GuardConfig, SampleGuard
+from retarget.one_euro import OneEuroConfig, OneEuroFilter
+from retarget.operator_frame import SIDES, OperatorFrame, OperatorFrameError
+from retarget.pinch import PinchConfig, PinchRefiner
+from retarget.profile import CalibrationProfile
+from retarget.wrist_ik import WristIK, WristIKConfig
+from robots.layout import ARM_SLICES, DIM, HAND_SLICES, as_vector, joint_limits
+from robots.rig_description import RigDescription
+from robots.rotations import make_transform, quat_to_matrix
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    fps: float = 30.0  # rate at which step() is called, Hz
+    wrist_filter: OneEuroConfig = field(default_factory=OneEuroConfig)  # on wrist position and quaternion
+    glove_filter: OneEuroConfig = field(default_factory=lambda: OneEuroConfig(min_cutoff=2.0, beta=0.1))
+    guard: GuardConfig = field(default_factory=GuardConfig)
+    ik: WristIKConfig | None = None  # None: derived from fps
+    pinch: PinchConfig = field(default_factory=PinchConfig)
+    velocity_scale: float = 1.0  # per-step change limit as a fraction of the rated joint velocities
+
+    def __post_init__(self) -> None:
+        if not self.fps > 0:
+            raise ValueError(f"fps must be > 0, got {self.fps}")
+        if not 0 < self.velocity_scale <= 1:
+            raise ValueError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
+
+
+@dataclass
+class SideDiagnostics:
+    arm_hold: str = ""  # why the arm held this frame ("" = it moved), e.g. "stale", "disengaged"
+    hand_hold: str = ""
+    ik_position_error: float = 0.0  # m, wrist target vs reached after this frame's solve
+    ik_rotation_error: float = 0.0  # rad
+    clamped: int = 0  # joints clamped to limits this frame
+    rate_limited: int = 0  # joints held back by the per-step change limit this frame
+    pinch_finger: str | None = None  # finger refined toward the thumb this frame
+    pinch_gap: tuple[float, float] = (float("nan"), float("nan"))  # tip distance before, after (m)
+
+
+@dataclass
+class RetargetResult:
+    command: np.ndarray  # (56,) joint targets within limits and per-step change limits
+    sides: dict[str, SideDiagnostics]
+    filter_lag_s: float  # largest One-Euro lag among the filters this frame
+    compute_s: float  # time spent in step()
+
+    @property
+    def holding(self) -> bool:
+        return any(d.arm_hold or d.hand_hold for d in self.sides.values())
+
+
+class Retargeter:
+    """Operator frames -> 56-vector commands for the rig."""
+
+    def __init__(
+        self,
+        profile: CalibrationProfile | None = None,
+        config: RetargetConfig | None = None,
+        description: RigDescription | None = None,
+    ):
+        self.config = config or RetargetConfig()
+        self.profile = profile or CalibrationProfile.default()
+        self.period = 1.0 / self.config.fps
+        ik_cfg = self.config.ik or WristIKConfig(dt=self.period)
+        self.ik = {s: WristIK(s, description, ik_cfg) for s in SIDES}
+        self.hands = {s: HandRetargeter(s, self.profile.hands[s]) for s in SIDES}
+        self.pinch = {s: PinchRefiner(s, self.config.pinch) for s in SIDES}
+        self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
+        self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
+        self.wrist_filter = {s: OneEuroFilter(self.config.wrist_filter) for s in SIDES}
+        self.glove_filter = {s: OneEuroFilter(self.config.glove_filter) for s in SIDES}
+        lim = joint_limits()
+        self.lower, self.upper = lim.lower, lim.upper
+        self.max_step = lim.velocity * self.config.velocity_scale * self.period
+        self._anchor: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(SIDES)
+        self.command = np.zeros(DIM)
+        self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
+
+    def reset(self, q_current: np.ndarray) -> None:
+        """Start from the robot's current joints (the first command equals them)."""
+        self.command = np.clip(as_vector(q_current, "current joints"), self.lower, self.upper)
+        for s in SIDES:
+            self._anchor[s] = None
+            for obj in (self.wrist_guard[s], self.glove_guard[s], self.wrist_filter[s], self.glove_filter[s]):
+                obj.reset()
+
+    def set_profile(self, profile: CalibrationProfile) -> None:
+        self.profile = profile
+        for s in SIDES:
+            self.hands[s].set_calibration(profile.hands[s])
+            self._anchor[s] = None
+
+    def step(self, frame: OperatorFrame, now_ns: int | None = None) -> RetargetResult:
+        t0 = time.perf_counter()
+        now_ns = time.monotonic_ns() if now_ns is None else now_ns
+        self.counts["frames"] += 1
+        diags = {s: SideDiagnostics() for s in SIDES}
+        try:
+            frame.validate()
+        except OperatorFrameError as exc:
+            self.counts["malformed"] += 1
+            for d in diags.values():
+                d.arm_hold = d.hand_hold = f"malformed: {exc}"
+            self.counts["arm_holds"] += 2
+            self.counts["hand_holds"] += 2
+            return RetargetResult(self.command.copy(), diags, 0.0, time.perf_counter() - t0)
+        target = self.command.copy()
+        lag = 0.0
+        t_s = now_ns * 1e-9
+        for s in SIDES:
+            d = diags[s]
+            arm, hand = ARM_SLICES[s], HAND_SLICES[s]
+            # --- wrist ---
+            pose, why = self.wrist_guard[s].check(
+                frame.wrist_pose[s], frame.wrist_valid[s], frame.wrist_t_ns[s], now_ns
+            )
+            if pose is not None and not frame.engaged:
+                pose, why = None, "disengaged"
+            if pose is None:
+                d.arm_hold = why
+                self._anchor[s] = None  # re-anchor on the next good, engaged sample
+                self.wrist_filter[s].reset()
+                self.counts["arm_holds"] += 1
+            else:
+                pose = self._filter_pose(s, pose, t_s)
+                lag = max(lag, self.wrist_filter[s].lag_s)
+                T_rig_op = self._aligned(pose)
+                if self._anchor[s] is None:
+                    self._anchor[s] = (T_rig_op, self.ik[s].fk(self.command[arm]))
+                T_rig_op0, T_base_wrist0 = self._anchor[s]  # type: ignore[misc]
+                T_target = np.eye(4)
+                T_target[:3, 3] = T_base_wrist0[:3, 3] + self.profile.motion_scale * (
+                    T_rig_op[:3, 3] - T_rig_op0[:3, 3]
+                )
+                T_target[:3, :3] = T_rig_op[:3, :3] @ T_rig_op0[:3, :3].T @ T_base_wrist0[:3, :3]
+                q_arm, d.ik_position_error, d.ik_rotation_error = self.ik[s].solve(
+                    T_target, self.command[arm]
+                )
+                target[arm] = q_arm
+            # --- hand ---
+            angles, why = self.glove_guard[s].check(
+                frame.glove[s], frame.glove_valid[s], frame.glove_t_ns[s], now_ns
+            )
+            if angles is None:
+                d.hand_hold = why
+                self.glove_filter[s].reset()
+                self.counts["hand_holds"] += 1
+            else:
+                angles = self.glove_filter[s](angles, t_s)
+                lag = max(lag, self.glove_filter[s].lag_s)
+                q_hand, _ = self.hands[s](angles)
+                q_hand = self.pinch[s](q_hand)
+                d.pinch_finger, d.pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
+                target[hand] = q_hand
+        # --- limits and per-step change limit on everything ---
+        clipped = np.clip(target, self.lower, self.upper)
+        step = np.clip(clipped - self.command, -self.max_step, self.max_step)
+        out = self.command + step
+        for s in SIDES:
+            idx = np.r_[ARM_SLICES[s], HAND_SLICES[s]]
+            diags[s].clamped = int(np.count_nonzero(clipped[idx] != target[idx]))
+            diags[s].rate_limited = int(np.count_nonzero(out[idx] != clipped[idx]))
+        self.command = out
+        return RetargetResult(out.copy(), diags, lag, time.perf_counter() - t0)
+
+    def _filter_pose(self, side: str, pose: np.ndarray, t_s: float) -> np.ndarray:
+        last = self.wrist_filter[side]._x
+        if last is not None and float(last[3:] @ pose[3:]) < 0:
+            pose = np.concatenate([pose[:3], -pose[3:]])  # keep quaternion sign continuous for the filter
+        out = self.wrist_filter[side](pose, t_s)
+        out[3:] /= np.linalg.norm(out[3:])
+        return out
+
+    def _aligned(self, pose: np.ndarray) -> np.ndarray:
+        R = self.profile.R_rig_tracking
+        return make_transform(R @ quat_to_matrix(pose[3:]), R @ pose[:3])
