@@ -62,6 +62,7 @@ class CalibrationProfile:
         default_factory=lambda: np.eye(3)
     )  # tracking-space axes in the rig frame
     motion_scale: float = 1.0  # operator wrist displacement -> robot wrist displacement
+    pinch_engage_m: float | None = None  # robot tip gap at which pinch refinement engages (None: default)
     created: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S"))  # local time, ISO 8601
     source: str = "default"  # how it was made (default, a live session, a recording path)
     version: int = PROFILE_VERSION
@@ -73,6 +74,8 @@ class CalibrationProfile:
             raise ProfileError(f"R_rig_tracking must be a 3x3 rotation matrix, got {R.tolist()}")
         if not 0.05 <= self.motion_scale <= 10:
             raise ProfileError(f"motion_scale must be in [0.05, 10], got {self.motion_scale}")
+        if self.pinch_engage_m is not None and not 0.02 < self.pinch_engage_m <= 0.1:
+            raise ProfileError(f"pinch_engage_m must be in (0.02, 0.1] m, got {self.pinch_engage_m}")
         if set(self.hands) != set(SIDES):
             raise ProfileError(f"hands must have 'left' and 'right', got {sorted(self.hands)}")
 
@@ -88,6 +91,7 @@ class CalibrationProfile:
             "created": self.created,
             "source": self.source,
             "motion_scale": self.motion_scale,
+            "pinch_engage_m": self.pinch_engage_m,
             "R_rig_tracking": self.R_rig_tracking.tolist(),
             "glove_angle_names": list(GLOVE_ANGLE_NAMES),
             "hands": {
@@ -135,6 +139,7 @@ class CalibrationProfile:
                 hands=hands,
                 R_rig_tracking=np.asarray(need(data, "R_rig_tracking", ""), dtype=float),
                 motion_scale=float(need(data, "motion_scale", "")),
+                pinch_engage_m=None if data.get("pinch_engage_m") is None else float(data["pinch_engage_m"]),
                 created=str(data.get("created", "")),
                 source=str(data.get("source", "")),
             )

@@ -13,6 +13,7 @@ Per side, every frame:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -86,7 +87,7 @@ class Retargeter:
         ik_cfg = self.config.ik or WristIKConfig(dt=self.period)
         self.ik = {s: WristIK(s, description, ik_cfg) for s in SIDES}
         self.hands = {s: HandRetargeter(s, self.profile.hands[s]) for s in SIDES}
-        self.pinch = {s: PinchRefiner(s, self.config.pinch) for s in SIDES}
+        self.pinch = {s: PinchRefiner(s, self._pinch_config(self.profile)) for s in SIDES}
         self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
         self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
         self.wrist_filter = {s: OneEuroFilter(self.config.wrist_filter) for s in SIDES}
@@ -110,7 +111,14 @@ class Retargeter:
         self.profile = profile
         for s in SIDES:
             self.hands[s].set_calibration(profile.hands[s])
+            self.pinch[s].config = self._pinch_config(profile)
             self._anchor[s] = None
+
+    def _pinch_config(self, profile: CalibrationProfile) -> PinchConfig:
+        cfg = self.config.pinch
+        if profile.pinch_engage_m is None or profile.pinch_engage_m <= cfg.full_distance:
+            return cfg
+        return dataclasses.replace(cfg, engage_distance=profile.pinch_engage_m)
 
     def step(self, frame: OperatorFrame, now_ns: int | None = None) -> RetargetResult:
         t0 = time.perf_counter()

@@ -1,0 +1,84 @@
+"""The teleoperation loop: operator source -> retargeter -> rig, at the rig's fps.
+
+``realtime=True`` paces ticks with the host clock (live devices, the real rig). ``realtime=False``
+runs on a virtual clock that advances one period per tick; clocked sources (scripted, replay) are
+advanced on the same clock, so simulation and operator stay in step however fast the simulation runs.
+Either way the loop only reads the latest operator sample: it never waits on a device.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from retarget.retargeter import Retargeter, RetargetResult
+from robots.rig import Observation, Rig
+from teleop.sources import OperatorSource, _Clocked
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    late_ticks: int = 0  # ticks that started more than half a period late (realtime only)
+    arm_hold_ticks: int = 0
+    hand_hold_ticks: int = 0
+    latency_ns: list[int] = field(default_factory=list)  # newest sample receipt -> command sent, per tick
+    wall_s: float = 0.0
+
+    @property
+    def achieved_fps(self) -> float:
+        return self.ticks / self.wall_s if self.wall_s > 0 else 0.0
+
+
+StepCallback = Callable[[int, Observation, RetargetResult], None]
+
+
+class TeleopLoop:
+    def __init__(self, rig: Rig, source: OperatorSource, retargeter: Retargeter, *, realtime: bool = True):
+        self.rig, self.source, self.retargeter, self.realtime = rig, source, retargeter, realtime
+        self.stats = LoopStats()
+        self._t0_ns = 0
+
+    def run(self, ticks: int, on_step: StepCallback | None = None) -> LoopStats:
+        period_ns = round(1e9 / self.rig.fps)
+        obs = self.rig.observe()
+        self.retargeter.reset(obs.target if obs.target is not None else obs.q)
+        self._t0_ns = time.monotonic_ns()
+        wall0 = time.perf_counter()
+        for k in range(ticks):
+            due = self._t0_ns + k * period_ns
+            if self.realtime:
+                while (wait := due - time.monotonic_ns()) > 0:
+                    time.sleep(wait * 1e-9)
+                if time.monotonic_ns() - due > period_ns // 2:
+                    self.stats.late_ticks += 1
+                now = time.monotonic_ns()
+            else:
+                now = due
+                if isinstance(self.source, _Clocked):
+                    self.source.advance_to(now, self._t0_ns)
+            frame = self.source.latest(now)
+            result = self.retargeter.step(frame, now_ns=now)
+            self.rig.command(result.command)
+            sent = time.monotonic_ns() if self.realtime else now + int(result.compute_s * 1e9)
+            newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
+            if newest > 0:
+                self.stats.latency_ns.append(sent - newest)
+            self.rig.step()
+            obs = self.rig.observe()
+            self.stats.ticks += 1
+            self.stats.arm_hold_ticks += int(any(d.arm_hold for d in result.sides.values()))
+            self.stats.hand_hold_ticks += int(any(d.hand_hold for d in result.sides.values()))
+            if on_step is not None:
+                on_step(k, obs, result)
+        self.stats.wall_s = time.perf_counter() - wall0
+        return self.stats
+
+    def latency_summary(self) -> dict[str, float]:
+        lat = np.array(self.stats.latency_ns, dtype=float) * 1e-6
+        if lat.size == 0:
+            return {"median_ms": float("nan"), "p99_ms": float("nan")}
+        return {"median_ms": float(np.median(lat)), "p99_ms": float(np.percentile(lat, 99))}

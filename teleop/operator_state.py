@@ -1,0 +1,91 @@
+"""The latest sample of every operator input, shared between device threads and the teleop loop.
+
+Device drivers (and the scripted and replay operators, which go through exactly the same path) write
+into an :class:`OperatorState` at their native rates; the loop takes a snapshot whenever it needs one.
+The lock is held only to copy a few small arrays, so the loop never waits on a device.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from retarget.operator_frame import SIDES, OperatorFrame
+
+
+class OperatorState:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._frame = OperatorFrame(t_ns=0)
+        self._device_t_ns: dict[str, int | None] = {
+            f"{k}_{s}": None for k in ("wrist", "glove") for s in SIDES
+        }
+        self.samples = {
+            f"{k}_{s}": 0 for k in ("wrist", "glove") for s in SIDES
+        }  # samples received per stream
+
+    def update_wrist(
+        self,
+        side: str,
+        pose: np.ndarray | None,
+        valid: bool,
+        t_ns: int | None = None,
+        device_t_ns: int | None = None,
+    ) -> None:
+        """A tracker sample: pose (7,) in tracking space (xyz, wxyz), received at host time ``t_ns``."""
+        self._check(side)
+        t = time.monotonic_ns() if t_ns is None else t_ns
+        with self._lock:
+            self._frame.wrist_pose[side] = None if pose is None else np.array(pose, dtype=float)
+            self._frame.wrist_valid[side] = bool(valid)
+            self._frame.wrist_t_ns[side] = t
+            self._device_t_ns[f"wrist_{side}"] = device_t_ns
+            self.samples[f"wrist_{side}"] += 1
+
+    def update_glove(
+        self,
+        side: str,
+        angles_rad: np.ndarray | None,
+        valid: bool,
+        t_ns: int | None = None,
+        device_t_ns: int | None = None,
+    ) -> None:
+        """A glove sample: 20 ergonomics angles in radians."""
+        self._check(side)
+        t = time.monotonic_ns() if t_ns is None else t_ns
+        with self._lock:
+            self._frame.glove[side] = None if angles_rad is None else np.array(angles_rad, dtype=float)
+            self._frame.glove_valid[side] = bool(valid)
+            self._frame.glove_t_ns[side] = t
+            self._device_t_ns[f"glove_{side}"] = device_t_ns
+            self.samples[f"glove_{side}"] += 1
+
+    def set_engaged(self, engaged: bool) -> None:
+        with self._lock:
+            self._frame.engaged = bool(engaged)
+
+    def snapshot(self, t_ns: int | None = None) -> OperatorFrame:
+        """A copy of the latest values, stamped ``t_ns`` (now by default)."""
+        with self._lock:
+            f = self._frame
+            return OperatorFrame(
+                t_ns=time.monotonic_ns() if t_ns is None else t_ns,
+                wrist_pose={s: None if f.wrist_pose[s] is None else f.wrist_pose[s].copy() for s in SIDES},
+                wrist_t_ns=dict(f.wrist_t_ns),
+                wrist_valid=dict(f.wrist_valid),
+                glove={s: None if f.glove[s] is None else f.glove[s].copy() for s in SIDES},
+                glove_t_ns=dict(f.glove_t_ns),
+                glove_valid=dict(f.glove_valid),
+                engaged=f.engaged,
+            )
+
+    def device_times(self) -> dict[str, int | None]:
+        with self._lock:
+            return dict(self._device_t_ns)
+
+    @staticmethod
+    def _check(side: str) -> None:
+        if side not in SIDES:
+            raise ValueError(f"side must be 'left' or 'right', got {side!r}")
