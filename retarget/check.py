@@ -40,8 +40,8 @@ class CheckReport:
                 worst = JOINT_NAMES[sl][int(np.argmin(cov))]
                 held = self.holds[f"{side}_{limb}"] or "none"
                 lines.append(
-                    f"{side} {limb}: range coverage mean {np.mean(cov):.0%}, min {np.min(cov):.0%} ({worst}); "
-                    f"holds {held}"
+                    f"{side} {limb}: range coverage mean {np.mean(cov):.0%}, "
+                    f"min {np.min(cov):.0%} ({worst}); holds {held}"
                 )
             lines.append(f"{side}: frames with clamped joints {self.clamp_frames[side]}")
         e = self.ik_position_error_m

@@ -102,9 +102,8 @@ def _live_calibrator(args: argparse.Namespace) -> Calibrator:
                 time.sleep(1 / 60)
             for s in SIDES:
                 cal.add(pose, s, np.array(g[s]) if g[s] else None, np.array(w[s]) if w[s] else None)
-            print(
-                f"  recorded {sum(len(v) for v in g.values())} glove and {sum(len(v) for v in w.values())} wrist samples"
-            )
+            n_g, n_w = sum(len(v) for v in g.values()), sum(len(v) for v in w.values())
+            print(f"  recorded {n_g} glove and {n_w} wrist samples")
     if writer:
         writer.write(StreamSample(time.monotonic_ns() - t_start, "marker", label="end"))
         writer.close()
