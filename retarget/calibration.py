@@ -5,9 +5,8 @@ robust centre (per angle: median after rejecting samples beyond 3 scaled MADs, c
 
 - ``flat`` gives each glove angle's open value; ``fist`` the closed value of the stretch angles and
   ``spread`` the closed value of the spread angles;
-- ``thumb_index`` .. ``thumb_pinky`` are mapped through the new ranges to the robot hand; the largest
-  robot thumb-to-fingertip gap among them (x1.25) becomes the pinch engagement distance, so that this
-  operator's pinches are recognized and closed by fingertip refinement;
+- ``thumb_index`` .. ``thumb_pinky`` are kept as this operator's pinch poses: when the glove comes
+  near one of them, fingertip refinement closes that pinch on the robot hand (see ``retarget.pinch``);
 - ``wrist_neutral`` (wrists held as the robot's home: palms forward, fingers down) gives the rotation
   from the tracking space to the rig frame, averaged over both hands.
 """
@@ -18,9 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from retarget.hand_map import SPREAD_INDICES, HandRetargeter
+from retarget.hand_map import SPREAD_INDICES
 from retarget.operator_frame import N_GLOVE, SIDES
-from retarget.pinch import PinchRefiner
 from retarget.profile import CalibrationProfile, HandCalibration, ProfileError
 from retarget.wrist_ik import WristIK
 from robots.layout import ARM_SLICES
@@ -110,17 +108,16 @@ class Calibrator:
                 raise ProfileError(f"{side} hand: {exc} (was the glove worn and the pose held?)") from None
         profile = CalibrationProfile(self.operator, hands, source=source)
         # pinch engagement from the thumb-to-finger poses, through the new ranges
-        gaps = []
-        for side in SIDES:
-            mapper, fk = HandRetargeter(side, hands[side]), PinchRefiner(side)
-            for k, finger in enumerate(("index", "middle", "ring", "pinky"), start=1):
-                pose = f"thumb_{finger}"
-                if side in self.glove.get(pose, {}):
-                    q, _ = mapper(self._center(pose, side, "glove"))
-                    tips = fk.fingertips(q)
-                    gaps.append(float(np.linalg.norm(tips[k] - tips[0])))
-        if gaps:
-            profile.pinch_engage_m = float(np.clip(1.25 * max(gaps), 0.03, 0.1))
+        pinch: dict[str, np.ndarray] = {}
+        for finger in ("index", "middle", "ring", "pinky"):
+            pose = f"thumb_{finger}"
+            # the glove poses are per side, the pinch pose is per operator: average the two hands
+            centers = [
+                self._center(pose, side, "glove") for side in SIDES if side in self.glove.get(pose, {})
+            ]
+            if centers:
+                pinch[finger] = np.mean(centers, axis=0)
+        profile.pinch_poses = pinch or None
         # tracking-space -> rig rotation from the neutral wrists
         if "wrist_neutral" in self.wrist:
             home = home_configuration()

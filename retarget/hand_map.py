@@ -95,6 +95,10 @@ class HandRetargeter:
         """Glove angles (rad) -> normalized flexion in [0, 1] (spread in [-1, 1])."""
         return np.clip((angles - self.open) / self.span, self._lo, 1.0)
 
+    def joints(self, normalized: np.ndarray) -> np.ndarray:
+        """22 joint targets within limits from normalized glove values."""
+        return np.clip(self.base + self.M @ normalized, self.lower, self.upper)
+
     def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, int]:
         """22 joint targets within limits, and how many of them were clamped."""
         raw = self.base + self.M @ self.normalize(angles)

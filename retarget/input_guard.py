@@ -8,6 +8,7 @@ after a refusal re-anchors the mapping (see ``Retargeter``), so resuming never j
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,10 +51,9 @@ class SampleGuard:
             if reason == "jump":
                 self.reset()  # the next good sample starts a fresh segment (and re-anchors)
             return None, reason
-        v = np.asarray(value, dtype=float)
+        v = np.array(value, dtype=float)
         if self.kind == "wrist":
-            v = v.copy()
-            v[3:] /= np.linalg.norm(v[3:])
+            v[3:] /= math.sqrt(float(v[3:] @ v[3:]))
         self.last_value, self.last_t_ns = v, t_ns
         return v, ""
 
@@ -63,9 +63,9 @@ class SampleGuard:
         if not valid:
             return "invalid"
         v = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(v)):
+        if not math.isfinite(float(v.sum())):  # any NaN or inf makes the sum non-finite
             return "nonfinite"
-        if self.kind == "wrist" and not 0.5 < np.linalg.norm(v[3:]) < 1.5:
+        if self.kind == "wrist" and not 0.25 < float(v[3:] @ v[3:]) < 2.25:
             return "nonfinite"  # not a rotation: treat like garbage
         if now_ns - t_ns > self.config.max_age_s * 1e9:
             return "stale"
@@ -73,10 +73,11 @@ class SampleGuard:
             return "out_of_order"
         if self.last_value is not None:
             if self.kind == "wrist":
-                dp = float(np.linalg.norm(v[:3] - self.last_value[:3]))
-                q0, q1 = self.last_value[3:], v[3:] / np.linalg.norm(v[3:])
-                dr = 2 * float(np.arccos(np.clip(abs(q0 @ q1), -1.0, 1.0)))
-                if dp > self.config.max_wrist_jump_m or dr > self.config.max_wrist_jump_rad:
+                d = v[:3] - self.last_value[:3]
+                q1 = v[3:]
+                c = abs(float(self.last_value[3:] @ q1)) / math.sqrt(float(q1 @ q1))
+                dr = 2.0 * math.acos(min(1.0, c))
+                if float(d @ d) > self.config.max_wrist_jump_m**2 or dr > self.config.max_wrist_jump_rad:
                     return "jump"
             elif float(np.max(np.abs(v - self.last_value))) > self.config.max_glove_jump_rad:
                 return "jump"

@@ -1,12 +1,14 @@
 """The One-Euro filter (Casiez et al., CHI 2012): low lag when moving, strong smoothing when still.
 
 The cutoff frequency rises with speed, ``fc = min_cutoff + beta * |dx/dt|``; its first-order lag is
-``1 / (2 pi fc)``, which :attr:`OneEuroFilter.lag_s` reports for the last sample (the largest over the
-channels), so the added latency is visible, not guessed.
+``1 / (2 pi fc)``. :attr:`OneEuroFilter.lag_s` reports it for the fastest-moving channel of the last
+sample (a channel at rest has no lag to speak of), so the added latency is visible, not guessed.
+``beta`` is in Hz per unit of signal speed: choose it for the signal's units (m/s, rad/s).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,8 +16,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class OneEuroConfig:
-    min_cutoff: float = 1.5  # Hz, cutoff when still (lower: smoother, more lag at rest)
-    beta: float = 0.05  # speed coefficient (higher: less lag when moving)
+    min_cutoff: float = 1.0  # Hz, cutoff when still (lower: smoother, more lag at rest)
+    beta: float = 20.0  # Hz per unit/s of speed (higher: less lag when moving)
     d_cutoff: float = 1.0  # Hz, cutoff of the derivative estimate
     enabled: bool = True  # False: pass samples through unchanged
 
@@ -25,11 +27,6 @@ class OneEuroConfig:
                 raise ValueError(f"{name} must be > 0 Hz, got {getattr(self, name)}")
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0, got {self.beta}")
-
-
-def _alpha(cutoff: np.ndarray | float, dt: float) -> np.ndarray | float:
-    tau = 1.0 / (2 * np.pi * cutoff)
-    return 1.0 / (1.0 + tau / dt)
 
 
 class OneEuroFilter:
@@ -46,7 +43,7 @@ class OneEuroFilter:
         self.lag_s = 0.0
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
+        x = np.asarray(x, dtype=float).reshape(-1)
         if not self.config.enabled:
             return x.copy()
         if self._x is None or self._t is None or t <= self._t:
@@ -54,13 +51,14 @@ class OneEuroFilter:
             self._x, self._dx, self._t = x.copy(), np.zeros_like(x), t
             self.lag_s = 0.0
             return x.copy()
+        cfg = self.config
         dt = t - self._t
-        dx = (x - self._x) / dt
-        a_d = _alpha(self.config.d_cutoff, dt)
-        self._dx = a_d * dx + (1 - a_d) * self._dx
-        cutoff = self.config.min_cutoff + self.config.beta * np.abs(self._dx)
-        a = _alpha(cutoff, dt)
-        self._x = a * x + (1 - a) * self._x
+        a_d = 1.0 / (1.0 + 1.0 / (2 * math.pi * cfg.d_cutoff * dt))
+        self._dx += a_d * ((x - self._x) / dt - self._dx)
+        speed = np.abs(self._dx)
+        cutoff = cfg.min_cutoff + cfg.beta * speed
+        a = 1.0 / (1.0 + 1.0 / (2 * math.pi * dt) / cutoff)
+        self._x += a * (x - self._x)
         self._t = t
-        self.lag_s = float(np.max(1.0 / (2 * np.pi * cutoff)))
+        self.lag_s = 1.0 / (2 * math.pi * float(cutoff[int(np.argmax(speed))]))
         return self._x.copy()

@@ -17,6 +17,7 @@ import numpy as np
 from retarget.operator_frame import GLOVE_ANGLE_NAMES, N_GLOVE, SIDES
 
 PROFILE_VERSION = 1
+_PINCH_FINGERS = ("index", "middle", "ring", "pinky")
 
 # Manus ergonomics angles of a typical hand (deg): flat open hand and full fist / full spread. Used
 # until an operator is calibrated.
@@ -62,7 +63,7 @@ class CalibrationProfile:
         default_factory=lambda: np.eye(3)
     )  # tracking-space axes in the rig frame
     motion_scale: float = 1.0  # operator wrist displacement -> robot wrist displacement
-    pinch_engage_m: float | None = None  # robot tip gap at which pinch refinement engages (None: default)
+    pinch_poses: dict[str, np.ndarray] | None = None  # finger -> (20,) glove angles (rad) of thumb-to-finger
     created: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S"))  # local time, ISO 8601
     source: str = "default"  # how it was made (default, a live session, a recording path)
     version: int = PROFILE_VERSION
@@ -74,8 +75,13 @@ class CalibrationProfile:
             raise ProfileError(f"R_rig_tracking must be a 3x3 rotation matrix, got {R.tolist()}")
         if not 0.05 <= self.motion_scale <= 10:
             raise ProfileError(f"motion_scale must be in [0.05, 10], got {self.motion_scale}")
-        if self.pinch_engage_m is not None and not 0.02 < self.pinch_engage_m <= 0.1:
-            raise ProfileError(f"pinch_engage_m must be in (0.02, 0.1] m, got {self.pinch_engage_m}")
+        if self.pinch_poses is not None:
+            self.pinch_poses = {str(f): np.asarray(v, dtype=float) for f, v in self.pinch_poses.items()}
+            for f, v in self.pinch_poses.items():
+                if f not in _PINCH_FINGERS or v.shape != (N_GLOVE,) or not np.all(np.isfinite(v)):
+                    raise ProfileError(
+                        f"pinch_poses must map index..pinky to {N_GLOVE} finite angles; bad {f!r}"
+                    )
         if set(self.hands) != set(SIDES):
             raise ProfileError(f"hands must have 'left' and 'right', got {sorted(self.hands)}")
 
@@ -91,7 +97,9 @@ class CalibrationProfile:
             "created": self.created,
             "source": self.source,
             "motion_scale": self.motion_scale,
-            "pinch_engage_m": self.pinch_engage_m,
+            "pinch_poses": None
+            if self.pinch_poses is None
+            else {f: v.tolist() for f, v in self.pinch_poses.items()},
             "R_rig_tracking": self.R_rig_tracking.tolist(),
             "glove_angle_names": list(GLOVE_ANGLE_NAMES),
             "hands": {
@@ -139,7 +147,7 @@ class CalibrationProfile:
                 hands=hands,
                 R_rig_tracking=np.asarray(need(data, "R_rig_tracking", ""), dtype=float),
                 motion_scale=float(need(data, "motion_scale", "")),
-                pinch_engage_m=None if data.get("pinch_engage_m") is None else float(data["pinch_engage_m"]),
+                pinch_poses=data.get("pinch_poses"),
                 created=str(data.get("created", "")),
                 source=str(data.get("source", "")),
             )

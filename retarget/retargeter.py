@@ -13,7 +13,7 @@ Per side, every frame:
 
 from __future__ import annotations
 
-import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -28,14 +28,14 @@ from retarget.profile import CalibrationProfile
 from retarget.wrist_ik import WristIK, WristIKConfig
 from robots.layout import ARM_SLICES, DIM, HAND_SLICES, as_vector, joint_limits
 from robots.rig_description import RigDescription
-from robots.rotations import make_transform, quat_to_matrix
+from robots.rotations import quat_to_matrix
 
 
 @dataclass(frozen=True)
 class RetargetConfig:
     fps: float = 30.0  # rate at which step() is called, Hz
     wrist_filter: OneEuroConfig = field(default_factory=OneEuroConfig)  # on wrist position and quaternion
-    glove_filter: OneEuroConfig = field(default_factory=lambda: OneEuroConfig(min_cutoff=2.0, beta=0.1))
+    glove_filter: OneEuroConfig = field(default_factory=lambda: OneEuroConfig(min_cutoff=1.5, beta=3.0))
     guard: GuardConfig = field(default_factory=GuardConfig)
     ik: WristIKConfig | None = None  # None: derived from fps
     pinch: PinchConfig = field(default_factory=PinchConfig)
@@ -87,7 +87,8 @@ class Retargeter:
         ik_cfg = self.config.ik or WristIKConfig(dt=self.period)
         self.ik = {s: WristIK(s, description, ik_cfg) for s in SIDES}
         self.hands = {s: HandRetargeter(s, self.profile.hands[s]) for s in SIDES}
-        self.pinch = {s: PinchRefiner(s, self._pinch_config(self.profile)) for s in SIDES}
+        self.pinch = {s: PinchRefiner(s, self.config.pinch) for s in SIDES}
+        self._set_pinch_poses(self.profile)
         self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
         self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
         self.wrist_filter = {s: OneEuroFilter(self.config.wrist_filter) for s in SIDES}
@@ -96,6 +97,7 @@ class Retargeter:
         self.lower, self.upper = lim.lower, lim.upper
         self.max_step = lim.velocity * self.config.velocity_scale * self.period
         self._anchor: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(SIDES)
+        self._side_idx = {s: np.r_[ARM_SLICES[s], HAND_SLICES[s]] for s in SIDES}
         self.command = np.zeros(DIM)
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
 
@@ -111,14 +113,16 @@ class Retargeter:
         self.profile = profile
         for s in SIDES:
             self.hands[s].set_calibration(profile.hands[s])
-            self.pinch[s].config = self._pinch_config(profile)
             self._anchor[s] = None
+        self._set_pinch_poses(profile)
 
-    def _pinch_config(self, profile: CalibrationProfile) -> PinchConfig:
-        cfg = self.config.pinch
-        if profile.pinch_engage_m is None or profile.pinch_engage_m <= cfg.full_distance:
-            return cfg
-        return dataclasses.replace(cfg, engage_distance=profile.pinch_engage_m)
+    def _set_pinch_poses(self, profile: CalibrationProfile) -> None:
+        """Calibrated pinch poses, normalized with each hand's own ranges."""
+        for s in SIDES:
+            poses = profile.pinch_poses
+            self.pinch[s].pinch_poses = (
+                None if not poses else {f: self.hands[s].normalize(v) for f, v in poses.items()}
+            )
 
     def step(self, frame: OperatorFrame, now_ns: int | None = None) -> RetargetResult:
         t0 = time.perf_counter()
@@ -178,8 +182,9 @@ class Retargeter:
             else:
                 angles = self.glove_filter[s](angles, t_s)
                 lag = max(lag, self.glove_filter[s].lag_s)
-                q_hand, _ = self.hands[s](angles)
-                q_hand = self.pinch[s](q_hand)
+                normalized = self.hands[s].normalize(angles)
+                q_hand = self.hands[s].joints(normalized)
+                q_hand = self.pinch[s](q_hand, normalized)
                 d.pinch_finger, d.pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
                 target[hand] = q_hand
         # --- limits and per-step change limit on everything ---
@@ -187,7 +192,7 @@ class Retargeter:
         step = np.clip(clipped - self.command, -self.max_step, self.max_step)
         out = self.command + step
         for s in SIDES:
-            idx = np.r_[ARM_SLICES[s], HAND_SLICES[s]]
+            idx = self._side_idx[s]
             diags[s].clamped = int(np.count_nonzero(clipped[idx] != target[idx]))
             diags[s].rate_limited = int(np.count_nonzero(out[idx] != clipped[idx]))
         self.command = out
@@ -198,9 +203,13 @@ class Retargeter:
         if last is not None and float(last[3:] @ pose[3:]) < 0:
             pose = np.concatenate([pose[:3], -pose[3:]])  # keep quaternion sign continuous for the filter
         out = self.wrist_filter[side](pose, t_s)
-        out[3:] /= np.linalg.norm(out[3:])
+        out[3:] /= math.sqrt(float(out[3:] @ out[3:]))
         return out
 
     def _aligned(self, pose: np.ndarray) -> np.ndarray:
         R = self.profile.R_rig_tracking
-        return make_transform(R @ quat_to_matrix(pose[3:]), R @ pose[:3])
+        T = np.empty((4, 4))
+        T[:3, :3] = R @ quat_to_matrix(pose[3:])
+        T[:3, 3] = R @ pose[:3]
+        T[3] = (0.0, 0.0, 0.0, 1.0)
+        return T

@@ -8,6 +8,7 @@ singularity yields the nearest feasible motion at bounded joint speed, never a j
 
 from __future__ import annotations
 
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +56,8 @@ class WristIK:
                 vmax = self.robot.model.velocityLimit[self.robot.model.idx_vs[self.robot.model.getJointId(n)]]
                 self.robot.set_velocity_limit(n, vmax * self.config.velocity_scale)
         self.frame = root_link(side)
+        model = self.robot.model
+        self._qidx = np.array([model.idx_qs[model.getJointId(n)] for n in self.joints])
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.mask_fbase(True)
         self.solver.enable_joint_limits(True)
@@ -69,12 +72,11 @@ class WristIK:
         posture.configure("posture", "soft", self.config.posture_weight)
 
     def set_joints(self, q6: np.ndarray) -> None:
-        for name, v in zip(self.joints, q6, strict=True):
-            self.robot.set_joint(name, float(v))
+        self.robot.state.q[self._qidx] = q6  # state.q is a view into PlaCo's state
         self.robot.update_kinematics()
 
     def joints_now(self) -> np.ndarray:
-        return np.array([self.robot.get_joint(n) for n in self.joints])
+        return self.robot.state.q[self._qidx].copy()
 
     def fk(self, q6: np.ndarray) -> np.ndarray:
         """T_base_wrist at arm joints ``q6``."""
@@ -89,6 +91,6 @@ class WristIK:
         self.solver.solve(True)
         self.robot.update_kinematics()
         T = self.robot.get_T_world_frame(self.frame)
-        pos_err = float(np.linalg.norm(T[:3, 3] - T_arm_target[:3, 3]))
-        cos = (np.trace(T[:3, :3].T @ T_arm_target[:3, :3]) - 1) / 2
-        return self.joints_now(), pos_err, float(np.arccos(np.clip(cos, -1.0, 1.0)))
+        d = T[:3, 3] - T_arm_target[:3, 3]
+        cos = (float(np.einsum("ij,ij->", T[:3, :3], T_arm_target[:3, :3])) - 1.0) / 2.0
+        return self.joints_now(), math.sqrt(float(d @ d)), math.acos(max(-1.0, min(1.0, cos)))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robots.errors import DescriptionError
-from robots.rotations import make_transform, rpy_to_matrix
+from robots.rotations import axis_angle_to_matrix, make_transform, rpy_to_matrix
 
 
 @dataclass(frozen=True)
@@ -185,14 +185,10 @@ class KinematicTree:
         for j in self.depth_first_joints():
             T_pj = T[j.parent] @ j.T_parent_child
             if j.type in ("revolute", "continuous"):
-                T_pj = T_pj @ make_transform(_axis_angle(np.asarray(j.axis, float), q.get(j.name, 0.0)))
+                T_pj = T_pj @ make_transform(
+                    axis_angle_to_matrix(np.asarray(j.axis, float), q.get(j.name, 0.0))
+                )
             elif j.type == "prismatic":
                 T_pj = T_pj @ make_transform(p=np.asarray(j.axis, float) * q.get(j.name, 0.0))
             T[j.child] = T_pj
         return T
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K

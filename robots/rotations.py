@@ -5,6 +5,8 @@ Pinocchio uses (x, y, z, w); convert only at that boundary with :func:`quat_wxyz
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -44,7 +46,9 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) -> rotation matrix."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -65,6 +69,14 @@ def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
         roll = 0.0
         yaw = np.arctan2(-R[0, 1], R[1, 1])
     return np.array([roll, pitch, yaw])
+
+
+def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation of ``angle`` rad about ``axis`` (Rodrigues)."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
 def make_transform(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:

@@ -118,8 +118,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     profile = cal.compute(source=str(args.recording) if args.recording else "live")
     profile.save(args.out)
     print(f"saved profile for {args.operator!r} to {args.out} ({cal.summary()})")
-    if profile.pinch_engage_m is not None:
-        print(f"pinch refinement engages at {profile.pinch_engage_m * 1000:.0f} mm")
+    if profile.pinch_poses:
+        print(f"pinch poses calibrated for: {', '.join(profile.pinch_poses)}")
     return 0
 
 
