@@ -42,7 +42,7 @@ class PinchConfig:
     engage_distance: float = 0.040  # m, uncalibrated: robot tip distance where refinement starts
     full_distance: float = 0.025  # m, uncalibrated: distance at and below which it acts fully
     contact_distance: float = 0.012  # m, tip-frame distance when the pads touch
-    iterations: int = 3  # damped least-squares steps per frame
+    iterations: int = 2  # damped least-squares steps per frame (warm-started from the last frame)
     damping: float = 1e-5  # DLS damping (m^2)
     regularization: float = 1e-4  # pull toward the mapped joints (m^2/rad^2)
     enabled: bool = True
@@ -83,6 +83,7 @@ class PinchRefiner:
         self.last_finger: str | None = None  # the finger refined in the last call, if any
         self.last_gap: tuple[float, float] = (math.nan, math.nan)  # tip distance before, after (m)
         self.last_weight = 0.0
+        self._warm: tuple[str, np.ndarray] | None = None  # (finger, last correction) while a pinch lasts
 
     def fingertips(self, q22: np.ndarray) -> np.ndarray:
         """(5, 3) fingertip positions in the hand's flange frame."""
@@ -121,17 +122,21 @@ class PinchRefiner:
 
     def __call__(self, q22: np.ndarray, normalized_glove: np.ndarray | None = None) -> np.ndarray:
         cfg = self.config
+        last_finger = self.last_finger
         self.last_finger, self.last_weight = None, 0.0
+        if last_finger is None:
+            self._warm = None  # a new pinch starts from the mapped joints
         if not cfg.enabled:
             return q22
-        tips = self.fingertips(q22)
         if self.pinch_poses and normalized_glove is not None:
-            finger, w = self.intent(normalized_glove)
+            finger, w = self.intent(normalized_glove)  # cheap: decide before any kinematics
             if finger is None:
                 return q22
             k = PINCH_FINGERS.index(finger) + 1
+            tips = self.fingertips(q22)
             d0 = float(np.linalg.norm(tips[k] - tips[0]))
         else:
+            tips = self.fingertips(q22)
             d = np.linalg.norm(tips[1:] - tips[0], axis=1)
             k = int(np.argmin(d)) + 1
             d0 = float(d[k - 1])
@@ -140,6 +145,7 @@ class PinchRefiner:
             finger = FINGERS[k]
             w = min(1.0, (cfg.engage_distance - d0) / (cfg.engage_distance - cfg.full_distance))
         q = self._close(q22, finger, k)
+        self._warm = (finger, q - q22)
         out = q22 + w * (q - q22)
         tips_out = self.fingertips(out)
         self.last_finger, self.last_weight = finger, w
@@ -152,7 +158,9 @@ class PinchRefiner:
         vcols, reg = self._vidx[cols], self._reg[finger]
         tip_t, tip_f = self._tips[0], self._tips[k]
         frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        q = q22.copy()
+        # pinches last many frames: start from the last frame's correction, so few steps suffice
+        q = q22 + self._warm[1] if self._warm is not None and self._warm[0] == finger else q22.copy()
+        q = np.clip(q, self.lower, self.upper)
         for _ in range(cfg.iterations):
             self._q[self._qidx] = q
             pin.forwardKinematics(model, data, self._q)

@@ -162,7 +162,8 @@ class Retargeter:
                 if self._anchor[s] is None:
                     self._anchor[s] = (T_rig_op, self.ik[s].fk(self.command[arm]))
                 T_rig_op0, T_base_wrist0 = self._anchor[s]  # type: ignore[misc]
-                T_target = np.eye(4)
+                T_target = np.empty((4, 4))
+                T_target[3] = (0.0, 0.0, 0.0, 1.0)
                 T_target[:3, 3] = T_base_wrist0[:3, 3] + self.profile.motion_scale * (
                     T_rig_op[:3, 3] - T_rig_op0[:3, 3]
                 )

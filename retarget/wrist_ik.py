@@ -85,7 +85,8 @@ class WristIK:
 
     def solve(self, T_base_target: np.ndarray, q6_start: np.ndarray) -> tuple[np.ndarray, float, float]:
         """One solve from ``q6_start``: (new joints, position residual m, orientation residual rad)."""
-        self.set_joints(q6_start)
+        if not np.array_equal(self.robot.state.q[self._qidx], q6_start):  # warm start = last solve: skip FK
+            self.set_joints(q6_start)
         T_arm_target = self.T_armbase_base @ T_base_target
         self.task.T_world_frame = T_arm_target
         self.solver.solve(True)

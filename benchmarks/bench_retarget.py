@@ -1,0 +1,335 @@
+"""Retargeting cost and quality on one core, side by side with peers on the same input stream.
+
+    .venv/bin/pip install -e '.[bench]' && .venv/bin/python -m benchmarks.bench_retarget
+
+- ours: the full 56-DoF ``Retargeter`` per frame (guards, One-Euro filters, clutch mapping, two PlaCo
+  arm solves, two glove maps, pinch refinement), median and p99;
+- hands, peer: dex-retargeting 0.5.0's vector optimizer on the vendor's SharpaWave URDF, fed the
+  wrist-to-fingertip vectors of the same frames (its native input, as a hand tracker would give);
+- arms, peer: one Pinocchio damped-least-squares iteration per frame toward the same wrist targets;
+- pinch refinement on vs off: robot thumb-to-fingertip gap on the frames where the operator pinches;
+- the One-Euro wrist filter: measured lag and jitter reduction against the raw stream;
+- in-process latency of the live path: newest sample in -> command out, with a real-time loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _stats(xs_s: list[float]) -> dict[str, float]:
+    a = np.array(xs_s) * 1e3
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": int(a.size)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/retarget.md"))
+    ap.add_argument("--cpu", type=int, default=0)
+    ap.add_argument("--seconds", type=float, default=30.0, help="length of the synthetic operator stream")
+    ap.add_argument("--sharpa-dir", type=Path, default=Path("../shared/models/sharpa_wave"))
+    args = ap.parse_args()
+    os.sched_setaffinity(0, {args.cpu})
+
+    import pinocchio as pin
+
+    from benchmarks.machine import describe
+    from retarget.pinch import PinchConfig
+    from retarget.profile import CalibrationProfile
+    from retarget.retargeter import RetargetConfig, Retargeter
+    from robots.layout import ARM_SLICES, HAND_SLICES
+    from robots.rig_description import RigDescription, home_configuration
+    from robots.sharpa_wave import fingertip_links
+    from robots.urdf_io import urdf_string
+    from teleop.retarget_cli import calibrator_from_recording
+    from teleop.sources import frames_from_recording
+    from teleop.synthetic_operator import write_calibration_session, write_session
+
+    tmp = Path(tempfile.mkdtemp(prefix="lima_bench_"))
+    session = write_session(tmp / "session.jsonl", seconds=args.seconds)
+    profile = calibrator_from_recording(write_calibration_session(tmp / "cal.jsonl"), "synthetic").compute()
+    frames = list(frames_from_recording(session, 30.0))
+    results: dict = {"machine": describe(), "pinned_cpu": args.cpu, "frames": len(frames)}
+
+    # --- ours: the whole retarget -------------------------------------------------------------
+    rt = Retargeter(profile, RetargetConfig(fps=30))
+    targets: dict[str, list[np.ndarray]] = {"left": [], "right": []}
+    for side in ("left", "right"):
+        orig = rt.ik[side].solve
+
+        def recording_solve(T, q, _orig=orig, _side=side):
+            targets[_side].append(T.copy())
+            return _orig(T, q)
+
+        rt.ik[side].solve = recording_solve  # type: ignore[method-assign]
+    rt.reset(home_configuration())
+    times, commands, pinching = [], [], []
+    for f in frames:
+        r = rt.step(f, now_ns=f.t_ns)
+        times.append(r.compute_s)
+        commands.append(r.command)
+        pinching.append(any(d.pinch_finger for d in r.sides.values()))
+    pinching = np.array(pinching)
+    results["ours_full_56dof"] = _stats(times)
+    results["ours_full_56dof_no_pinch_frames"] = _stats(
+        [t for t, p in zip(times, pinching, strict=True) if not p]
+    )
+    results["ours_full_56dof_pinch_frames"] = _stats([t for t, p in zip(times, pinching, strict=True) if p])
+
+    # arms alone: PlaCo (ours) vs one Pinocchio DLS iteration, same targets
+    desc = RigDescription()
+    side = "right"
+    ik = rt.ik[side]
+    ik.solve = type(ik).solve.__get__(ik)  # type: ignore[method-assign]
+    q = home_configuration()[ARM_SLICES[side]]
+    t_placo, e_placo = [], []
+    for T in targets[side]:
+        t0 = time.perf_counter()
+        q, pe, _ = ik.solve(T, q)
+        t_placo.append(time.perf_counter() - t0)
+        e_placo.append(pe)
+    model = pin.buildModelFromXML(urdf_string(desc.arm_wrist_tree(side)))
+    data = model.createData()
+    fid = model.getFrameId(f"{side}_hand_flange")
+    T_arm_base = np.linalg.inv(desc.T_base_armbase(side))
+    qd = home_configuration()[ARM_SLICES[side]].copy()
+    t_dls, e_dls = [], []
+    for T in targets[side]:
+        t0 = time.perf_counter()
+        target = pin.SE3(T_arm_base @ T)
+        pin.framesForwardKinematics(model, data, qd)
+        err = pin.log6(data.oMf[fid].actInv(target)).vector
+        J = pin.computeFrameJacobian(model, data, qd, fid, pin.LOCAL)
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), err)
+        qd = np.clip(pin.integrate(model, qd, dq), model.lowerPositionLimit, model.upperPositionLimit)
+        t_dls.append(time.perf_counter() - t0)
+        pin.framesForwardKinematics(model, data, qd)
+        e_dls.append(float(np.linalg.norm(data.oMf[fid].translation - target.translation)))
+    results["arm_placo"] = {**_stats(t_placo), "mean_residual_mm": 1e3 * float(np.mean(e_placo))}
+    results["arm_pinocchio_dls_1iter"] = {**_stats(t_dls), "mean_residual_mm": 1e3 * float(np.mean(e_dls))}
+
+    # hands alone: ours (glove map + pinch) vs dex-retargeting vector optimizer
+    hand, refiner = rt.hands[side], rt.pinch[side]
+    q22s = np.array([c[HAND_SLICES[side]] for c in commands])
+    t_ours_hand = []
+    for f in frames:
+        if f.glove[side] is None:
+            continue
+        t0 = time.perf_counter()
+        n = hand.normalize(f.glove[side])
+        refiner(hand.joints(n), n)
+        t_ours_hand.append(time.perf_counter() - t0)
+    results["hand_ours_map_plus_pinch"] = _stats(t_ours_hand)
+    try:
+        from dex_retargeting.retargeting_config import RetargetingConfig
+
+        urdf = args.sharpa_dir / f"{side}_sharpa_wave" / f"{side}_sharpa_wave.urdf"
+        tips = fingertip_links(side)
+        cfg = RetargetingConfig(
+            type="vector",
+            urdf_path=str(urdf),
+            target_origin_link_names=[f"{side}_hand_C_MC"] * 5,
+            target_task_link_names=tips,
+            target_link_human_indices=np.array([[0] * 5, [1, 2, 3, 4, 5]]),
+            low_pass_alpha=1.0,  # no smoothing: its default 0.1 lags badly
+        )
+        dex = cfg.build()
+        # reference vectors: palm -> fingertips of our retargeted hand, frame by frame
+        hmodel = pin.buildModelFromUrdf(str(urdf))
+        hdata = hmodel.createData()
+        jn = [f"{side}_{n}" for n in __import__("robots.sharpa_wave", fromlist=["HAND_JOINTS"]).HAND_JOINTS]
+        qidx = [hmodel.idx_qs[hmodel.getJointId(n)] for n in jn]
+        root, tip_ids = hmodel.getFrameId(f"{side}_hand_C_MC"), [hmodel.getFrameId(t) for t in tips]
+        refs = []
+        for q22 in q22s:
+            qq = pin.neutral(hmodel)
+            qq[qidx] = q22
+            pin.framesForwardKinematics(hmodel, hdata, qq)
+            o = hdata.oMf[root]
+            refs.append(np.stack([(o.inverse() * hdata.oMf[t]).translation for t in tip_ids]))
+        t_dex, e_dex = [], []
+        dex_names = dex.joint_names
+        order = [dex_names.index(n) for n in jn]
+        for ref in refs:
+            t0 = time.perf_counter()
+            qdex = dex.retarget(ref)
+            t_dex.append(time.perf_counter() - t0)
+            qq = pin.neutral(hmodel)
+            qq[qidx] = np.asarray(qdex)[order]
+            pin.framesForwardKinematics(hmodel, hdata, qq)
+            o = hdata.oMf[root]
+            got = np.stack([(o.inverse() * hdata.oMf[t]).translation for t in tip_ids])
+            e_dex.append(float(np.linalg.norm(got - ref, axis=1).mean()))
+        results["hand_dex_retargeting_vector"] = {
+            **_stats(t_dex),
+            "mean_fingertip_error_mm": 1e3 * float(np.mean(e_dex)),
+        }
+    except ImportError as exc:
+        results["hand_dex_retargeting_vector"] = {"skipped": f"dex-retargeting not installed ({exc})"}
+
+    # --- does pinch refinement help? ----------------------------------------------------------
+    def pinch_gaps(enabled: bool) -> list[float]:
+        r2 = Retargeter(profile, RetargetConfig(fps=30, pinch=PinchConfig(enabled=enabled)))
+        r2.reset(home_configuration())
+        gaps = []
+        for f in frames:
+            res = r2.step(f, now_ns=f.t_ns)
+            if f.glove[side] is None:
+                continue
+            finger, w = rt.pinch[side].intent(rt.hands[side].normalize(f.glove[side]))
+            if finger is not None and w >= 1.0:
+                k = ("thumb", "index", "middle", "ring", "pinky").index(finger)
+                tips_ = rt.pinch[side].fingertips(res.command[HAND_SLICES[side]])
+                gaps.append(float(np.linalg.norm(tips_[k] - tips_[0])))
+        return gaps
+
+    on, off = pinch_gaps(True), pinch_gaps(False)
+    results["pinch"] = {
+        "frames_with_full_pinch_intent": len(on),
+        "gap_mm_refined": 1e3 * float(np.mean(on)) if on else float("nan"),
+        "gap_mm_unrefined": 1e3 * float(np.mean(off)) if off else float("nan"),
+        "contact_distance_mm": 1e3 * rt.config.pinch.contact_distance,
+    }
+
+    # --- the One-Euro wrist filter: real lag and jitter reduction -----------------------------
+    from retarget.one_euro import OneEuroFilter
+    from teleop.synthetic_operator import operator_motion
+
+    filt = OneEuroFilter(rt.config.wrist_filter)
+    rng = np.random.default_rng(1)
+    ts = np.arange(0, 20, 1 / 120)
+    clean = np.array([operator_motion("right", t)[0][:3] for t in ts])
+    noisy = clean + rng.normal(0, 0.0005, clean.shape)
+    out = np.array([filt(np.r_[p, 1, 0, 0, 0], t)[:3] for p, t in zip(noisy, ts, strict=True)])
+    shifts = np.arange(0, 40)
+    errs = [np.abs(out[100 + s :] - clean[100 : len(clean) - s]).mean() for s in shifts]
+    lag = shifts[int(np.argmin(errs))] / 120
+    hp = lambda x: np.diff(x, n=2, axis=0)  # noqa: E731  (high-pass: second difference)
+    results["wrist_filter"] = {
+        "measured_lag_ms": 1e3 * lag,
+        "reported_lag_ms_median": 1e3 * float(statistics.median(filt_lag(rt.config.wrist_filter, noisy, ts))),
+        "jitter_reduction": float(hp(noisy - clean).std() / hp(out - clean).std()),
+        "noise_std_mm": 0.5,
+    }
+
+    # --- in-process latency of the live path --------------------------------------------------
+    from robots.sim_rig import SimRig
+    from teleop.loop import TeleopLoop
+    from teleop.sources import ScriptedOperator
+
+    def wrist(s, t):
+        return operator_motion(s, t)[0]
+
+    def glove(s, t):
+        return operator_motion(s, t)[1]
+
+    with SimRig(render=False, task=None) as rig:
+        op = ScriptedOperator(wrist, glove, tracker_hz=250, glove_hz=120).start()
+        try:
+            loop = TeleopLoop(rig, op, Retargeter(profile), realtime=True)
+            proc: list[float] = []
+
+            def on_step(k, obs, res):
+                proc.append(res.compute_s)
+
+            loop.run(150, on_step)
+        finally:
+            op.stop()
+        results["live_latency"] = {
+            "sample_in_to_command_out": loop.latency_summary(),
+            "processing_ms": _stats(proc),
+            "achieved_fps": loop.stats.achieved_fps,
+            "tracker_hz": 250,
+            "glove_hz": 120,
+        }
+    _write(args.out, results)
+
+
+def filt_lag(cfg, noisy, ts):
+    from retarget.one_euro import OneEuroFilter
+
+    f = OneEuroFilter(cfg)
+    lags = []
+    for p, t in zip(noisy, ts, strict=True):
+        f(np.r_[p, 1, 0, 0, 0], t)
+        lags.append(f.lag_s)
+    return lags[100:]
+
+
+def _write(path: Path, r: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
+    m = r["machine"]
+    full, dex = r["ours_full_56dof"], r["hand_dex_retargeting_vector"]
+    lines = [
+        "# Retargeting (one core)",
+        "",
+        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to CPU {r['pinned_cpu']}; Python "
+        f"{m['python']}. Input: a synthetic operator stream (`teleop.synthetic_operator`), {r['frames']} frames "
+        "at 30 fps, trackers 120 Hz, gloves 90 Hz, synthetic calibration.",
+        "",
+        "Command: `.venv/bin/pip install -e '.[bench]' && .venv/bin/python -m benchmarks.bench_retarget`",
+        "",
+        "| what | median, ms | p99, ms |",
+        "|---|---|---|",
+        f"| ours, full 56-DoF retarget per frame | {full['median_ms']:.3f} | {full['p99_ms']:.3f} |",
+        f"| ours, frames without a pinch | {r['ours_full_56dof_no_pinch_frames']['median_ms']:.3f} | "
+        f"{r['ours_full_56dof_no_pinch_frames']['p99_ms']:.3f} |",
+        f"| ours, frames with pinch refinement | {r['ours_full_56dof_pinch_frames']['median_ms']:.3f} | "
+        f"{r['ours_full_56dof_pinch_frames']['p99_ms']:.3f} |",
+        f"| one arm, ours (PlaCo QP, limits) | {r['arm_placo']['median_ms']:.3f} | {r['arm_placo']['p99_ms']:.3f} |",
+        f"| one arm, peer: Pinocchio DLS, 1 iteration | {r['arm_pinocchio_dls_1iter']['median_ms']:.3f} | "
+        f"{r['arm_pinocchio_dls_1iter']['p99_ms']:.3f} |",
+        f"| one hand, ours (glove map + pinch refinement) | {r['hand_ours_map_plus_pinch']['median_ms']:.3f} | "
+        f"{r['hand_ours_map_plus_pinch']['p99_ms']:.3f} |",
+    ]
+    if "median_ms" in dex:
+        lines.append(
+            f"| one hand, peer: dex-retargeting vector optimizer | {dex['median_ms']:.3f} | {dex['p99_ms']:.3f} |"
+        )
+    a, d = r["arm_placo"], r["arm_pinocchio_dls_1iter"]
+    lines += [
+        "",
+        f"Ratios: arm, DLS / PlaCo time {d['median_ms'] / a['median_ms']:.2f}x (mean wrist residual: PlaCo "
+        f"{a['mean_residual_mm']:.2f} mm, DLS {d['mean_residual_mm']:.2f} mm)."
+        + (
+            f" Hand, dex-retargeting / ours time {dex['median_ms'] / r['hand_ours_map_plus_pinch']['median_ms']:.2f}x "
+            f"(dex-retargeting mean fingertip error vs its reference: {dex['mean_fingertip_error_mm']:.2f} mm)."
+            if "median_ms" in dex
+            else f" Hand peer: {dex.get('skipped')}"
+        ),
+        "",
+        "## Pinch refinement",
+        "",
+        f"On {r['pinch']['frames_with_full_pinch_intent']} frames where the operator pinches, the robot "
+        f"thumb-to-fingertip gap is {r['pinch']['gap_mm_refined']:.1f} mm with refinement and "
+        f"{r['pinch']['gap_mm_unrefined']:.1f} mm without (pads touch at {r['pinch']['contact_distance_mm']:.0f} mm).",
+        "",
+        "## Wrist filter (One-Euro)",
+        "",
+        f"Measured lag {r['wrist_filter']['measured_lag_ms']:.1f} ms (reported by the filter: median "
+        f"{r['wrist_filter']['reported_lag_ms_median']:.1f} ms); jitter (second difference) reduced "
+        f"{r['wrist_filter']['jitter_reduction']:.1f}x for {r['wrist_filter']['noise_std_mm']} mm tracker noise.",
+        "",
+        "## Live path latency (real-time loop, 30 fps, scripted operator threads at 250 / 120 Hz)",
+        "",
+        f"Newest sample received -> command out: median {r['live_latency']['sample_in_to_command_out']['median_ms']:.2f} ms, "
+        f"p99 {r['live_latency']['sample_in_to_command_out']['p99_ms']:.2f} ms (includes waiting for the next 30 fps "
+        f"tick); processing only: median {r['live_latency']['processing_ms']['median_ms']:.3f} ms, "
+        f"p99 {r['live_latency']['processing_ms']['p99_ms']:.3f} ms; achieved {r['live_latency']['achieved_fps']:.1f} fps.",
+        "",
+    ]
+    path.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
