@@ -43,11 +43,10 @@ def main() -> None:
 
     from benchmarks.machine import describe
     from retarget.pinch import PinchConfig
-    from retarget.profile import CalibrationProfile
     from retarget.retargeter import RetargetConfig, Retargeter
     from robots.layout import ARM_SLICES, HAND_SLICES
     from robots.rig_description import RigDescription, home_configuration
-    from robots.sharpa_wave import fingertip_links
+    from robots.sharpa_wave import HAND_JOINTS, fingertip_links
     from robots.urdf_io import urdf_string
     from teleop.retarget_cli import calibrator_from_recording
     from teleop.sources import frames_from_recording
@@ -145,7 +144,7 @@ def main() -> None:
         # reference vectors: palm -> fingertips of our retargeted hand, frame by frame
         hmodel = pin.buildModelFromUrdf(str(urdf))
         hdata = hmodel.createData()
-        jn = [f"{side}_{n}" for n in __import__("robots.sharpa_wave", fromlist=["HAND_JOINTS"]).HAND_JOINTS]
+        jn = [f"{side}_{n}" for n in HAND_JOINTS]
         qidx = [hmodel.idx_qs[hmodel.getJointId(n)] for n in jn]
         root, tip_ids = hmodel.getFrameId(f"{side}_hand_C_MC"), [hmodel.getFrameId(t) for t in tips]
         refs = []
@@ -264,67 +263,71 @@ def filt_lag(cfg, noisy, ts):
     return lags[100:]
 
 
+def _row(label: str, st: dict) -> str:
+    return f"| {label} | {st['median_ms']:.3f} | {st['p99_ms']:.3f} |"
+
+
 def _write(path: Path, r: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
-    m = r["machine"]
-    full, dex = r["ours_full_56dof"], r["hand_dex_retargeting_vector"]
+    m, dex, a, d = (
+        r["machine"],
+        r["hand_dex_retargeting_vector"],
+        r["arm_placo"],
+        r["arm_pinocchio_dls_1iter"],
+    )
+    hand, pinch, wf, live = r["hand_ours_map_plus_pinch"], r["pinch"], r["wrist_filter"], r["live_latency"]
     lines = [
         "# Retargeting (one core)",
         "",
-        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to CPU {r['pinned_cpu']}; Python "
-        f"{m['python']}. Input: a synthetic operator stream (`teleop.synthetic_operator`), {r['frames']} frames "
-        "at 30 fps, trackers 120 Hz, gloves 90 Hz, synthetic calibration.",
+        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to CPU {r['pinned_cpu']}; "
+        f"Python {m['python']}. Input: a synthetic operator stream (`teleop.synthetic_operator`), "
+        f"{r['frames']} frames at 30 fps, trackers 120 Hz, gloves 90 Hz, synthetic calibration.",
         "",
         "Command: `.venv/bin/pip install -e '.[bench]' && .venv/bin/python -m benchmarks.bench_retarget`",
         "",
         "| what | median, ms | p99, ms |",
         "|---|---|---|",
-        f"| ours, full 56-DoF retarget per frame | {full['median_ms']:.3f} | {full['p99_ms']:.3f} |",
-        f"| ours, frames without a pinch | {r['ours_full_56dof_no_pinch_frames']['median_ms']:.3f} | "
-        f"{r['ours_full_56dof_no_pinch_frames']['p99_ms']:.3f} |",
-        f"| ours, frames with pinch refinement | {r['ours_full_56dof_pinch_frames']['median_ms']:.3f} | "
-        f"{r['ours_full_56dof_pinch_frames']['p99_ms']:.3f} |",
-        f"| one arm, ours (PlaCo QP, limits) | {r['arm_placo']['median_ms']:.3f} | {r['arm_placo']['p99_ms']:.3f} |",
-        f"| one arm, peer: Pinocchio DLS, 1 iteration | {r['arm_pinocchio_dls_1iter']['median_ms']:.3f} | "
-        f"{r['arm_pinocchio_dls_1iter']['p99_ms']:.3f} |",
-        f"| one hand, ours (glove map + pinch refinement) | {r['hand_ours_map_plus_pinch']['median_ms']:.3f} | "
-        f"{r['hand_ours_map_plus_pinch']['p99_ms']:.3f} |",
+        _row("ours, full 56-DoF retarget per frame", r["ours_full_56dof"]),
+        _row("ours, frames without a pinch", r["ours_full_56dof_no_pinch_frames"]),
+        _row("ours, frames with pinch refinement", r["ours_full_56dof_pinch_frames"]),
+        _row("one arm, ours (PlaCo QP, limits)", a),
+        _row("one arm, peer: Pinocchio DLS, 1 iteration", d),
+        _row("one hand, ours (glove map + pinch refinement)", hand),
     ]
     if "median_ms" in dex:
-        lines.append(
-            f"| one hand, peer: dex-retargeting vector optimizer | {dex['median_ms']:.3f} | {dex['p99_ms']:.3f} |"
-        )
-    a, d = r["arm_placo"], r["arm_pinocchio_dls_1iter"]
+        lines.append(_row("one hand, peer: dex-retargeting vector optimizer", dex))
+    ratio = f"Ratios: arm, DLS / PlaCo time {d['median_ms'] / a['median_ms']:.2f}x (mean wrist residual: "
+    ratio += f"PlaCo {a['mean_residual_mm']:.2f} mm, DLS {d['mean_residual_mm']:.2f} mm)."
+    if "median_ms" in dex:
+        ratio += f" Hand, dex-retargeting / ours time {dex['median_ms'] / hand['median_ms']:.1f}x "
+        ratio += f"(its mean fingertip error against its reference: {dex['mean_fingertip_error_mm']:.2f} mm)."
+    else:
+        ratio += f" Hand peer: {dex.get('skipped')}"
+    lat = live["sample_in_to_command_out"]
     lines += [
         "",
-        f"Ratios: arm, DLS / PlaCo time {d['median_ms'] / a['median_ms']:.2f}x (mean wrist residual: PlaCo "
-        f"{a['mean_residual_mm']:.2f} mm, DLS {d['mean_residual_mm']:.2f} mm)."
-        + (
-            f" Hand, dex-retargeting / ours time {dex['median_ms'] / r['hand_ours_map_plus_pinch']['median_ms']:.2f}x "
-            f"(dex-retargeting mean fingertip error vs its reference: {dex['mean_fingertip_error_mm']:.2f} mm)."
-            if "median_ms" in dex
-            else f" Hand peer: {dex.get('skipped')}"
-        ),
+        ratio,
         "",
         "## Pinch refinement",
         "",
-        f"On {r['pinch']['frames_with_full_pinch_intent']} frames where the operator pinches, the robot "
-        f"thumb-to-fingertip gap is {r['pinch']['gap_mm_refined']:.1f} mm with refinement and "
-        f"{r['pinch']['gap_mm_unrefined']:.1f} mm without (pads touch at {r['pinch']['contact_distance_mm']:.0f} mm).",
+        f"On {pinch['frames_with_full_pinch_intent']} frames where the operator pinches, the robot "
+        f"thumb-to-fingertip gap is {pinch['gap_mm_refined']:.1f} mm with refinement and "
+        f"{pinch['gap_mm_unrefined']:.1f} mm without (pads touch at {pinch['contact_distance_mm']:.0f} mm).",
         "",
         "## Wrist filter (One-Euro)",
         "",
-        f"Measured lag {r['wrist_filter']['measured_lag_ms']:.1f} ms (reported by the filter: median "
-        f"{r['wrist_filter']['reported_lag_ms_median']:.1f} ms); jitter (second difference) reduced "
-        f"{r['wrist_filter']['jitter_reduction']:.1f}x for {r['wrist_filter']['noise_std_mm']} mm tracker noise.",
+        f"Measured lag {wf['measured_lag_ms']:.1f} ms (reported by the filter: median "
+        f"{wf['reported_lag_ms_median']:.1f} ms); jitter (second difference) reduced "
+        f"{wf['jitter_reduction']:.1f}x for {wf['noise_std_mm']} mm tracker noise.",
         "",
-        "## Live path latency (real-time loop, 30 fps, scripted operator threads at 250 / 120 Hz)",
+        "## Live path latency (real-time loop at 30 fps, scripted operator threads at 250 / 120 Hz)",
         "",
-        f"Newest sample received -> command out: median {r['live_latency']['sample_in_to_command_out']['median_ms']:.2f} ms, "
-        f"p99 {r['live_latency']['sample_in_to_command_out']['p99_ms']:.2f} ms (includes waiting for the next 30 fps "
-        f"tick); processing only: median {r['live_latency']['processing_ms']['median_ms']:.3f} ms, "
-        f"p99 {r['live_latency']['processing_ms']['p99_ms']:.3f} ms; achieved {r['live_latency']['achieved_fps']:.1f} fps.",
+        f"Newest sample received -> command out: median {lat['median_ms']:.2f} ms, "
+        f"p99 {lat['p99_ms']:.2f} ms "
+        "(includes the sample's age when the tick takes it); processing only: "
+        f"median {live['processing_ms']['median_ms']:.3f} ms, p99 {live['processing_ms']['p99_ms']:.3f} ms; "
+        f"achieved {live['achieved_fps']:.1f} fps.",
         "",
     ]
     path.write_text("\n".join(lines))

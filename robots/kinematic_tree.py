@@ -95,6 +95,10 @@ class KinematicTree:
         self.validate()
 
     def validate(self) -> None:
+        names = [j.name for j in self.joints]
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise DescriptionError(f"{self.name}: joint names must be unique, repeated: {dup}")
         children = [j.child for j in self.joints]
         if len(set(children)) != len(children):
             raise DescriptionError(f"{self.name}: a link has two parent joints")

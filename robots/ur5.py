@@ -60,7 +60,8 @@ def ur5_arm(prefix: str = "") -> KinematicTree:
     joints = [j for j in raw.joints if j.name in keep]
     links = {n: raw.links[n] for n in {BASE_LINK} | {j.child for j in joints}}
     sub = KinematicTree("ur5", links, joints)
-    joint_map = {f"{n}_joint": f"{prefix}{n}" for n in ARM_JOINTS}
+    joint_map = {j.name: f"{prefix}{j.name}" for j in joints}  # fixed joints too: names must be unique
+    joint_map.update({f"{n}_joint": f"{prefix}{n}" for n in ARM_JOINTS})
     link_map = {n: f"{prefix}{n}" for n in links}
     renamed = sub.renamed(link_map, joint_map, name=f"{prefix}ur5")
     names = renamed.actuated_joint_names
