@@ -42,7 +42,7 @@ class PinchConfig:
     engage_distance: float = 0.040  # m, uncalibrated: robot tip distance where refinement starts
     full_distance: float = 0.025  # m, uncalibrated: distance at and below which it acts fully
     contact_distance: float = 0.012  # m, tip-frame distance when the pads touch
-    iterations: int = 2  # damped least-squares steps per frame (warm-started from the last frame)
+    iterations: int = 3  # damped least-squares steps when a pinch starts (1 per frame while it lasts)
     damping: float = 1e-5  # DLS damping (m^2)
     regularization: float = 1e-4  # pull toward the mapped joints (m^2/rad^2)
     enabled: bool = True
@@ -159,9 +159,9 @@ class PinchRefiner:
         tip_t, tip_f = self._tips[0], self._tips[k]
         frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         # pinches last many frames: start from the last frame's correction, so few steps suffice
-        q = q22 + self._warm[1] if self._warm is not None and self._warm[0] == finger else q22.copy()
-        q = np.clip(q, self.lower, self.upper)
-        for _ in range(cfg.iterations):
+        warm = self._warm is not None and self._warm[0] == finger
+        q = np.clip(q22 + self._warm[1], self.lower, self.upper) if warm else q22.copy()  # type: ignore[index]
+        for _ in range(1 if warm else cfg.iterations):
             self._q[self._qidx] = q
             pin.forwardKinematics(model, data, self._q)
             gap = (
