@@ -93,11 +93,11 @@ class HandRetargeter:
 
     def normalize(self, angles: np.ndarray) -> np.ndarray:
         """Glove angles (rad) -> normalized flexion in [0, 1] (spread in [-1, 1])."""
-        return np.clip((angles - self.open) / self.span, self._lo, 1.0)
+        return ((angles - self.open) / self.span).clip(self._lo, 1.0)
 
     def joints(self, normalized: np.ndarray) -> np.ndarray:
         """22 joint targets within limits from normalized glove values."""
-        return np.clip(self.base + self.M @ normalized, self.lower, self.upper)
+        return (self.base + self.M @ normalized).clip(self.lower, self.upper)
 
     def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, int]:
         """22 joint targets within limits, and how many of them were clamped."""

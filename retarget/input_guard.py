@@ -45,40 +45,59 @@ class SampleGuard:
         self, value: np.ndarray | None, valid: bool, t_ns: int, now_ns: int
     ) -> tuple[np.ndarray | None, str]:
         """(accepted value or None, reason). A repeated sample (same time stamp) is accepted as-is."""
-        reason = self._reason(value, valid, t_ns, now_ns)
+        reason, v = self._reason(value, valid, t_ns, now_ns)
         if reason:
             self.counts[reason] += 1
             if reason == "jump":
                 self.reset()  # the next good sample starts a fresh segment (and re-anchors)
             return None, reason
-        v = np.array(value, dtype=float)
-        if self.kind == "wrist":
-            v[3:] /= math.sqrt(float(v[3:] @ v[3:]))
         self.last_value, self.last_t_ns = v, t_ns
         return v, ""
 
-    def _reason(self, value, valid: bool, t_ns: int, now_ns: int) -> str:
+    def _reason(self, value, valid: bool, t_ns: int, now_ns: int) -> tuple[str, np.ndarray | None]:
         if value is None:
-            return "missing"
+            return "missing", None
         if not valid:
-            return "invalid"
-        v = np.asarray(value, dtype=float)
+            return "invalid", None
+        if self.kind == "wrist":
+            return self._wrist_reason(value, t_ns, now_ns)
+        v = np.array(value, dtype=float)
         if not math.isfinite(float(v.sum())):  # any NaN or inf makes the sum non-finite
-            return "nonfinite"
-        if self.kind == "wrist" and not 0.25 < float(v[3:] @ v[3:]) < 2.25:
-            return "nonfinite"  # not a rotation: treat like garbage
+            return "nonfinite", None
         if now_ns - t_ns > self.config.max_age_s * 1e9:
-            return "stale"
+            return "stale", None
         if t_ns < self.last_t_ns:
-            return "out_of_order"
+            return "out_of_order", None
         if self.last_value is not None:
-            if self.kind == "wrist":
-                d = v[:3] - self.last_value[:3]
-                q1 = v[3:]
-                c = abs(float(self.last_value[3:] @ q1)) / math.sqrt(float(q1 @ q1))
-                dr = 2.0 * math.acos(min(1.0, c))
-                if float(d @ d) > self.config.max_wrist_jump_m**2 or dr > self.config.max_wrist_jump_rad:
-                    return "jump"
-            elif float(np.max(np.abs(v - self.last_value))) > self.config.max_glove_jump_rad:
-                return "jump"
-        return ""
+            d = v - self.last_value
+            if max(float(d.max()), -float(d.min())) > self.config.max_glove_jump_rad:
+                return "jump", None
+        return "", v
+
+    def _wrist_reason(self, value, t_ns: int, now_ns: int) -> tuple[str, np.ndarray | None]:
+        vals = value.tolist() if isinstance(value, np.ndarray) else [float(a) for a in value]
+        if len(vals) != 7:
+            return "nonfinite", None
+        x, y, z, qw, qx, qy, qz = vals
+        n2 = qw * qw + qx * qx + qy * qy + qz * qz
+        if not math.isfinite(x + y + z + n2):
+            return "nonfinite", None
+        if not 0.25 < n2 < 2.25:
+            return "nonfinite", None  # not a rotation: treat like garbage
+        if now_ns - t_ns > self.config.max_age_s * 1e9:
+            return "stale", None
+        if t_ns < self.last_t_ns:
+            return "out_of_order", None
+        n = math.sqrt(n2)
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        last = self.last_value
+        if last is not None:
+            lx, ly, lz, lw, lqx, lqy, lqz = last.tolist()
+            d2 = (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2
+            c = abs(lw * qw + lqx * qx + lqy * qy + lqz * qz)
+            if (
+                d2 > self.config.max_wrist_jump_m**2
+                or 2.0 * math.acos(min(1.0, c)) > self.config.max_wrist_jump_rad
+            ):
+                return "jump", None
+        return "", np.array((x, y, z, qw, qx, qy, qz))

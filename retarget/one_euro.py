@@ -54,11 +54,13 @@ class OneEuroFilter:
         cfg = self.config
         dt = t - self._t
         a_d = 1.0 / (1.0 + 1.0 / (2 * math.pi * cfg.d_cutoff * dt))
-        self._dx += a_d * ((x - self._x) / dt - self._dx)
+        delta = x - self._x
+        self._dx += a_d * (delta / dt - self._dx)
         speed = np.abs(self._dx)
-        cutoff = cfg.min_cutoff + cfg.beta * speed
-        a = 1.0 / (1.0 + 1.0 / (2 * math.pi * dt) / cutoff)
-        self._x += a * (x - self._x)
+        # alpha = 1 / (1 + tau/dt) with tau = 1 / (2 pi cutoff)  ->  cutoff / (cutoff + 1 / (2 pi dt))
+        cutoff = speed * cfg.beta + cfg.min_cutoff
+        a = cutoff / (cutoff + 1.0 / (2 * math.pi * dt))
+        self._x += a * delta
         self._t = t
-        self.lag_s = 1.0 / (2 * math.pi * float(cutoff[int(np.argmax(speed))]))
+        self.lag_s = 1.0 / (2 * math.pi * (cfg.min_cutoff + cfg.beta * float(speed.max())))
         return self._x.copy()

@@ -23,6 +23,7 @@ GLOVE_ANGLE_NAMES: tuple[str, ...] = (
     "pinky_Spread", "pinky_MCPStretch", "pinky_PIPStretch", "pinky_DIPStretch",
 )  # fmt: skip
 N_GLOVE = len(GLOVE_ANGLE_NAMES)
+_SIDE_SET = frozenset(SIDES)
 
 
 class OperatorFrameError(ValueError):
@@ -51,10 +52,14 @@ class OperatorFrame:
 
     def validate(self) -> OperatorFrame:
         """Raise :class:`OperatorFrameError` naming the part whose shape or side is wrong."""
-        for name in ("wrist_pose", "wrist_t_ns", "wrist_valid", "glove", "glove_t_ns", "glove_valid"):
-            d = getattr(self, name)
-            if set(d) - set(SIDES):
-                raise OperatorFrameError(f"{name} has unknown sides {sorted(set(d) - set(SIDES))}")
+        parts = (
+            ("wrist_pose", self.wrist_pose), ("wrist_t_ns", self.wrist_t_ns),
+            ("wrist_valid", self.wrist_valid), ("glove", self.glove),
+            ("glove_t_ns", self.glove_t_ns), ("glove_valid", self.glove_valid),
+        )  # fmt: skip
+        for name, d in parts:
+            if not d.keys() <= _SIDE_SET:
+                raise OperatorFrameError(f"{name} has unknown sides {sorted(set(d) - _SIDE_SET)}")
         for side in SIDES:
             pose = self.wrist_pose.get(side)
             if pose is not None and np.shape(pose) != (7,):

@@ -98,6 +98,7 @@ class Retargeter:
         self.max_step = lim.velocity * self.config.velocity_scale * self.period
         self._anchor: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(SIDES)
         self._side_idx = {s: np.r_[ARM_SLICES[s], HAND_SLICES[s]] for s in SIDES}
+        self._R_identity = bool(np.array_equal(self.profile.R_rig_tracking, np.eye(3)))
         self.command = np.zeros(DIM)
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
 
@@ -111,6 +112,7 @@ class Retargeter:
 
     def set_profile(self, profile: CalibrationProfile) -> None:
         self.profile = profile
+        self._R_identity = bool(np.array_equal(profile.R_rig_tracking, np.eye(3)))
         for s in SIDES:
             self.hands[s].set_calibration(profile.hands[s])
             self._anchor[s] = None
@@ -189,8 +191,8 @@ class Retargeter:
                 d.pinch_finger, d.pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
                 target[hand] = q_hand
         # --- limits and per-step change limit on everything ---
-        clipped = np.clip(target, self.lower, self.upper)
-        step = np.clip(clipped - self.command, -self.max_step, self.max_step)
+        clipped = target.clip(self.lower, self.upper)
+        step = (clipped - self.command).clip(-self.max_step, self.max_step)
         out = self.command + step
         for s in SIDES:
             idx = self._side_idx[s]
@@ -208,9 +210,13 @@ class Retargeter:
         return out
 
     def _aligned(self, pose: np.ndarray) -> np.ndarray:
-        R = self.profile.R_rig_tracking
+        """The operator's wrist pose turned into the rig frame (4x4)."""
         T = np.empty((4, 4))
-        T[:3, :3] = R @ quat_to_matrix(pose[3:])
-        T[:3, 3] = R @ pose[:3]
+        T[:3, :3] = quat_to_matrix(pose[3:])
+        T[:3, 3] = pose[:3]
         T[3] = (0.0, 0.0, 0.0, 1.0)
+        if self._R_identity:
+            return T
+        R = self.profile.R_rig_tracking
+        T[:3] = R @ T[:3]
         return T
