@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from retarget.operator_frame import SIDES, OperatorFrame
+
+SampleListener = Callable[[str, int, "np.ndarray | float | None", bool], None]
 
 
 class OperatorState:
@@ -43,6 +46,7 @@ class OperatorState:
             self._frame.wrist_t_ns[side] = t
             self._device_t_ns[f"wrist_{side}"] = device_t_ns
             self.samples[f"wrist_{side}"] += 1
+        self._emit(f"wrist_{side}", t, pose, valid)
 
     def update_glove(
         self,
@@ -61,10 +65,14 @@ class OperatorState:
             self._frame.glove_t_ns[side] = t
             self._device_t_ns[f"glove_{side}"] = device_t_ns
             self.samples[f"glove_{side}"] += 1
+        self._emit(f"glove_{side}", t, angles_rad, valid)
 
-    def set_engaged(self, engaged: bool) -> None:
+    def set_engaged(self, engaged: bool, t_ns: int | None = None) -> None:
         with self._lock:
+            changed = self._frame.engaged != bool(engaged)
             self._frame.engaged = bool(engaged)
+        if changed:
+            self._emit("clutch", time.monotonic_ns() if t_ns is None else t_ns, float(engaged), True)
 
     def snapshot(self, t_ns: int | None = None) -> OperatorFrame:
         """A copy of the latest values, stamped ``t_ns`` (now by default)."""

@@ -118,7 +118,7 @@ def publish(state: OperatorState, s: StreamSample, t_ns: int) -> None:
     elif s.kind == "glove":
         state.update_glove(s.side, np.deg2rad(s.angles_deg), s.valid, t_ns=t_ns)  # type: ignore[arg-type]
     elif s.kind == "clutch":
-        state.set_engaged(bool(s.engaged))
+        state.set_engaged(bool(s.engaged), t_ns=t_ns)
 
 
 WristFn = Callable[[str, float], np.ndarray | None]  # (side, t seconds) -> (7,) pose in tracking space

@@ -1,0 +1,318 @@
+"""Writes one episode to HDF5 off the control loop, crash-safe.
+
+The control loop calls :meth:`EpisodeWriter.add_frame` (it never blocks: images are handed to a JPEG
+encoder pool and the frame to a bounded queue) and :meth:`add_operator_sample` for raw device samples.
+A writer thread appends to the file in HDF5 SWMR mode and flushes every ``flush_interval_s``, so a
+crash loses at most that much and the file stays readable. :meth:`finish` drains the queue, writes the
+outcome, and renames ``episode_NNNNNN.h5.partial`` to ``episode_NNNNNN.h5`` atomically. An I/O error
+(a full disk) stops the writer and is raised as :class:`RecorderError` from the next call; files of
+earlier episodes are never touched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from recorder import schema
+from recorder.errors import RecorderError
+from recorder.image_codec import encode_jpeg
+from robots.layout import JOINT_NAMES
+from robots.rig import Observation
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    flush_interval_s: float = 1.0  # at most this much is lost in a crash
+    jpeg_quality: int = 90  # 1..100
+    queue_frames: int = 240  # frames that may wait for the disk before frames are dropped (counted)
+    encoder_threads: int = 2  # JPEG encoder pool size
+
+    def __post_init__(self) -> None:
+        if not 0.05 <= self.flush_interval_s <= 60:
+            raise ValueError(f"flush_interval_s must be in [0.05, 60], got {self.flush_interval_s}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
+        if self.queue_frames < 1 or self.encoder_threads < 1:
+            raise ValueError(
+                f"queue_frames and encoder_threads must be >= 1, got {self.queue_frames}, "
+                f"{self.encoder_threads}"
+            )
+
+
+@dataclass
+class EpisodeMeta:
+    task: str
+    instruction: str
+    fps: float
+    camera_names: tuple[str, ...]
+    operator: str = "unknown"
+    calibration_profile: dict[str, Any] | None = None
+    rig: dict[str, Any] = field(default_factory=dict)
+
+
+def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
+    stem = directory / f"episode_{index:06d}"
+    return stem.with_name(stem.name + schema.PARTIAL_SUFFIX), stem.with_name(stem.name + schema.FINAL_SUFFIX)
+
+
+def next_episode_index(directory: Path) -> int:
+    """One past the highest index of any finished or partial episode in ``directory``."""
+    best = -1
+    for p in directory.glob("episode_*.h5*"):
+        try:
+            best = max(best, int(p.name.split("_")[1].split(".")[0]))
+        except (IndexError, ValueError):
+            continue
+    return best + 1
+
+
+class EpisodeWriter:
+    def __init__(
+        self,
+        directory: str | Path,
+        meta: EpisodeMeta,
+        config: RecorderConfig | None = None,
+        index: int | None = None,
+    ):
+        self.config = config or RecorderConfig()
+        self.meta = meta
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.index = next_episode_index(self.directory) if index is None else index
+        self.partial_path, self.final_path = episode_paths(self.directory, self.index)
+        if self.partial_path.exists() or self.final_path.exists():
+            raise RecorderError(f"episode {self.index} already exists in {self.directory}")
+        self.counts = {"frames": 0, "dropped_frames": 0, "operator_samples": 0}
+        self._queue: queue.Queue = queue.Queue(maxsize=self.config.queue_frames)
+        self._pool = ThreadPoolExecutor(self.config.encoder_threads, thread_name_prefix="jpeg")
+        self._op_lock = threading.Lock()
+        self._op_pending: dict[str, list[tuple[int, np.ndarray, bool]]] = {
+            k: [] for k in schema.OPERATOR_STREAMS
+        }
+        self._error: BaseException | None = None
+        self._closed = False
+        try:
+            self._file = self._create()
+        except OSError as exc:
+            raise RecorderError(f"cannot create {self.partial_path}: {exc}") from exc
+        self._thread = threading.Thread(target=self._run, name=f"episode-writer-{self.index}", daemon=True)
+        self._thread.start()
+
+    # --- producer side (the control loop) ------------------------------------------------------
+    def add_frame(self, obs: Observation, action: np.ndarray, t_ns: int | None = None) -> None:
+        """Queue one synchronized frame. Never blocks; a full queue drops the frame and counts it."""
+        self._raise_if_failed()
+        missing = [c for c in self.meta.camera_names if c not in obs.images]
+        if missing:
+            raise RecorderError(f"observation lacks camera images {missing}")
+        jpegs: list[Future] = [
+            self._pool.submit(encode_jpeg, obs.images[c], self.config.jpeg_quality)
+            for c in self.meta.camera_names
+        ]
+        sides = ("left", "right")
+        item = {
+            "t_ns": time.monotonic_ns() if t_ns is None else int(t_ns),
+            "state": np.asarray(obs.q, float),
+            "action": np.asarray(action, float),
+            "velocity": np.asarray(obs.qd, float),
+            "pose_base_wrist": np.stack([obs.pose_base_wrist[s] for s in sides]),
+            "p_wrist_fingertips": np.stack([obs.p_wrist_fingertips[s] for s in sides]),
+            "image_t_ns": np.array(
+                [obs.image_t_ns.get(c, obs.t_ns) for c in self.meta.camera_names], np.int64
+            ),
+            "jpegs": jpegs,
+        }
+        try:
+            self._queue.put_nowait(item)
+            self.counts["frames"] += 1
+        except queue.Full:
+            self.counts["dropped_frames"] += 1
+
+    def add_operator_sample(
+        self, stream: str, t_ns: int, value: np.ndarray | float | None, valid: bool
+    ) -> None:
+        """A raw device sample at its native rate (``stream``: wrist_left, glove_right, clutch, ...)."""
+        if stream not in schema.OPERATOR_STREAMS:
+            raise RecorderError(
+                f"unknown operator stream {stream!r}; expected one of {list(schema.OPERATOR_STREAMS)}"
+            )
+        dim = schema.OPERATOR_STREAMS[stream]
+        v = np.full(dim, np.nan) if value is None else np.asarray(value, float).reshape(dim)
+        with self._op_lock:
+            self._op_pending[stream].append((int(t_ns), v, bool(valid)))
+        self.counts["operator_samples"] += 1
+
+    def finish(
+        self, success: bool | None = None, stages: dict[str, bool] | None = None, counts: dict | None = None
+    ) -> Path:
+        """Drain, write the outcome, rename into place. Returns the finished file's path."""
+        self._stop_thread()
+        self._raise_if_failed()
+        try:
+            self._file.close()
+            with h5py.File(self.partial_path, "r+") as f:
+                f.attrs["status"] = schema.STATUS_COMPLETE
+                f.attrs["success"] = bool(success) if success is not None else False
+                f.attrs["success_known"] = success is not None
+                f.attrs["stages"] = json.dumps(stages or {})
+                f.attrs["counts"] = json.dumps({**self.counts, **(counts or {})})
+                f.attrs["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+            _fsync(self.partial_path)
+            os.replace(self.partial_path, self.final_path)
+            _fsync_dir(self.directory)
+        except OSError as exc:
+            raise RecorderError(f"cannot finalize {self.partial_path}: {exc}") from exc
+        return self.final_path
+
+    def discard(self) -> None:
+        """Throw the episode away (the operator pressed discard)."""
+        self._stop_thread()
+        try:
+            self._file.close()
+        except Exception:
+            pass
+        self.partial_path.unlink(missing_ok=True)
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._error
+
+    # --- writer thread -------------------------------------------------------------------------
+    def _create(self) -> h5py.File:
+        f = h5py.File(self.partial_path, "w", libver="latest")
+        m = self.meta
+        attrs = {
+            "schema": schema.SCHEMA,
+            "schema_version": schema.SCHEMA_VERSION,
+            "status": schema.STATUS_RECORDING,
+            "task": m.task,
+            "instruction": m.instruction,
+            "fps": float(m.fps),
+            "camera_names": json.dumps(list(m.camera_names)),
+            "joint_names": json.dumps(list(JOINT_NAMES)),
+            "operator": m.operator,
+            "calibration_profile": json.dumps(m.calibration_profile) if m.calibration_profile else "",
+            "rig": json.dumps(m.rig),
+            "started_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "image_codec": "jpeg",
+            "jpeg_quality": self.config.jpeg_quality,
+            "success": False,
+            "success_known": False,
+            "stages": "{}",
+            "counts": "{}",
+        }
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        g = f.create_group(schema.FRAMES)
+        for name, (shape, dtype) in schema.FRAME_DATASETS.items():
+            g.create_dataset(
+                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(64, *shape)
+            )
+        cams = f.create_group(schema.CAMERAS)
+        for c in m.camera_names:
+            cams.create_dataset(
+                c, shape=(0,), maxshape=(None,), dtype=h5py.vlen_dtype(np.uint8), chunks=(16,)
+            )
+        op = f.create_group(schema.OPERATOR)
+        for stream, dim in schema.OPERATOR_STREAMS.items():
+            s = op.create_group(stream)
+            s.create_dataset("t_ns", shape=(0,), maxshape=(None,), dtype="i8", chunks=(512,))
+            s.create_dataset("value", shape=(0, dim), maxshape=(None, dim), dtype="f8", chunks=(512, dim))
+            s.create_dataset("valid", shape=(0,), maxshape=(None,), dtype="?", chunks=(512,))
+        f.swmr_mode = True  # from here on a reader (or a crash) always sees a consistent file
+        return f
+
+    def _run(self) -> None:
+        f = self._file
+        frames = f[schema.FRAMES]
+        cams = f[schema.CAMERAS]
+        n = 0
+        last_flush = time.monotonic()
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=0.05)
+                except queue.Empty:
+                    item = None
+                if item is not None and item is not _STOP:
+                    for cam, fut in zip(self.meta.camera_names, item["jpegs"], strict=True):
+                        data = fut.result()
+                        ds = cams[cam]
+                        ds.resize((n + 1,))
+                        ds[n] = data
+                    for name in schema.FRAME_DATASETS:  # t_ns last: it marks the frame as complete
+                        ds = frames[name]
+                        ds.resize((n + 1, *ds.shape[1:]))
+                        ds[n] = item[name]
+                    n += 1
+                if item is _STOP or time.monotonic() - last_flush >= self.config.flush_interval_s:
+                    self._write_operator(f)
+                    f.flush()
+                    last_flush = time.monotonic()
+                if item is _STOP:
+                    return
+        except BaseException as exc:
+            self._error = exc
+
+    def _write_operator(self, f: h5py.File) -> None:
+        with self._op_lock:
+            pending = {k: v for k, v in self._op_pending.items() if v}
+            self._op_pending = {k: [] for k in schema.OPERATOR_STREAMS}
+        for stream, rows in pending.items():
+            g = f[schema.OPERATOR][stream]
+            m, k = g["t_ns"].shape[0], len(rows)
+            for name, data in (
+                ("value", np.stack([r[1] for r in rows])),
+                ("valid", np.array([r[2] for r in rows], bool)),
+                ("t_ns", np.array([r[0] for r in rows], np.int64)),
+            ):
+                ds = g[name]
+                ds.resize((m + k, *ds.shape[1:]))
+                ds[m:] = data
+
+    def _stop_thread(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        deadline = time.monotonic() + 30
+        while self._thread.is_alive() and time.monotonic() < deadline:
+            try:
+                self._queue.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join(timeout=60)
+        self._pool.shutdown(wait=True)
+
+    def _raise_if_failed(self) -> None:
+        if self._error is not None:
+            raise RecorderError(f"writing {self.partial_path} failed: {self._error}") from self._error
+
+
+_STOP = object()
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        _fsync(path)
+    except OSError:
+        pass  # some filesystems cannot fsync a directory

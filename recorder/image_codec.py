@@ -1,0 +1,34 @@
+"""JPEG for camera frames: chosen by measurement (MEASURED.md, and benchmarks/bench_recording.py).
+
+On this class of machine JPEG q90 via OpenCV writes three 480x640 streams at 30 fps four times faster
+than HDF5's lzf and 2.5x faster than gzip-1, at about a tenth of their size, with ~41 dB PSNR; OpenCV's
+encoder releases the GIL, so a small thread pool encodes beside the control loop.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> JPEG bytes as a uint8 array."""
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"camera image must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    ok, buf = cv2.imencode(
+        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    )
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.reshape(-1)
+
+
+def decode_jpeg(data: np.ndarray | bytes) -> np.ndarray:
+    """JPEG bytes -> (H, W, 3) uint8 RGB."""
+    arr = (
+        np.frombuffer(bytes(data), dtype=np.uint8) if isinstance(data, bytes) else np.asarray(data, np.uint8)
+    )
+    bgr = cv2.imdecode(arr, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("not a decodable JPEG image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

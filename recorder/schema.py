@@ -1,0 +1,41 @@
+"""The episode file format (HDF5, one file per episode), version 1. See docs/episode_format.md.
+
+Names and shapes are defined here once; the writer, the reader, recovery and inspection all use them.
+"""
+
+from __future__ import annotations
+
+SCHEMA = "lima-episode"
+SCHEMA_VERSION = 1
+
+PARTIAL_SUFFIX = ".h5.partial"  # a file still being written (or left by a crash)
+FINAL_SUFFIX = ".h5"
+
+# root attributes
+STATUS_RECORDING, STATUS_COMPLETE, STATUS_RECOVERED = "recording", "complete", "recovered"
+REQUIRED_ATTRS = (
+    "schema",
+    "schema_version",
+    "status",
+    "task",
+    "instruction",
+    "fps",
+    "camera_names",
+    "joint_names",
+)
+
+# per-frame datasets under /frames (N = number of frames); t_ns is written last for each frame, so its
+# length is the number of frames fully on disk
+FRAMES = "frames"
+FRAME_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
+    "state": ((56,), "f8"),  # measured joint positions, rad, 56-vector layout
+    "action": ((56,), "f8"),  # commanded joint targets, rad
+    "velocity": ((56,), "f8"),  # measured joint velocities, rad/s
+    "pose_base_wrist": ((2, 7), "f8"),  # [left, right] wrist pose in the rig base frame: xyz, wxyz
+    "p_wrist_fingertips": ((2, 5, 3), "f8"),  # [left, right] x [thumb..pinky] in the wrist frame, m
+    "image_t_ns": ((3,), "i8"),  # capture time of each camera's image (camera_names order)
+    "t_ns": ((), "i8"),  # control tick time, time.monotonic_ns() of the recording host
+}
+CAMERAS = "cameras"  # /cameras/<name>: (N,) variable-length uint8, one JPEG per frame
+OPERATOR = "operator"  # /operator/<stream>/{t_ns (M,), value (M, D), valid (M,)} at native rates
+OPERATOR_STREAMS = {"wrist_left": 7, "wrist_right": 7, "glove_left": 20, "glove_right": 20, "clutch": 1}
