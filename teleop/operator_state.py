@@ -25,9 +25,20 @@ class OperatorState:
         self._device_t_ns: dict[str, int | None] = {
             f"{k}_{s}": None for k in ("wrist", "glove") for s in SIDES
         }
-        self.samples = {
-            f"{k}_{s}": 0 for k in ("wrist", "glove") for s in SIDES
-        }  # samples received per stream
+        self.samples = {f"{k}_{s}": 0 for k in ("wrist", "glove") for s in SIDES}  # received per stream
+        self._listeners: list[SampleListener] = []
+
+    def add_listener(self, fn: SampleListener) -> None:
+        """Call ``fn(stream, t_ns, value, valid)`` for every raw sample (e.g. a recorder); keep it quick."""
+        self._listeners.append(fn)
+
+    def remove_listener(self, fn: SampleListener) -> None:
+        if fn in self._listeners:
+            self._listeners.remove(fn)
+
+    def _emit(self, stream: str, t_ns: int, value, valid: bool) -> None:
+        for fn in list(self._listeners):
+            fn(stream, t_ns, value, valid)
 
     def update_wrist(
         self,
