@@ -76,15 +76,29 @@ def _check_layout(f: h5py.File, path: Path) -> None:
                 f"{path}: dataset '/{key}' has shape {f[key].shape}, expected (N, {shape})"
             )
     for cam in json.loads(f.attrs["camera_names"]):
-        if f"{schema.CAMERAS}/{cam}" not in f:
-            raise EpisodeFormatError(f"{path}: missing camera dataset '/{schema.CAMERAS}/{cam}'")
+        for d in ("jpeg", "end"):
+            if f"{schema.CAMERAS}/{cam}/{d}" not in f:
+                raise EpisodeFormatError(f"{path}: missing camera dataset '/{schema.CAMERAS}/{cam}/{d}'")
 
 
 def complete_frames(f: h5py.File) -> int:
     """Frames fully on disk: every per-frame stream has them (t_ns is written last)."""
     lengths = [f[f"{schema.FRAMES}/{n}"].shape[0] for n in schema.FRAME_DATASETS]
-    lengths += [f[f"{schema.CAMERAS}/{c}"].shape[0] for c in json.loads(f.attrs["camera_names"])]
+    for c in json.loads(f.attrs["camera_names"]):
+        end, size = f[f"{schema.CAMERAS}/{c}/end"], f[f"{schema.CAMERAS}/{c}/jpeg"].shape[0]
+        k = end.shape[0]
+        while k > 0 and end[k - 1] > size:  # index written ahead of its bytes: not complete
+            k -= 1
+        lengths.append(k)
     return min(lengths)
+
+
+def camera_frames(f: h5py.File, camera: str, n: int) -> list[np.ndarray]:
+    """The first ``n`` JPEG files of a camera."""
+    end = f[f"{schema.CAMERAS}/{camera}/end"][:n]
+    data = f[f"{schema.CAMERAS}/{camera}/jpeg"][: int(end[-1]) if n else 0]
+    starts = np.concatenate([[0], end[:-1]])
+    return [data[a:b] for a, b in zip(starts, end, strict=True)]
 
 
 def inspect_episode(path: str | Path) -> EpisodeSummary:
@@ -138,7 +152,7 @@ def load_episode(path: str | Path, images: bool = True) -> dict:
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         if images:
             out["images"] = {
-                c: np.stack([decode_jpeg(b) for b in f[f"{schema.CAMERAS}/{c}"][:n]])
+                c: np.stack([decode_jpeg(b) for b in camera_frames(f, c, n)])
                 for c in json.loads(f.attrs["camera_names"])
             }
         out["operator"] = {
@@ -157,34 +171,50 @@ class Recovery:
 
 
 def recover_file(path: str | Path) -> Recovery:
-    """Trim a ``.partial`` episode to its complete frames, mark it recovered, rename it into place."""
+    """Copy a ``.partial`` episode's complete frames into a finished file marked ``recovered``.
+
+    A crashed SWMR writer leaves the file flagged as open for writing; a SWMR reader can still open it,
+    so the data is read that way and written to a new file (``.h5``), which is verified before the
+    partial file is removed. Nothing in the partial file is modified.
+    """
     path = Path(path)
     if not path.name.endswith(schema.PARTIAL_SUFFIX):
         raise EpisodeFormatError(f"{path}: not a partial episode (expected a '{schema.PARTIAL_SUFFIX}' file)")
-    try:
-        with _open(path, "r+") as f:
-            _check_layout(f, path)
-            n = complete_frames(f)
-            for name in schema.FRAME_DATASETS:
-                ds = f[f"{schema.FRAMES}/{name}"]
-                ds.resize((n, *ds.shape[1:]))
-            for c in json.loads(f.attrs["camera_names"]):
-                f[f"{schema.CAMERAS}/{c}"].resize((n,))
-            for stream in f[schema.OPERATOR]:
-                g = f[f"{schema.OPERATOR}/{stream}"]
-                m = min(g[d].shape[0] for d in ("t_ns", "value", "valid"))
-                for d in ("t_ns", "value", "valid"):
-                    g[d].resize((m, *g[d].shape[1:]))
-            f.attrs["status"] = schema.STATUS_RECOVERED
-            counts = json.loads(f.attrs.get("counts", "{}") or "{}")
-            counts["recovered_frames"] = n
-            f.attrs["counts"] = json.dumps(counts)
-    except EpisodeFormatError as exc:
-        return Recovery(str(path), None, 0, f"unrecoverable: {exc}")
     target = path.with_name(path.name[: -len(schema.PARTIAL_SUFFIX)] + schema.FINAL_SUFFIX)
     if target.exists():
-        return Recovery(str(path), None, n, f"not renamed: {target.name} already exists")
-    os.replace(path, target)
+        return Recovery(str(path), None, 0, f"not recovered: {target.name} already exists")
+    tmp = target.with_name(target.name + ".recovering")
+    try:
+        with _open(path, "r", swmr=True) as src:
+            _check_layout(src, path)
+            n = complete_frames(src)
+            with h5py.File(tmp, "w", libver="latest") as dst:
+                for k, v in src.attrs.items():
+                    dst.attrs[k] = v
+                for group in (schema.FRAMES, schema.CAMERAS, schema.OPERATOR):
+                    src.copy(src[group], dst, name=group)
+                for name in schema.FRAME_DATASETS:
+                    ds = dst[f"{schema.FRAMES}/{name}"]
+                    ds.resize((n, *ds.shape[1:]))
+                for c in json.loads(src.attrs["camera_names"]):
+                    end = dst[f"{schema.CAMERAS}/{c}/end"]
+                    end.resize((n,))
+                    dst[f"{schema.CAMERAS}/{c}/jpeg"].resize((int(end[n - 1]) if n else 0,))
+                for stream in dst[schema.OPERATOR]:
+                    g = dst[f"{schema.OPERATOR}/{stream}"]
+                    m = min(g[d].shape[0] for d in ("t_ns", "value", "valid"))
+                    for d in ("t_ns", "value", "valid"):
+                        g[d].resize((m, *g[d].shape[1:]))
+                dst.attrs["status"] = schema.STATUS_RECOVERED
+                counts = json.loads(src.attrs.get("counts", "{}") or "{}")
+                counts["recovered_frames"] = n
+                dst.attrs["counts"] = json.dumps(counts)
+        inspect_episode(tmp)  # verify before anything is removed
+    except (EpisodeFormatError, OSError, KeyError) as exc:
+        tmp.unlink(missing_ok=True)
+        return Recovery(str(path), None, 0, f"unrecoverable: {exc}")
+    os.replace(tmp, target)
+    path.unlink()
     return Recovery(str(path), str(target), n, f"recovered {n} frames")
 
 

@@ -121,16 +121,17 @@ class EpisodeWriter:
             for c in self.meta.camera_names
         ]
         sides = ("left", "right")
+        tick = obs.t_ns if t_ns is None else int(t_ns)
+        # images keep their offset from the state read, on the frame's own clock (which may be virtual)
+        image_t = [tick + obs.image_t_ns.get(c, obs.t_ns) - obs.t_ns for c in self.meta.camera_names]
         item = {
-            "t_ns": time.monotonic_ns() if t_ns is None else int(t_ns),
+            "t_ns": tick,
             "state": np.asarray(obs.q, float),
             "action": np.asarray(action, float),
             "velocity": np.asarray(obs.qd, float),
             "pose_base_wrist": np.stack([obs.pose_base_wrist[s] for s in sides]),
             "p_wrist_fingertips": np.stack([obs.p_wrist_fingertips[s] for s in sides]),
-            "image_t_ns": np.array(
-                [obs.image_t_ns.get(c, obs.t_ns) for c in self.meta.camera_names], np.int64
-            ),
+            "image_t_ns": np.array(image_t, np.int64),
             "jpegs": jpegs,
         }
         try:
@@ -221,9 +222,9 @@ class EpisodeWriter:
             )
         cams = f.create_group(schema.CAMERAS)
         for c in m.camera_names:
-            cams.create_dataset(
-                c, shape=(0,), maxshape=(None,), dtype=h5py.vlen_dtype(np.uint8), chunks=(16,)
-            )
+            g = cams.create_group(c)
+            g.create_dataset("jpeg", shape=(0,), maxshape=(None,), dtype="u1", chunks=(1 << 16,))
+            g.create_dataset("end", shape=(0,), maxshape=(None,), dtype="i8", chunks=(256,))
         op = f.create_group(schema.OPERATOR)
         for stream, dim in schema.OPERATOR_STREAMS.items():
             s = op.create_group(stream)
@@ -238,6 +239,7 @@ class EpisodeWriter:
         frames = f[schema.FRAMES]
         cams = f[schema.CAMERAS]
         n = 0
+        ends = dict.fromkeys(self.meta.camera_names, 0)
         last_flush = time.monotonic()
         try:
             while True:
@@ -248,9 +250,13 @@ class EpisodeWriter:
                 if item is not None and item is not _STOP:
                     for cam, fut in zip(self.meta.camera_names, item["jpegs"], strict=True):
                         data = fut.result()
-                        ds = cams[cam]
-                        ds.resize((n + 1,))
-                        ds[n] = data
+                        jpeg, end = cams[cam]["jpeg"], cams[cam]["end"]
+                        start, stop = ends[cam], ends[cam] + data.size
+                        jpeg.resize((stop,))
+                        jpeg[start:stop] = data
+                        end.resize((n + 1,))
+                        end[n] = stop
+                        ends[cam] = stop
                     for name in schema.FRAME_DATASETS:  # t_ns last: it marks the frame as complete
                         ds = frames[name]
                         ds.resize((n + 1, *ds.shape[1:]))
@@ -262,8 +268,12 @@ class EpisodeWriter:
                     last_flush = time.monotonic()
                 if item is _STOP:
                     return
-        except BaseException as exc:
+        except BaseException as exc:  # surfaced to the producer as RecorderError
             self._error = exc
+            try:  # release the file now; what was flushed stays recoverable
+                f.close()
+            except Exception:
+                pass
 
     def _write_operator(self, f: h5py.File) -> None:
         with self._op_lock:

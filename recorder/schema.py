@@ -36,6 +36,9 @@ FRAME_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
     "image_t_ns": ((3,), "i8"),  # capture time of each camera's image (camera_names order)
     "t_ns": ((), "i8"),  # control tick time, time.monotonic_ns() of the recording host
 }
-CAMERAS = "cameras"  # /cameras/<name>: (N,) variable-length uint8, one JPEG per frame
+# /cameras/<name>/jpeg: (B,) uint8, the frames' JPEG files back to back; /cameras/<name>/end: (N,) int64,
+# where each frame's bytes end (frame i = jpeg[end[i-1]:end[i]]). Fixed-type datasets, because HDF5's
+# SWMR mode (crash safety) does not support variable-length types.
+CAMERAS = "cameras"
 OPERATOR = "operator"  # /operator/<stream>/{t_ns (M,), value (M, D), valid (M,)} at native rates
 OPERATOR_STREAMS = {"wrist_left": 7, "wrist_right": 7, "glove_left": 20, "glove_right": 20, "clutch": 1}

@@ -1,17 +1,87 @@
-"""``lima-teleop``: record sessions, replay, recover, inspect, export. Thin wiring over the library."""
+"""``lima-teleop``: record sessions, inspect and recover episodes. Thin wiring over the library.
+
+lima-teleop record --rig sim --task stack_cup --operator scripted|replay:PATH --episodes N --out DIR
+lima-teleop inspect PATH|DIR
+lima-teleop recover DIR
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 PENDING = {
-    "record": "the teleoperation/recording loop (issues #3, #4)",
-    "replay": "episode replay (issue #4)",
-    "recover": "crash recovery of partial episodes (issue #4)",
-    "inspect": "episode validation and summaries (issue #4)",
+    "replay": "replaying an episode's actions on the simulated rig (issue #4)",
     "export": "LeRobotDataset export (issue #4)",
 }
+
+
+def _cmd_record(a: argparse.Namespace) -> int:
+    from recorder.episode_writer import RecorderConfig
+    from retarget.profile import CalibrationProfile
+    from robots.sim_rig import SimRig, SimRigConfig
+    from teleop.recording import record_episodes
+    from teleop.sources import ReplayOperator, ScriptedOperator
+    from teleop.synthetic_operator import operator_motion
+
+    if a.rig != "sim":
+        print("error: --rig real needs the real-rig drivers (issue #8); use --rig sim", file=sys.stderr)
+        return 2
+    if a.operator == "scripted":
+
+        def make(i):
+            return ScriptedOperator(
+                lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1]
+            )
+
+    elif a.operator.startswith("replay:"):
+        path = Path(a.operator.split(":", 1)[1])
+
+        def make(i):
+            return ReplayOperator(path)
+
+    else:
+        print(
+            "error: --operator must be 'scripted' or 'replay:PATH' (live devices: issue #8)", file=sys.stderr
+        )
+        return 2
+    profile = CalibrationProfile.load(a.profile) if a.profile else None
+    with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
+        record_episodes(
+            rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
+            recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed,
+        )  # fmt: skip
+    return 0
+
+
+def _cmd_inspect(a: argparse.Namespace) -> int:
+    from recorder.episode_file import inspect_episode
+    from recorder.errors import EpisodeFormatError
+
+    paths = sorted(a.path.glob("episode_*.h5*")) if a.path.is_dir() else [a.path]
+    if not paths:
+        print(f"error: no episode files in {a.path}", file=sys.stderr)
+        return 2
+    bad = 0
+    for p in paths:
+        try:
+            print(inspect_episode(p).format())
+        except EpisodeFormatError as exc:
+            bad += 1
+            print(f"error: {exc}", file=sys.stderr)
+    return 2 if bad else 0
+
+
+def _cmd_recover(a: argparse.Namespace) -> int:
+    from recorder.episode_file import recover_directory
+
+    results = recover_directory(a.dir)
+    if not results:
+        print(f"no partial episodes in {a.dir}")
+    for r in results:
+        print(f"{Path(r.source).name}: {r.message}")
+    return 0 if all(r.result for r in results) else 2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,12 +89,46 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lima-teleop", description="Teleoperate the rig and record demonstrations."
     )
     sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("record", help="record teleoperated episodes")
+    r.add_argument("--rig", default="sim", choices=["sim", "real"])
+    r.add_argument("--task", default="stack_cup")
+    r.add_argument("--operator", default="scripted", help="scripted | replay:PATH")
+    r.add_argument("--episodes", type=int, default=1)
+    r.add_argument("--seconds", type=float, default=10.0, help="length of each episode")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--fps", type=float, default=30.0)
+    r.add_argument("--profile", type=Path, help="operator calibration profile")
+    r.add_argument("--image-size", type=int, default=224)
+    r.add_argument("--flush-interval", type=float, default=1.0, help="seconds between flushes to disk")
+    r.add_argument("--seed", type=int, default=0)
+    i = sub.add_parser("inspect", help="validate episode files and print a summary")
+    i.add_argument("path", type=Path)
+    c = sub.add_parser("recover", help="finalize episodes left partial by a crash")
+    c.add_argument("dir", type=Path)
     for name, what in PENDING.items():
         sub.add_parser(name, help=f"{what} (not yet available)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    print(f"lima-teleop {args.command}: {PENDING[args.command]} is not implemented yet.", file=sys.stderr)
-    return 2
+    a = build_parser().parse_args(argv)
+    if a.command in PENDING:
+        print(f"lima-teleop {a.command}: {PENDING[a.command]} is not implemented yet.", file=sys.stderr)
+        return 2
+    from recorder.errors import EpisodeFormatError, RecorderError
+    from retarget.profile import ProfileError
+    from robots.errors import UnknownTaskError
+    from teleop.operator_stream import StreamFormatError
+
+    try:
+        return {"record": _cmd_record, "inspect": _cmd_inspect, "recover": _cmd_recover}[a.command](a)
+    except (
+        RecorderError,
+        EpisodeFormatError,
+        ProfileError,
+        StreamFormatError,
+        UnknownTaskError,
+        ValueError,
+    ) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

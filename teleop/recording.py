@@ -1,0 +1,127 @@
+"""A recording session: operator -> retargeter -> rig -> episode files, episode after episode.
+
+Each episode: reset the rig (seeded), run the teleop loop for ``seconds``, stream every control tick
+(state, action, images, wrist poses, fingertips) and every raw operator sample to an
+:class:`~recorder.episode_writer.EpisodeWriter`, then keep it with the task's success and stages.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
+from retarget.profile import CalibrationProfile
+from retarget.retargeter import RetargetConfig, Retargeter
+from robots.sim_rig import SimRig
+from teleop.loop import TeleopLoop
+from teleop.sources import OperatorSource
+
+
+@dataclass
+class EpisodeResult:
+    path: Path
+    frames: int
+    seconds: float
+    achieved_fps: float
+    success: bool
+    stages: dict[str, bool]
+    dropped_frames: int
+    holds: int
+
+
+def record_episodes(
+    rig: SimRig,
+    make_source: Callable[[int], OperatorSource],
+    out: str | Path,
+    episodes: int,
+    seconds: float,
+    *,
+    profile: CalibrationProfile | None = None,
+    operator: str = "scripted",
+    realtime: bool = False,
+    recorder: RecorderConfig | None = None,
+    seed: int = 0,
+    log: Callable[[str], None] = print,
+) -> list[EpisodeResult]:
+    """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept."""
+    if episodes < 1 or seconds <= 0:
+        raise ValueError(f"episodes must be >= 1 and seconds > 0, got {episodes}, {seconds}")
+    profile = profile or CalibrationProfile.default(operator)
+    retargeter = Retargeter(profile, RetargetConfig(fps=rig.fps))
+    task = rig.task
+    meta = EpisodeMeta(
+        task=task.name if task else "none",
+        instruction=task.instruction if task else "",
+        fps=rig.fps,
+        camera_names=tuple(rig.camera_names),
+        operator=operator,
+        calibration_profile=profile.to_json(),
+        rig={
+            "kind": "sim",
+            "image_size": list(rig.config.image_size),
+            "physics_dt": rig.physics_dt,
+            "hand_model": str(rig.config.description.hand_model_dir or "generated"),
+            "description": repr(dataclasses.replace(rig.config.description, cameras=())),
+        },
+    )
+    ticks = round(seconds * rig.fps)
+    kept: list[EpisodeResult] = []
+    for i in range(episodes):
+        rig.reset(seed + i)
+        writer = EpisodeWriter(out, meta, recorder)
+        source = make_source(i)
+        listener = writer.add_operator_sample
+        source.state.add_listener(listener)
+        loop = TeleopLoop(rig, source, retargeter, realtime=realtime)
+        period_ns = round(1e9 / rig.fps)
+        t_start = time.perf_counter()
+
+        def on_step(k, obs, result, _w=writer, _loop=loop, _i=i, _period=period_ns):
+            _w.add_frame(obs, result.command, t_ns=None if realtime else _loop._t0_ns + k * _period)
+            if k % round(rig.fps) == 0:
+                log(
+                    f"[record] episode {_i + 1}/{episodes}  t={k / rig.fps:4.1f}s  "
+                    f"dropped={_w.counts['dropped_frames']}  holds={_loop.stats.arm_hold_ticks}"
+                )
+
+        try:
+            if realtime:
+                source.start()
+            stats = loop.run(ticks, on_step)
+        except BaseException:
+            writer.discard()
+            raise
+        finally:
+            if realtime:
+                source.stop()
+            source.state.remove_listener(listener)
+        reached = dict(rig.tracker.reached)
+        path = writer.finish(
+            success=rig.tracker.success,
+            stages=reached,
+            counts={
+                "late_ticks": stats.late_ticks,
+                "arm_hold_ticks": stats.arm_hold_ticks,
+                "hand_hold_ticks": stats.hand_hold_ticks,
+                "rejected_commands": rig.filter.counts["rejected"],
+            },
+        )
+        wall = time.perf_counter() - t_start
+        dropped = writer.counts["dropped_frames"]
+        res = EpisodeResult(
+            path,
+            stats.ticks,
+            wall,
+            stats.ticks / wall,
+            rig.tracker.success,
+            reached,
+            dropped,
+            stats.arm_hold_ticks,
+        )
+        log(f"[record] kept {path.name}: {res.frames} frames, success={res.success}, stages={reached}")
+        kept.append(res)
+    return kept
