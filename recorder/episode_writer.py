@@ -59,6 +59,7 @@ class EpisodeMeta:
     operator: str = "unknown"
     calibration_profile: dict[str, Any] | None = None
     rig: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None  # the simulated task's initial-condition seed (replay needs it)
 
 
 def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
@@ -205,6 +206,7 @@ class EpisodeWriter:
             "operator": m.operator,
             "calibration_profile": json.dumps(m.calibration_profile) if m.calibration_profile else "",
             "rig": json.dumps(m.rig),
+            "seed": -1 if m.seed is None else int(m.seed),
             "started_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "image_codec": "jpeg",
             "jpeg_quality": self.config.jpeg_quality,

@@ -11,10 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-PENDING = {
-    "replay": "replaying an episode's actions on the simulated rig (issue #4)",
-    "export": "LeRobotDataset export (issue #4)",
-}
+PENDING: dict[str, str] = {}
 
 
 def _cmd_record(a: argparse.Namespace) -> int:
@@ -84,6 +81,31 @@ def _cmd_recover(a: argparse.Namespace) -> int:
     return 0 if all(r.result for r in results) else 2
 
 
+def _cmd_replay(a: argparse.Namespace) -> int:
+    from teleop.replay import replay_episode
+
+    if a.rig != "sim":
+        print("error: replay runs on the simulated rig only (--rig sim)", file=sys.stderr)
+        return 2
+    print(replay_episode(a.path).format())
+    return 0
+
+
+def _cmd_export(a: argparse.Namespace) -> int:
+    from recorder.lerobot_export import export_lerobot
+
+    if a.format != "lerobot":
+        print(f"error: unknown export format {a.format!r} (supported: lerobot)", file=sys.stderr)
+        return 2
+    paths = sorted(a.dir.glob("episode_*.h5")) if a.dir.is_dir() else [a.dir]
+    if not paths:
+        print(f"error: no finished episodes in {a.dir}", file=sys.stderr)
+        return 2
+    out = export_lerobot(paths, a.out, repo_id=a.repo_id, vcodec=a.vcodec)
+    print(f"wrote a LeRobotDataset with {len(paths)} episodes to {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="lima-teleop", description="Teleoperate the rig and record demonstrations."
@@ -105,6 +127,15 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("path", type=Path)
     c = sub.add_parser("recover", help="finalize episodes left partial by a crash")
     c.add_argument("dir", type=Path)
+    rp = sub.add_parser("replay", help="play an episode's actions on the simulated rig and compare states")
+    rp.add_argument("path", type=Path)
+    rp.add_argument("--rig", default="sim", choices=["sim"])
+    ex = sub.add_parser("export", help="export episodes to a LeRobotDataset (LeRobot's own writer)")
+    ex.add_argument("dir", type=Path, help="folder of episodes (or one episode file)")
+    ex.add_argument("--format", default="lerobot")
+    ex.add_argument("--out", type=Path, required=True)
+    ex.add_argument("--repo-id", default="local/lima")
+    ex.add_argument("--vcodec", default="h264", help="video codec (LeRobot's default: libsvtav1)")
     for name, what in PENDING.items():
         sub.add_parser(name, help=f"{what} (not yet available)")
     return p
@@ -121,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     from teleop.operator_stream import StreamFormatError
 
     try:
-        return {"record": _cmd_record, "inspect": _cmd_inspect, "recover": _cmd_recover}[a.command](a)
+        commands = {"record": _cmd_record, "inspect": _cmd_inspect, "recover": _cmd_recover,
+                    "replay": _cmd_replay, "export": _cmd_export}  # fmt: skip
+        return commands[a.command](a)
     except (
         RecorderError,
         EpisodeFormatError,

@@ -72,7 +72,7 @@ def record_episodes(
     kept: list[EpisodeResult] = []
     for i in range(episodes):
         rig.reset(seed + i)
-        writer = EpisodeWriter(out, meta, recorder)
+        writer = EpisodeWriter(out, dataclasses.replace(meta, seed=seed + i), recorder)
         source = make_source(i)
         listener = writer.add_operator_sample
         source.state.add_listener(listener)
