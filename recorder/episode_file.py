@@ -210,9 +210,9 @@ def recover_file(path: str | Path) -> Recovery:
                 counts["recovered_frames"] = n
                 dst.attrs["counts"] = json.dumps(counts)
         inspect_episode(tmp)  # verify before anything is removed
-    except (EpisodeFormatError, OSError, KeyError) as exc:
+    except (EpisodeFormatError, OSError, KeyError, RuntimeError) as exc:  # h5py raises RuntimeError on ENOSPC
         tmp.unlink(missing_ok=True)
-        return Recovery(str(path), None, 0, f"unrecoverable: {exc}")
+        return Recovery(str(path), None, 0, f"not recovered (the partial file is untouched): {exc}")
     os.replace(tmp, target)
     path.unlink()
     return Recovery(str(path), str(target), n, f"recovered {n} frames")

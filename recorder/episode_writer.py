@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import shutil
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -37,6 +38,7 @@ class RecorderConfig:
     jpeg_quality: int = 90  # 1..100
     queue_frames: int = 240  # frames that may wait for the disk before frames are dropped (counted)
     encoder_threads: int = 2  # JPEG encoder pool size
+    min_free_bytes: int = 256 * 1024 * 1024  # stop cleanly (RecorderError) before the disk is this full
 
     def __post_init__(self) -> None:
         if not 0.05 <= self.flush_interval_s <= 60:
@@ -102,6 +104,7 @@ class EpisodeWriter:
             k: [] for k in schema.OPERATOR_STREAMS
         }
         self._error: BaseException | None = None
+        self._last_size = 0
         self._closed = False
         try:
             self._file = self._create()
@@ -268,14 +271,28 @@ class EpisodeWriter:
                     self._write_operator(f)
                     f.flush()
                     last_flush = time.monotonic()
+                    self._check_free_space(f)
                 if item is _STOP:
                     return
         except BaseException as exc:  # surfaced to the producer as RecorderError
             self._error = exc
+            self._pool.shutdown(wait=False, cancel_futures=True)
             try:  # release the file now; what was flushed stays recoverable
                 f.close()
             except Exception:
                 pass
+
+    def _check_free_space(self, f: h5py.File) -> None:
+        """Stop before the disk fills: HDF5 cannot always close a file cleanly after ENOSPC."""
+        size = self.partial_path.stat().st_size
+        grown, self._last_size = size - self._last_size, size
+        need = max(self.config.min_free_bytes, 4 * grown)  # room for four more flush intervals
+        free = shutil.disk_usage(self.directory).free
+        if free < need:
+            raise OSError(
+                f"disk nearly full: {free / 1e6:.1f} MB free in {self.directory}, recording needs "
+                f"{need / 1e6:.1f} MB (flushed up to here; lima-teleop recover keeps it)"
+            )
 
     def _write_operator(self, f: h5py.File) -> None:
         with self._op_lock:

@@ -14,35 +14,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from episode_fakes import CAMS, META, fake_obs
 
 from recorder.episode_file import inspect_episode, load_episode, recover_directory
-from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
+from recorder.episode_writer import EpisodeWriter, RecorderConfig
 from recorder.errors import EpisodeFormatError, RecorderError
-from robots.rig import Observation
 
 BIN = Path(sys.executable).parent
-CAMS = ("head", "left_wrist", "right_wrist")
-
-
-def fake_obs(k: int, size: int = 64, noise: bool = False) -> Observation:
-    """A frame whose state encodes ``k``; smooth images (like camera views), or noise (incompressible)."""
-    rng = np.random.default_rng(k)
-    yy, xx = np.mgrid[0:size, 0:size]
-    smooth = np.stack([(xx * 3 + k) % 256, (yy * 2 + 2 * k) % 256, (xx + yy) % 256], axis=-1).astype(np.uint8)
-    img = {c: (rng.random((size, size, 3)) * 255).astype(np.uint8) if noise else smooth for c in CAMS}
-    t = 1_000_000_000 + k * 33_333_333
-    return Observation(
-        t_ns=t,
-        q=np.full(56, float(k)),
-        qd=np.zeros(56),
-        images=img,
-        image_t_ns=dict.fromkeys(CAMS, t + 1000),
-        pose_base_wrist={s: np.array([k, 0, 0, 1, 0, 0, 0.0]) for s in ("left", "right")},
-        p_wrist_fingertips={s: np.zeros((5, 3)) for s in ("left", "right")},
-    )
-
-
-META = EpisodeMeta("stack_cup", "stack the cups", 30.0, CAMS, operator="ann", calibration_profile={"x": 1})
 
 
 def test_round_trip(tmp_path):
@@ -86,7 +64,7 @@ CHILD = textwrap.dedent(
     import sys, time
     import numpy as np
     sys.path.insert(0, {tests!r})
-    from test_recorder import fake_obs, META
+    from episode_fakes import fake_obs, META
     from recorder.episode_writer import EpisodeWriter, RecorderConfig
     w = EpisodeWriter({out!r}, META, RecorderConfig(flush_interval_s=0.2))
     k = 0
@@ -146,19 +124,24 @@ def tiny_disk(tmp_path):
 
 
 def test_full_disk_gives_a_clear_error_and_keeps_earlier_episodes(tiny_disk):
-    w = EpisodeWriter(tiny_disk, META, RecorderConfig(flush_interval_s=0.05))
+    cfg = RecorderConfig(flush_interval_s=0.05, min_free_bytes=1_000_000)
+    w = EpisodeWriter(tiny_disk, META, cfg)
     for k in range(5):
         w.add_frame(fake_obs(k, 32), np.zeros(56))
     first = w.finish(success=False)
     before = first.read_bytes()
-    w = EpisodeWriter(tiny_disk, META, RecorderConfig(flush_interval_s=0.05))
-    with pytest.raises(RecorderError, match="episode_000001"):
+    w = EpisodeWriter(tiny_disk, META, cfg)
+    with pytest.raises(RecorderError, match=r"episode_000001.*disk nearly full"):
         for k in range(5000):  # 96 px noise images: ~70 kB per frame, far more than 3 MB in all
             w.add_frame(fake_obs(k, 96, noise=True), np.zeros(56))
             time.sleep(0.001)
         w.finish()
     assert first.read_bytes() == before
     assert inspect_episode(first).frames == 5
+    # what the failed episode flushed before it stopped is kept (recover it once there is room again)
+    partial = tiny_disk / "episode_000001.h5.partial"
+    s = inspect_episode(partial)
+    assert s.status == "recording" and s.frames > 0
 
 
 def test_truncated_and_corrupt_files_give_clear_errors(tmp_path):

@@ -1,0 +1,157 @@
+"""The training-side reader: windows over a directory of episodes.
+
+Each item is one time step ``t`` of one episode: the current camera views, the 56-vector state, the
+action chunk ``t .. t+K-1`` (padded past the episode's end by repeating its last action, with a mask,
+as LeRobot does), the future views at ``t + offset`` for each future offset (clamped to the last frame),
+and the language instruction. Normalization statistics (mean, std, min, max of state and action) come
+from all frames. Arrays are numpy; a training loop wraps the dataset in ``torch.utils.data.DataLoader``.
+
+Episodes are checked when the dataset is built, so bad data fails before training starts: missing
+streams, wrong dimensions, unfinished files and episodes shorter than one chunk are named.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+
+from recorder import schema
+from recorder.episode_file import complete_frames, inspect_episode
+from recorder.errors import EpisodeFormatError
+from recorder.image_codec import decode_jpeg
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    chunk: int = 32  # action horizon K
+    future_offsets: tuple[int, ...] = (32,)  # frames ahead of t whose views are returned as "future"
+    cameras: tuple[str, ...] | None = None  # None: every camera of the episodes
+    image_size: int | None = None  # square resize of every view; None: as recorded
+
+    def __post_init__(self) -> None:
+        if self.chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {self.chunk}")
+        if any(o < 1 for o in self.future_offsets):
+            raise ValueError(f"future_offsets must be >= 1, got {self.future_offsets}")
+
+
+@dataclass
+class NormStats:
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        return (x - self.mean) / self.std
+
+    def unnormalize(self, x: np.ndarray) -> np.ndarray:
+        return x * self.std + self.mean
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k).tolist() for k in ("mean", "std", "min", "max")}
+
+
+def _stats(x: np.ndarray) -> NormStats:
+    std = x.std(axis=0)
+    return NormStats(x.mean(axis=0), np.where(std < 1e-6, 1.0, std), x.min(axis=0), x.max(axis=0))
+
+
+class EpisodeDataset:
+    """Windows of (views, state, action chunk, future views, instruction) over finished episodes."""
+
+    def __init__(self, directory: str | Path, config: WindowConfig | None = None):
+        self.config = config or WindowConfig()
+        self.directory = Path(directory)
+        paths = sorted(self.directory.glob(f"episode_*{schema.FINAL_SUFFIX}"))
+        if not paths:
+            raise EpisodeFormatError(f"{self.directory}: no finished episodes (episode_*.h5)")
+        self.paths = paths
+        self.episodes: list[dict] = []
+        cams = None
+        for p in paths:
+            s = inspect_episode(p)
+            if s.frames < self.config.chunk:
+                raise EpisodeFormatError(
+                    f"{p}: {s.frames} frames, shorter than one action chunk ({self.config.chunk})"
+                )
+            with h5py.File(p, "r") as f:
+                ep_cams = json.loads(f.attrs["camera_names"])
+                want = list(self.config.cameras) if self.config.cameras else ep_cams
+                missing = [c for c in want if c not in ep_cams]
+                if missing:
+                    raise EpisodeFormatError(f"{p}: missing camera streams {missing}")
+                if cams is None:
+                    cams = want
+                n = complete_frames(f)
+                state = f[f"{schema.FRAMES}/state"][:n]
+                action = f[f"{schema.FRAMES}/action"][:n]
+                if state.shape[1:] != (56,) or action.shape[1:] != (56,):
+                    raise EpisodeFormatError(
+                        f"{p}: state/action must be (N, 56), got {state.shape}, {action.shape}"
+                    )
+                ends = {c: f[f"{schema.CAMERAS}/{c}/end"][:n] for c in cams}
+                self.episodes.append(
+                    {"path": p, "n": n, "state": state, "action": action, "ends": ends,
+                     "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"])}
+                )  # fmt: skip
+        self.cameras = tuple(cams or ())
+        self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["n"])]
+        self.state_stats = _stats(np.concatenate([ep["state"] for ep in self.episodes]))
+        self.action_stats = _stats(np.concatenate([ep["action"] for ep in self.episodes]))
+        self._files: dict[int, h5py.File] = {}
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _file(self, e: int) -> h5py.File:
+        f = self._files.get(e)
+        if f is None:
+            f = self._files[e] = h5py.File(self.episodes[e]["path"], "r")
+        return f
+
+    def _view(self, e: int, cam: str, t: int) -> np.ndarray:
+        ends = self.episodes[e]["ends"][cam]
+        start = int(ends[t - 1]) if t > 0 else 0
+        img = decode_jpeg(self._file(e)[f"{schema.CAMERAS}/{cam}/jpeg"][start : int(ends[t])])
+        size = self.config.image_size
+        if size is not None and img.shape[:2] != (size, size):
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        return img
+
+    def __getitem__(self, i: int) -> dict:
+        e, t = self.index[i]
+        ep, K = self.episodes[e], self.config.chunk
+        n = ep["n"]
+        idx = np.minimum(np.arange(t, t + K), n - 1)
+        return {
+            "images": {c: self._view(e, c, t) for c in self.cameras},
+            "future_images": {
+                c: np.stack([self._view(e, c, min(t + o, n - 1)) for o in self.config.future_offsets])
+                for c in self.cameras
+            },
+            "state": ep["state"][t],
+            "action": ep["action"][idx],
+            "action_is_pad": np.arange(t, t + K) >= n,
+            "instruction": ep["instruction"],
+            "episode": e,
+            "t": t,
+        }
+
+    def stats_json(self) -> dict:
+        return {"state": self.state_stats.to_json(), "action": self.action_stats.to_json()}
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
+
+    def __getstate__(self) -> dict:  # DataLoader workers open their own file handles
+        d = self.__dict__.copy()
+        d["_files"] = {}
+        return d
