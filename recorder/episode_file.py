@@ -32,6 +32,7 @@ class EpisodeSummary:
     success_known: bool
     stages: dict
     operator_samples: dict[str, int] = field(default_factory=dict)
+    servo_samples: int = 0  # joint-state samples at the rig's servo rate
 
     def format(self) -> str:
         ok = ("success" if self.success else "failure") if self.success_known else "outcome unknown"
@@ -123,6 +124,8 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
         skew = float(np.abs(img_t - t[:, None]).max() * 1e-6) if n else 0.0
         late = int(np.sum(np.diff(t) > 1.5e9 / fps)) if n > 1 else 0
         op = {k: int(f[f"{schema.OPERATOR}/{k}/t_ns"].shape[0]) for k in f.get(schema.OPERATOR, {})}
+        servo_path = f"{schema.RIG}/servo_state/t_ns"
+        servo = int(f[servo_path].shape[0]) if servo_path in f else 0
         return EpisodeSummary(
             path=str(path),
             status=str(f.attrs["status"]),
@@ -139,6 +142,7 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
             success_known=bool(f.attrs.get("success_known", False)),
             stages=json.loads(f.attrs.get("stages", "{}")),
             operator_samples=op,
+            servo_samples=servo,
         )
 
 
@@ -155,6 +159,10 @@ def load_episode(path: str | Path, images: bool = True) -> dict:
                 c: np.stack([decode_jpeg(b) for b in camera_frames(f, c, n)])
                 for c in json.loads(f.attrs["camera_names"])
             }
+        servo = f"{schema.RIG}/servo_state"
+        out["servo_state"] = (
+            {d: f[f"{servo}/{d}"][:] for d in ("t_ns", "value", "valid")} if servo in f else None
+        )
         out["operator"] = {
             k: {d: f[f"{schema.OPERATOR}/{k}/{d}"][:] for d in ("t_ns", "value", "valid")}
             for k in f[schema.OPERATOR]
@@ -191,8 +199,9 @@ def recover_file(path: str | Path) -> Recovery:
             with h5py.File(tmp, "w", libver="latest") as dst:
                 for k, v in src.attrs.items():
                     dst.attrs[k] = v
-                for group in (schema.FRAMES, schema.CAMERAS, schema.OPERATOR):
-                    src.copy(src[group], dst, name=group)
+                for group in (schema.FRAMES, schema.CAMERAS, schema.OPERATOR, schema.RIG):
+                    if group in src:
+                        src.copy(src[group], dst, name=group)
                 for name in schema.FRAME_DATASETS:
                     ds = dst[f"{schema.FRAMES}/{name}"]
                     ds.resize((n, *ds.shape[1:]))
@@ -200,8 +209,8 @@ def recover_file(path: str | Path) -> Recovery:
                     end = dst[f"{schema.CAMERAS}/{c}/end"]
                     end.resize((n,))
                     dst[f"{schema.CAMERAS}/{c}/jpeg"].resize((int(end[n - 1]) if n else 0,))
-                for stream in dst[schema.OPERATOR]:
-                    g = dst[f"{schema.OPERATOR}/{stream}"]
+                for stream in (p for p in schema.NATIVE_STREAMS if p in dst):
+                    g = dst[stream]
                     m = min(g[d].shape[0] for d in ("t_ns", "value", "valid"))
                     for d in ("t_ns", "value", "valid"):
                         g[d].resize((m, *g[d].shape[1:]))

@@ -101,7 +101,7 @@ class EpisodeWriter:
         self._pool = ThreadPoolExecutor(self.config.encoder_threads, thread_name_prefix="jpeg")
         self._op_lock = threading.Lock()
         self._op_pending: dict[str, list[tuple[int, np.ndarray, bool]]] = {
-            k: [] for k in schema.OPERATOR_STREAMS
+            k: [] for k in schema.NATIVE_STREAMS
         }
         self._error: BaseException | None = None
         self._last_size = 0
@@ -152,11 +152,18 @@ class EpisodeWriter:
             raise RecorderError(
                 f"unknown operator stream {stream!r}; expected one of {list(schema.OPERATOR_STREAMS)}"
             )
-        dim = schema.OPERATOR_STREAMS[stream]
+        self._add_native(f"{schema.OPERATOR}/{stream}", t_ns, value, valid)
+        self.counts["operator_samples"] += 1
+
+    def add_servo_state(self, t_ns: int, q: np.ndarray) -> None:
+        """Joint state at the rig's servo rate (125 Hz on a UR CB3), beside the per-frame state."""
+        self._add_native(f"{schema.RIG}/servo_state", t_ns, q, True)
+
+    def _add_native(self, path: str, t_ns: int, value, valid: bool) -> None:
+        dim = schema.NATIVE_STREAMS[path]
         v = np.full(dim, np.nan) if value is None else np.asarray(value, float).reshape(dim)
         with self._op_lock:
-            self._op_pending[stream].append((int(t_ns), v, bool(valid)))
-        self.counts["operator_samples"] += 1
+            self._op_pending[path].append((int(t_ns), v, bool(valid)))
 
     def finish(
         self, success: bool | None = None, stages: dict[str, bool] | None = None, counts: dict | None = None
@@ -230,9 +237,8 @@ class EpisodeWriter:
             g = cams.create_group(c)
             g.create_dataset("jpeg", shape=(0,), maxshape=(None,), dtype="u1", chunks=(1 << 16,))
             g.create_dataset("end", shape=(0,), maxshape=(None,), dtype="i8", chunks=(256,))
-        op = f.create_group(schema.OPERATOR)
-        for stream, dim in schema.OPERATOR_STREAMS.items():
-            s = op.create_group(stream)
+        for path, dim in schema.NATIVE_STREAMS.items():
+            s = f.require_group(path)
             s.create_dataset("t_ns", shape=(0,), maxshape=(None,), dtype="i8", chunks=(512,))
             s.create_dataset("value", shape=(0, dim), maxshape=(None, dim), dtype="f8", chunks=(512, dim))
             s.create_dataset("valid", shape=(0,), maxshape=(None,), dtype="?", chunks=(512,))
@@ -297,9 +303,9 @@ class EpisodeWriter:
     def _write_operator(self, f: h5py.File) -> None:
         with self._op_lock:
             pending = {k: v for k, v in self._op_pending.items() if v}
-            self._op_pending = {k: [] for k in schema.OPERATOR_STREAMS}
+            self._op_pending = {k: [] for k in schema.NATIVE_STREAMS}
         for stream, rows in pending.items():
-            g = f[schema.OPERATOR][stream]
+            g = f[stream]
             m, k = g["t_ns"].shape[0], len(rows)
             for name, data in (
                 ("value", np.stack([r[1] for r in rows])),

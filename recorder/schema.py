@@ -42,3 +42,6 @@ FRAME_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
 CAMERAS = "cameras"
 OPERATOR = "operator"  # /operator/<stream>/{t_ns (M,), value (M, D), valid (M,)} at native rates
 OPERATOR_STREAMS = {"wrist_left": 7, "wrist_right": 7, "glove_left": 20, "glove_right": 20, "clutch": 1}
+RIG = "rig"  # /rig/servo_state/{t_ns, value (M, 56), valid}: joint state at the rig's servo rate
+# every native-rate stream, by its group path
+NATIVE_STREAMS = {**{f"{OPERATOR}/{k}": d for k, d in OPERATOR_STREAMS.items()}, f"{RIG}/servo_state": 56}

@@ -30,6 +30,8 @@ def test_round_trip(tmp_path):
         w.add_frame(o, np.full(56, k + 0.5), t_ns=o.t_ns)
         w.add_operator_sample("glove_left", o.t_ns, np.full(20, 0.1 * k), True)
     w.add_operator_sample("clutch", 5, 1.0, True)
+    for j in range(100):  # servo-rate joint state, 125 Hz beside the 30 fps frames
+        w.add_servo_state(1_000_000_000 + j * 8_000_000, np.full(56, float(j)))
     path = w.finish(success=True, stages={"grasp_cup": True, "stack_cup": False}, counts={"late_ticks": 0})
     assert path.name == "episode_000000.h5" and not w.partial_path.exists()
     s = inspect_episode(path)
@@ -48,6 +50,8 @@ def test_round_trip(tmp_path):
         psnr = 10 * np.log10(255**2 / mse)
         assert e["images"][c].shape == (40, 64, 64, 3) and psnr > 30, psnr  # JPEG q90: lossy, but close
     np.testing.assert_allclose(e["operator"]["glove_left"]["value"][:, 0], 0.1 * np.arange(40))
+    np.testing.assert_array_equal(e["servo_state"]["value"][:, 3], np.arange(100))
+    assert s.servo_samples == 100
     assert json.loads(e["attrs"]["calibration_profile"]) == {"x": 1}
     # readable by plain h5py, as documented
     with h5py.File(path) as f:
