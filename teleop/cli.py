@@ -44,11 +44,20 @@ def _cmd_record(a: argparse.Namespace) -> int:
         )
         return 2
     profile = CalibrationProfile.load(a.profile) if a.profile else None
-    with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
-        record_episodes(
-            rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
-            recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed,
-        )  # fmt: skip
+    from teleop.session_control import AutoControl, KeyboardControl
+
+    interactive = not a.auto and sys.stdin.isatty()
+    realtime = interactive or a.operator == "live"  # live devices run on the host clock
+    control = KeyboardControl() if interactive else AutoControl()
+    try:
+        with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
+            record_episodes(
+                rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
+                recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
+                realtime=realtime,
+            )  # fmt: skip
+    finally:
+        control.close()
     return 0
 
 
@@ -114,7 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("record", help="record teleoperated episodes")
     r.add_argument("--rig", default="sim", choices=["sim", "real"])
     r.add_argument("--task", default="stack_cup")
-    r.add_argument("--operator", default="scripted", help="scripted | replay:PATH")
+    r.add_argument("--operator", default="scripted", help="scripted | replay:PATH | live")
+    r.add_argument(
+        "--trackers", default="openvr", choices=["openvr", "survive"], help="live: tracker library"
+    )
+    r.add_argument("--left-serial", default="", help="live: serial of the left wrist tracker")
+    r.add_argument("--right-serial", default="", help="live: serial of the right wrist tracker")
+    r.add_argument("--glove-host", default="127.0.0.1", help="live: where the Manus stream arrives")
+    r.add_argument("--glove-port", type=int, default=9760)
     r.add_argument("--episodes", type=int, default=1)
     r.add_argument("--seconds", type=float, default=10.0, help="length of each episode")
     r.add_argument("--out", type=Path, required=True)
@@ -123,6 +139,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--image-size", type=int, default=224)
     r.add_argument("--flush-interval", type=float, default=1.0, help="seconds between flushes to disk")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument(
+        "--auto", action="store_true",
+        help="no keyboard: start each episode at once, record --seconds, keep (default without a terminal)",
+    )  # fmt: skip
     i = sub.add_parser("inspect", help="validate episode files and print a summary")
     i.add_argument("path", type=Path)
     c = sub.add_parser("recover", help="finalize episodes left partial by a crash")

@@ -42,13 +42,18 @@ class TeleopLoop:
         self.stats = LoopStats()
         self._t0_ns = 0
 
-    def run(self, ticks: int, on_step: StepCallback | None = None) -> LoopStats:
+    def run(
+        self, ticks: int, on_step: StepCallback | None = None, stop: Callable[[], bool] | None = None
+    ) -> LoopStats:
+        """Run ``ticks`` control periods (fewer if ``stop()`` turns true)."""
         period_ns = round(1e9 / self.rig.fps)
         obs = self.rig.observe()
         self.retargeter.reset(obs.target if obs.target is not None else obs.q)
         self._t0_ns = time.monotonic_ns()
         wall0 = time.perf_counter()
         for k in range(ticks):
+            if stop is not None and stop():
+                break
             due = self._t0_ns + k * period_ns
             if self.realtime:
                 while (wait := due - time.monotonic_ns()) > 0:

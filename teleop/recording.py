@@ -1,8 +1,9 @@
 """A recording session: operator -> retargeter -> rig -> episode files, episode after episode.
 
-Each episode: reset the rig (seeded), run the teleop loop for ``seconds``, stream every control tick
-(state, action, images, wrist poses, fingertips) and every raw operator sample to an
-:class:`~recorder.episode_writer.EpisodeWriter`, then keep it with the task's success and stages.
+Each episode: reset the rig (seeded), run the teleop loop for ``seconds`` (or until stopped), stream
+every control tick (state, action, images, wrist poses, fingertips) and every raw operator sample to an
+:class:`~recorder.episode_writer.EpisodeWriter`, then keep it with the task's success and stages — or
+discard or re-record it, as the operator decides (``teleop.session_control``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from retarget.profile import CalibrationProfile
 from retarget.retargeter import RetargetConfig, Retargeter
 from robots.sim_rig import SimRig
 from teleop.loop import TeleopLoop
+from teleop.session_control import HELP, AutoControl, Command, QueueControl
 from teleop.sources import OperatorSource
 
 
@@ -45,6 +47,7 @@ def record_episodes(
     realtime: bool = False,
     recorder: RecorderConfig | None = None,
     seed: int = 0,
+    control: QueueControl | None = None,
     log: Callable[[str], None] = print,
 ) -> list[EpisodeResult]:
     """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept."""
@@ -69,36 +72,76 @@ def record_episodes(
         },
     )
     ticks = round(seconds * rig.fps)
+    control = control or AutoControl()
     kept: list[EpisodeResult] = []
-    for i in range(episodes):
-        rig.reset(seed + i)
-        writer = EpisodeWriter(out, dataclasses.replace(meta, seed=seed + i), recorder)
-        source = make_source(i)
+    attempts = 0
+    immediate = False  # re-record starts without waiting for "start"
+    while len(kept) < episodes:
+        if not control.auto and not immediate:
+            log(f"[record] episode {len(kept) + 1}/{episodes} ready. {HELP}")
+            cmd = _wait_for(control, (Command.START, Command.QUIT))
+            if cmd is Command.QUIT:
+                break
+        immediate = False
+        attempts += 1
+        episode_seed = seed + len(kept)  # a discarded or re-recorded episode retries the same scene
+        rig.reset(episode_seed)
+        writer = EpisodeWriter(out, dataclasses.replace(meta, seed=episode_seed), recorder)
+        source = make_source(attempts - 1)
         listener = writer.add_operator_sample
         source.state.add_listener(listener)
         loop = TeleopLoop(rig, source, retargeter, realtime=realtime)
         period_ns = round(1e9 / rig.fps)
         t_start = time.perf_counter()
+        stopped: list[Command] = []
 
-        def on_step(k, obs, result, _w=writer, _loop=loop, _i=i, _period=period_ns):
+        def should_stop(_stopped=stopped) -> bool:
+            cmd = control.poll()
+            if cmd in (Command.STOP, Command.QUIT):
+                _stopped.append(cmd)
+                return True
+            return False
+
+        def on_step(k, obs, result, _w=writer, _loop=loop, _period=period_ns, _t=t_start):
             _w.add_frame(obs, result.command, t_ns=None if realtime else _loop._t0_ns + k * _period)
             if k % round(rig.fps) == 0:
+                fps = (k + 1) / max(time.perf_counter() - _t, 1e-9)
                 log(
-                    f"[record] episode {_i + 1}/{episodes}  t={k / rig.fps:4.1f}s  "
-                    f"dropped={_w.counts['dropped_frames']}  holds={_loop.stats.arm_hold_ticks}"
+                    f"[record] episode {len(kept) + 1}/{episodes}  {k / rig.fps:5.1f}/{seconds:.0f} s  "
+                    f"{fps:5.1f} fps  dropped {_w.counts['dropped_frames']}  "
+                    f"holds {_loop.stats.arm_hold_ticks}"
                 )
 
+        control.recording = True
         try:
             if realtime:
                 source.start()
-            stats = loop.run(ticks, on_step)
+            stats = loop.run(ticks, on_step, stop=should_stop)
         except BaseException:
             writer.discard()
             raise
         finally:
+            control.recording = False
             if realtime:
                 source.stop()
             source.state.remove_listener(listener)
+        if stopped and stopped[-1] is Command.QUIT:
+            writer.discard()
+            log("[record] quit: the episode in progress was discarded")
+            break
+        if control.auto:
+            decision = Command.KEEP
+        else:
+            done = stats.ticks / rig.fps
+            log(f"[record] stopped after {done:.1f} s: [k] keep [d] discard [r] re-record [q] quit")
+            decision = _wait_for(control, (Command.KEEP, Command.DISCARD, Command.RERECORD, Command.QUIT))
+        if decision is not Command.KEEP:
+            writer.discard()
+            log(f"[record] {decision.value}: episode discarded")
+            if decision is Command.QUIT:
+                break
+            immediate = decision is Command.RERECORD
+            continue
         reached = dict(rig.tracker.reached)
         path = writer.finish(
             success=rig.tracker.success,
@@ -125,3 +168,10 @@ def record_episodes(
         log(f"[record] kept {path.name}: {res.frames} frames, success={res.success}, stages={reached}")
         kept.append(res)
     return kept
+
+
+def _wait_for(control: QueueControl, wanted: tuple[Command, ...]) -> Command:
+    while True:
+        cmd = control.wait(timeout=0.1)
+        if cmd in wanted:
+            return cmd  # type: ignore[return-value]

@@ -178,3 +178,38 @@ def frames_from_recording(path: str | Path, fps: float = 30.0) -> Iterator[Opera
         if player.done.is_set():
             return
         k += 1
+
+
+class DeviceStation(OperatorSource):
+    """The live operator station: Manus gloves (UDP stream) and VIVE trackers into one OperatorState."""
+
+    def __init__(
+        self,
+        trackers: str,
+        serials: dict[str, str],
+        glove_host: str = "127.0.0.1",
+        glove_port: int = 9760,
+        state: OperatorState | None = None,
+    ):
+        super().__init__(state)
+        from teleop.manus_receiver import ManusGloveReceiver
+        from teleop.vive import OpenVRTrackerSource, SurviveTrackerSource
+
+        kinds = {"openvr": OpenVRTrackerSource, "survive": SurviveTrackerSource}
+        if trackers not in kinds:
+            raise ValueError(f"trackers must be one of {sorted(kinds)}, got {trackers!r}")
+        self.trackers = kinds[trackers](serials, self.state)
+        self.gloves = ManusGloveReceiver(self.state, glove_host, glove_port)
+
+    def start(self) -> DeviceStation:
+        self.gloves.start()
+        try:
+            self.trackers.start()
+        except BaseException:
+            self.gloves.stop()
+            raise
+        return self
+
+    def stop(self) -> None:
+        self.trackers.stop()
+        self.gloves.stop()
