@@ -41,7 +41,7 @@ def _dir_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def run_ours(pool, seconds: float, out: Path) -> dict:
+def run_ours(pool, seconds: float, out: Path, paced: bool = True) -> dict:
     from recorder.episode_file import inspect_episode
     from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
     from robots.rig import Observation
@@ -54,11 +54,13 @@ def run_ours(pool, seconds: float, out: Path) -> dict:
     servo_next = 0
     for k in range(n):
         due = t0 + k * 33_333_333
-        while (wait := due - time.monotonic_ns()) > 0:
+        while paced and (wait := due - time.monotonic_ns()) > 0:
             time.sleep(wait * 1e-9)
-        if time.monotonic_ns() - due > 16_666_666:
+        if paced and time.monotonic_ns() - due > 16_666_666:
             late += 1
-        now = time.monotonic_ns()
+        now = time.monotonic_ns() if paced else due
+        while not paced and w.backlog >= w.config.queue_frames - 2:  # capacity: offer as fast as it drains
+            time.sleep(0.001)
         while servo_next <= now - t0:  # 125 Hz servo state, as a UR CB3 streams it
             w.add_servo_state(t0 + servo_next, np.full(56, servo_next * 1e-9))
             servo_next += 8_000_000
@@ -84,6 +86,63 @@ def run_ours(pool, seconds: float, out: Path) -> dict:
         "finish_blocked_s": (time.monotonic_ns() - t_fed) * 1e-9,
         "throughput_fps": s.frames / wall,
         "mb_per_min": path.stat().st_size / 1e6 / (n / 30 / 60),
+    }
+
+
+def codec_comparison(pool) -> dict:
+    """Encode the same frames as JPEG q90 (OpenCV), HDF5 lzf and HDF5 gzip-1: time and bytes, 2 cores."""
+    import h5py
+
+    from recorder.image_codec import decode_jpeg, encode_jpeg
+
+    frames = [img for fs in pool for img in fs.values()]
+    out = {}
+    t = time.perf_counter()
+    jpegs = [encode_jpeg(f, 90) for f in frames]
+    dt = time.perf_counter() - t
+    mse = np.mean(
+        [
+            np.mean((decode_jpeg(j).astype(float) - f.astype(float)) ** 2)
+            for j, f in zip(jpegs, frames, strict=True)
+        ]
+    )
+    kb = sum(j.size for j in jpegs) / 1e3 / len(frames)
+    out["jpeg_q90"] = {
+        "ms_per_image": 1e3 * dt / len(frames),
+        "kb_per_image": kb,
+        "psnr_db": 10 * np.log10(255**2 / mse),
+    }
+    for name, kw in (
+        ("hdf5_lzf", {"compression": "lzf"}),
+        ("hdf5_gzip1", {"compression": "gzip", "compression_opts": 1}),
+    ):
+        path = Path(tempfile.mkdtemp()) / "c.h5"
+        t = time.perf_counter()
+        with h5py.File(path, "w") as f:
+            ds = f.create_dataset(
+                "x", shape=(len(frames), *frames[0].shape), dtype="u1", chunks=(1, *frames[0].shape), **kw
+            )
+            for i, fr in enumerate(frames):
+                ds[i] = fr
+        dt = time.perf_counter() - t
+        kb = path.stat().st_size / 1e3 / len(frames)
+        out[name] = {"ms_per_image": 1e3 * dt / len(frames), "kb_per_image": kb, "psnr_db": float("inf")}
+        shutil.rmtree(path.parent, ignore_errors=True)
+    return out
+
+
+def reader_throughput(directory: Path) -> dict:
+    from recorder.dataset import EpisodeDataset, WindowConfig
+
+    ds = EpisodeDataset(directory, WindowConfig(chunk=32, future_offsets=(32,), image_size=224))
+    n = min(300, len(ds))
+    t = time.perf_counter()
+    for i in range(n):
+        ds[(i * 7) % len(ds)]
+    return {
+        "items_per_s": n / (time.perf_counter() - t),
+        "views_per_item": 2 * len(ds.cameras),
+        "image_size": 224,
     }
 
 
@@ -140,6 +199,9 @@ def main() -> None:
     results = {"machine": describe(), "seconds": args.seconds, "resolution": "480x640", "cameras": 3}
     try:
         results["ours"] = run_ours(pool, args.seconds, tmp / "ours")
+        results["reader"] = reader_throughput(tmp / "ours")
+        results["ours_unpaced"] = run_ours(pool, args.seconds, tmp / "ours_unpaced", paced=False)
+        results["codecs"] = codec_comparison(pool[:30])
         results["lerobot_default"] = run_lerobot(pool, args.seconds, tmp / "lerobot")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -171,9 +233,26 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|---|",
         row("ours: EpisodeWriter (HDF5 SWMR, JPEG q90)", o),
         row("peer: LeRobot 0.6.1 add_frame/save_episode (defaults)", lr),
+        row("ours, unpaced (frames offered as fast as the writer drains: capacity)", results["ours_unpaced"]),
         "",
-        f"Throughput ratio ours / LeRobot: **{results['throughput_ratio']:.2f}x**; ours also wrote "
+        "Throughput ratio ours / LeRobot (both paced like a live session): "
+        f"**{results['throughput_ratio']:.2f}x**; "
+        f"ours' own capacity, unpaced: {results['ours_unpaced']['throughput_fps']:.1f} frames/s "
+        f"({results['ours_unpaced']['throughput_fps'] / lr['throughput_fps']:.1f}x LeRobot). Ours also wrote "
         f"{o['servo_samples']} servo-rate state samples.",
+        "",
+        "## Image codec, measured on the same frames (why JPEG)",
+        "",
+        "| codec | ms per 480x640 image | kB per image | PSNR, dB |",
+        "|---|---|---|---|",
+        *[
+            f"| {k} | {v['ms_per_image']:.2f} | {v['kb_per_image']:.0f} | {v['psnr_db']:.1f} |"
+            for k, v in results["codecs"].items()
+        ],
+        "",
+        f"Training-side reader on the recorded episode: {results['reader']['items_per_s']:.0f} items/s "
+        f"({results['reader']['views_per_item']} JPEG views decoded and resized to 224 px per item, "
+        "one process).",
         "",
     ]
     args.out.write_text("\n".join(lines))

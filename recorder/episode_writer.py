@@ -197,6 +197,11 @@ class EpisodeWriter:
         self.partial_path.unlink(missing_ok=True)
 
     @property
+    def backlog(self) -> int:
+        """Frames waiting for the disk (a dashboard warns when this grows)."""
+        return self._queue.qsize()
+
+    @property
     def error(self) -> BaseException | None:
         return self._error
 

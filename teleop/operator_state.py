@@ -49,15 +49,7 @@ class OperatorState:
         device_t_ns: int | None = None,
     ) -> None:
         """A tracker sample: pose (7,) in tracking space (xyz, wxyz), received at host time ``t_ns``."""
-        self._check(side)
-        t = time.monotonic_ns() if t_ns is None else t_ns
-        with self._lock:
-            self._frame.wrist_pose[side] = None if pose is None else np.array(pose, dtype=float)
-            self._frame.wrist_valid[side] = bool(valid)
-            self._frame.wrist_t_ns[side] = t
-            self._device_t_ns[f"wrist_{side}"] = device_t_ns
-            self.samples[f"wrist_{side}"] += 1
-        self._emit(f"wrist_{side}", t, pose, valid)
+        self._update("wrist", side, pose, valid, t_ns, device_t_ns)
 
     def update_glove(
         self,
@@ -68,15 +60,26 @@ class OperatorState:
         device_t_ns: int | None = None,
     ) -> None:
         """A glove sample: 20 ergonomics angles in radians."""
+        self._update("glove", side, angles_rad, valid, t_ns, device_t_ns)
+
+    def _update(
+        self, kind: str, side: str, value, valid: bool, t_ns: int | None, device_t_ns: int | None
+    ) -> None:
         self._check(side)
         t = time.monotonic_ns() if t_ns is None else t_ns
+        arr = None if value is None else np.array(value, dtype=float)
+        f = self._frame
+        values, valids, stamps = (
+            (f.wrist_pose, f.wrist_valid, f.wrist_t_ns)
+            if kind == "wrist"
+            else (f.glove, f.glove_valid, f.glove_t_ns)
+        )
+        stream = f"{kind}_{side}"
         with self._lock:
-            self._frame.glove[side] = None if angles_rad is None else np.array(angles_rad, dtype=float)
-            self._frame.glove_valid[side] = bool(valid)
-            self._frame.glove_t_ns[side] = t
-            self._device_t_ns[f"glove_{side}"] = device_t_ns
-            self.samples[f"glove_{side}"] += 1
-        self._emit(f"glove_{side}", t, angles_rad, valid)
+            values[side], valids[side], stamps[side] = arr, bool(valid), t
+            self._device_t_ns[stream] = device_t_ns
+            self.samples[stream] += 1
+        self._emit(stream, t, value, valid)
 
     def set_engaged(self, engaged: bool, t_ns: int | None = None) -> None:
         with self._lock:

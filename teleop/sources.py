@@ -45,18 +45,16 @@ class OperatorSource(abc.ABC):
         self.stop()
 
 
-class _Clocked(OperatorSource):
-    """A source that can run on its own thread in real time or be advanced on a virtual clock."""
+class ThreadedSource(OperatorSource):
+    """A source whose samples come from one background thread (``_run``), with open/close hooks."""
 
     def __init__(self, state: OperatorState | None = None):
         super().__init__(state)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.t0_ns: int | None = None
-        self.done = threading.Event()
 
-    def start(self) -> _Clocked:
-        self.t0_ns = time.monotonic_ns()
+    def start(self) -> ThreadedSource:
+        self._open()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
         self._thread.start()
@@ -66,6 +64,29 @@ class _Clocked(OperatorSource):
         self._stop.set()
         if self._thread is not None and self._thread.is_alive():
             self._thread.join(timeout=1.0)
+        self._close()
+
+    def _open(self) -> None:
+        """Acquire devices (runs in start(), before the thread)."""
+
+    def _close(self) -> None:
+        """Release devices (runs in stop(), after the thread)."""
+
+    @abc.abstractmethod
+    def _run(self) -> None:
+        """The thread body; return when ``self._stop`` is set."""
+
+
+class _Clocked(ThreadedSource):
+    """A source that can run on its own thread in real time or be advanced on a virtual clock."""
+
+    def __init__(self, state: OperatorState | None = None):
+        super().__init__(state)
+        self.t0_ns: int | None = None
+        self.done = threading.Event()
+
+    def _open(self) -> None:
+        self.t0_ns = time.monotonic_ns()
 
     def _run(self) -> None:
         assert self.t0_ns is not None

@@ -5,14 +5,13 @@ a clear message when missing. Left and right are assigned by tracker serial numb
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
 
 from robots.rotations import matrix_to_quat
 from teleop.operator_state import OperatorState
-from teleop.sources import OperatorSource
+from teleop.sources import ThreadedSource
 
 _EXTRA_HINT = "install the hardware extra: pip install 'lima-toolkit[hardware]'"
 
@@ -21,7 +20,7 @@ class TrackerLibraryMissing(ImportError):
     """The tracking library a source needs is not installed."""
 
 
-class _TrackerSource(OperatorSource):
+class _TrackerSource(ThreadedSource):
     """Polls a tracking library on its own thread and writes wrist poses into the state."""
 
     def __init__(self, serials: dict[str, str], state: OperatorState | None = None, rate_hz: float = 250.0):
@@ -32,22 +31,7 @@ class _TrackerSource(OperatorSource):
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
         self.serials, self.rate_hz = dict(serials), rate_hz
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.counts = {"polls": 0, "invalid": 0, "unknown_serial": 0}
-
-    def start(self) -> _TrackerSource:
-        self._open()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None and self._thread.is_alive():
-            self._thread.join(timeout=1.0)
-        self._close()
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
@@ -55,9 +39,9 @@ class _TrackerSource(OperatorSource):
             self.poll_once()
             self._stop.wait(period)
 
-    def _open(self) -> None: ...
-    def _close(self) -> None: ...
-    def poll_once(self) -> None: ...
+    def poll_once(self) -> None:
+        """Read every tracker once and write the poses into the state."""
+        raise NotImplementedError
 
 
 class OpenVRTrackerSource(_TrackerSource):
