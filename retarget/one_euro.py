@@ -4,6 +4,9 @@ The cutoff frequency rises with speed, ``fc = min_cutoff + beta * |dx/dt|``; its
 ``1 / (2 pi fc)``. :attr:`OneEuroFilter.lag_s` reports it for the fastest-moving channel of the last
 sample (a channel at rest has no lag to speak of), so the added latency is visible, not guessed.
 ``beta`` is in Hz per unit of signal speed: choose it for the signal's units (m/s, rad/s).
+
+A NaN channel in the input means "no sample for this channel now": the channel restarts and is taken
+as-is on its next sample. So one filter can serve several independent streams (both hands) at once.
 """
 
 from __future__ import annotations
@@ -55,6 +58,11 @@ class OneEuroFilter:
         dt = t - self._t
         a_d = 1.0 / (1.0 + 1.0 / (2 * math.pi * cfg.d_cutoff * dt))
         delta = x - self._x
+        fresh = np.isnan(delta)
+        if fresh.any():  # channels (re)starting, or absent this sample
+            self._x[fresh] = x[fresh]
+            self._dx[fresh] = 0.0
+            delta[fresh] = 0.0
         self._dx += a_d * (delta / dt - self._dx)
         speed = np.abs(self._dx)
         # alpha = 1 / (1 + tau/dt) with tau = 1 / (2 pi cutoff)  ->  cutoff / (cutoff + 1 / (2 pi dt))
@@ -62,5 +70,6 @@ class OneEuroFilter:
         a = cutoff / (cutoff + 1.0 / (2 * math.pi * dt))
         self._x += a * delta
         self._t = t
-        self.lag_s = 1.0 / (2 * math.pi * (cfg.min_cutoff + cfg.beta * float(speed.max())))
+        top = float(np.fmax.reduce(speed))  # ignores absent (NaN) channels
+        self.lag_s = 1.0 / (2 * math.pi * (cfg.min_cutoff + cfg.beta * (top if top == top else 0.0)))
         return self._x.copy()

@@ -13,7 +13,6 @@ Per side, every frame:
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -91,24 +90,39 @@ class Retargeter:
         self._set_pinch_poses(self.profile)
         self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
         self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
-        self.wrist_filter = {s: OneEuroFilter(self.config.wrist_filter) for s in SIDES}
-        self.glove_filter = {s: OneEuroFilter(self.config.glove_filter) for s in SIDES}
+        # one filter per kind over both sides (a NaN channel = that side has no sample: it restarts)
+        self.wrist_filter = OneEuroFilter(self.config.wrist_filter)  # 2 x 7 channels, left then right
+        self.glove_filter = OneEuroFilter(self.config.glove_filter)  # 2 x 20 channels
         lim = joint_limits()
         self.lower, self.upper = lim.lower, lim.upper
         self.max_step = lim.velocity * self.config.velocity_scale * self.period
         self._anchor: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(SIDES)
         self._side_idx = {s: np.r_[ARM_SLICES[s], HAND_SLICES[s]] for s in SIDES}
+        self._fuse_hands()
         self._R_identity = bool(np.array_equal(self.profile.R_rig_tracking, np.eye(3)))
         self.command = np.zeros(DIM)
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
+
+    def _fuse_hands(self) -> None:
+        """Both hands' glove maps as one block-diagonal map (one matrix product per frame)."""
+        h = [self.hands[s] for s in SIDES]
+        self._M = np.zeros((44, 40))
+        self._M[:22, :20], self._M[22:, 20:] = h[0].M, h[1].M
+        self._base = np.concatenate([h[0].base, h[1].base])
+        self._open = np.concatenate([h[0].open, h[1].open])
+        self._span = np.concatenate([h[0].span, h[1].span])
+        self._nlo = np.concatenate([h[0]._lo, h[1]._lo])
+        self._hlo, self._hhi = self.lower[12:], self.upper[12:]
 
     def reset(self, q_current: np.ndarray) -> None:
         """Start from the robot's current joints (the first command equals them)."""
         self.command = np.clip(as_vector(q_current, "current joints"), self.lower, self.upper)
         for s in SIDES:
             self._anchor[s] = None
-            for obj in (self.wrist_guard[s], self.glove_guard[s], self.wrist_filter[s], self.glove_filter[s]):
-                obj.reset()
+            self.wrist_guard[s].reset()
+            self.glove_guard[s].reset()
+        self.wrist_filter.reset()
+        self.glove_filter.reset()
 
     def set_profile(self, profile: CalibrationProfile) -> None:
         self.profile = profile
@@ -116,6 +130,7 @@ class Retargeter:
         for s in SIDES:
             self.hands[s].set_calibration(profile.hands[s])
             self._anchor[s] = None
+        self._fuse_hands()
         self._set_pinch_poses(profile)
 
     def _set_pinch_poses(self, profile: CalibrationProfile) -> None:
@@ -141,25 +156,32 @@ class Retargeter:
             self.counts["hand_holds"] += 2
             return RetargetResult(self.command.copy(), diags, 0.0, time.perf_counter() - t0)
         target = self.command.copy()
-        lag = 0.0
         t_s = now_ns * 1e-9
-        for s in SIDES:
-            d = diags[s]
-            arm, hand = ARM_SLICES[s], HAND_SLICES[s]
-            # --- wrist ---
+        # --- wrists: guard each side, filter both at once, then clutch mapping and IK per side ---
+        wrist_in = np.full(14, np.nan)
+        accepted = []
+        for i, s in enumerate(SIDES):
             pose, why = self.wrist_guard[s].check(
                 frame.wrist_pose[s], frame.wrist_valid[s], frame.wrist_t_ns[s], now_ns
             )
             if pose is not None and not frame.engaged:
                 pose, why = None, "disengaged"
             if pose is None:
-                d.arm_hold = why
+                diags[s].arm_hold = why
                 self._anchor[s] = None  # re-anchor on the next good, engaged sample
-                self.wrist_filter[s].reset()
                 self.counts["arm_holds"] += 1
-            else:
-                pose = self._filter_pose(s, pose, t_s)
-                lag = max(lag, self.wrist_filter[s].lag_s)
+                continue
+            last = self.wrist_filter._x
+            if last is not None and last[7 * i + 3] == last[7 * i + 3]:  # keep the quaternion sign continuous
+                if float(last[7 * i + 3 : 7 * i + 7] @ pose[3:]) < 0:
+                    pose[3:] = -pose[3:]
+            wrist_in[7 * i : 7 * i + 7] = pose
+            accepted.append((i, s))
+        if accepted:
+            wrist = self.wrist_filter(wrist_in, t_s)
+            for i, s in accepted:
+                d, arm = diags[s], ARM_SLICES[s]
+                pose = wrist[7 * i : 7 * i + 7]
                 T_rig_op = self._aligned(pose)
                 if self._anchor[s] is None:
                     self._anchor[s] = (T_rig_op, self.ik[s].fk(self.command[arm]))
@@ -169,45 +191,49 @@ class Retargeter:
                 T_target[:3, 3] = T_base_wrist0[:3, 3] + self.profile.motion_scale * (
                     T_rig_op[:3, 3] - T_rig_op0[:3, 3]
                 )
-                T_target[:3, :3] = T_rig_op[:3, :3] @ T_rig_op0[:3, :3].T @ T_base_wrist0[:3, :3]
-                q_arm, d.ik_position_error, d.ik_rotation_error = self.ik[s].solve(
+                T_target[:3, :3] = T_rig_op[:3, :3] @ (T_rig_op0[:3, :3].T @ T_base_wrist0[:3, :3])
+                target[arm], d.ik_position_error, d.ik_rotation_error = self.ik[s].solve(
                     T_target, self.command[arm]
                 )
-                target[arm] = q_arm
-            # --- hand ---
+        else:
+            self.wrist_filter.reset()
+        # --- hands: guard each side, filter and map both at once, then pinch refinement per side ---
+        glove_in = np.full(40, np.nan)
+        have = []
+        for i, s in enumerate(SIDES):
             angles, why = self.glove_guard[s].check(
                 frame.glove[s], frame.glove_valid[s], frame.glove_t_ns[s], now_ns
             )
             if angles is None:
-                d.hand_hold = why
-                self.glove_filter[s].reset()
+                diags[s].hand_hold = why
                 self.counts["hand_holds"] += 1
             else:
-                angles = self.glove_filter[s](angles, t_s)
-                lag = max(lag, self.glove_filter[s].lag_s)
-                normalized = self.hands[s].normalize(angles)
-                q_hand = self.hands[s].joints(normalized)
-                q_hand = self.pinch[s](q_hand, normalized)
-                d.pinch_finger, d.pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
-                target[hand] = q_hand
+                glove_in[20 * i : 20 * i + 20] = angles
+                have.append((i, s))
+        if have:
+            angles = self.glove_filter(glove_in, t_s)
+            normalized = ((angles - self._open) / self._span).clip(self._nlo, 1.0)
+            both = normalized if len(have) == 2 else np.nan_to_num(normalized)  # a held side maps nothing
+            q_hands = (self._base + self._M @ both).clip(self._hlo, self._hhi)
+            for i, s in have:
+                n = normalized[20 * i : 20 * i + 20]
+                q = self.pinch[s](q_hands[22 * i : 22 * i + 22], n)
+                diags[s].pinch_finger, diags[s].pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
+                target[HAND_SLICES[s]] = q
+        else:
+            self.glove_filter.reset()
+        lag = max(self.wrist_filter.lag_s if accepted else 0.0, self.glove_filter.lag_s if have else 0.0)
         # --- limits and per-step change limit on everything ---
         clipped = target.clip(self.lower, self.upper)
         step = (clipped - self.command).clip(-self.max_step, self.max_step)
         out = self.command + step
-        for s in SIDES:
-            idx = self._side_idx[s]
-            diags[s].clamped = int(np.count_nonzero(clipped[idx] != target[idx]))
-            diags[s].rate_limited = int(np.count_nonzero(out[idx] != clipped[idx]))
+        was_clamped, was_limited = clipped != target, out != clipped
+        for flags, attr in ((was_clamped, "clamped"), (was_limited, "rate_limited")):
+            if flags.any():  # usually nothing is: count per side only then
+                for s in SIDES:
+                    setattr(diags[s], attr, int(flags[ARM_SLICES[s]].sum() + flags[HAND_SLICES[s]].sum()))
         self.command = out
         return RetargetResult(out.copy(), diags, lag, time.perf_counter() - t0)
-
-    def _filter_pose(self, side: str, pose: np.ndarray, t_s: float) -> np.ndarray:
-        last = self.wrist_filter[side]._x
-        if last is not None and float(last[3:] @ pose[3:]) < 0:
-            pose = np.concatenate([pose[:3], -pose[3:]])  # keep quaternion sign continuous for the filter
-        out = self.wrist_filter[side](pose, t_s)
-        out[3:] /= math.sqrt(float(out[3:] @ out[3:]))
-        return out
 
     def _aligned(self, pose: np.ndarray) -> np.ndarray:
         """The operator's wrist pose turned into the rig frame (4x4)."""
