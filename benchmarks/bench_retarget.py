@@ -222,16 +222,13 @@ def main() -> None:
     # --- in-process latency of the live path --------------------------------------------------
     from robots.sim_rig import SimRig
     from teleop.loop import TeleopLoop
-    from teleop.sources import ScriptedOperator
+    from teleop.sources import ReplayOperator
 
-    def wrist(s, t):
-        return operator_motion(s, t)[0]
-
-    def glove(s, t):
-        return operator_motion(s, t)[1]
-
+    # device threads that only hand samples over (as the Manus and tracker drivers do): a recorded
+    # stream played back in real time at 250 Hz trackers / 120 Hz gloves
+    live = write_session(tmp / "live.jsonl", seconds=8.0, tracker_hz=250, glove_hz=120)
     with SimRig(render=False, task=None) as rig:
-        op = ScriptedOperator(wrist, glove, tracker_hz=250, glove_hz=120).start()
+        op = ReplayOperator(live).start()
         try:
             loop = TeleopLoop(rig, op, Retargeter(profile), realtime=True)
             proc: list[float] = []
@@ -321,7 +318,7 @@ def _write(path: Path, r: dict) -> None:
         f"{wf['reported_lag_ms_median']:.1f} ms); jitter (second difference) reduced "
         f"{wf['jitter_reduction']:.1f}x for {wf['noise_std_mm']} mm tracker noise.",
         "",
-        "## Live path latency (real-time loop at 30 fps, scripted operator threads at 250 / 120 Hz)",
+        "## Live path latency (real-time loop at 30 fps; samples replayed by threads at 250 / 120 Hz)",
         "",
         f"Newest sample received -> command out: median {lat['median_ms']:.2f} ms, "
         f"p99 {lat['p99_ms']:.2f} ms "
