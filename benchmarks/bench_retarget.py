@@ -78,6 +78,15 @@ def main() -> None:
         pinching.append(any(d.pinch_finger for d in r.sides.values()))
     pinching = np.array(pinching)
     results["ours_full_56dof"] = _stats(times)
+    # the same frames, but one every 33 ms as a 30 fps loop runs them (the CPU idles in between)
+    rt.reset(home_configuration())
+    paced = []
+    for f in frames[:150]:
+        time.sleep(1 / 30)
+        t0 = time.perf_counter()
+        rt.step(f, now_ns=f.t_ns)
+        paced.append(time.perf_counter() - t0)
+    results["ours_full_56dof_paced_30hz"] = _stats(paced)
     results["ours_full_56dof_no_pinch_frames"] = _stats(
         [t for t, p in zip(times, pinching, strict=True) if not p]
     )
@@ -288,6 +297,10 @@ def _write(path: Path, r: dict) -> None:
         _row("ours, full 56-DoF retarget per frame", r["ours_full_56dof"]),
         _row("ours, frames without a pinch", r["ours_full_56dof_no_pinch_frames"]),
         _row("ours, frames with pinch refinement", r["ours_full_56dof_pinch_frames"]),
+        _row(
+            "ours, one frame every 33 ms (idle CPU between frames, as in a 30 fps loop)",
+            r["ours_full_56dof_paced_30hz"],
+        ),
         _row("one arm, ours (PlaCo QP, limits)", a),
         _row("one arm, peer: Pinocchio DLS, 1 iteration", d),
         _row("one hand, ours (glove map + pinch refinement)", hand),
