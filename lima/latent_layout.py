@@ -52,7 +52,10 @@ def untile(slot: torch.Tensor, dim: int) -> torch.Tensor:
     b = slot.shape[0]
     n = slot[0].numel()
     k = copies(dim, n)
-    return slot.reshape(b, n)[:, : k * dim].reshape(b, k, dim).mean(dim=1)  # (B, k, D) -> (B, D)
+    c = slot.reshape(b, n)[:, : k * dim].reshape(b, k, dim)  # (B, k, D)
+    first = c[:, 0]
+    # the mean, written as first + mean of differences: exactly `first` when all copies agree
+    return first + (c - first[:, None]).mean(dim=1)  # (B, D)
 
 
 class LatentLayout:
