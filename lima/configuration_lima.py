@@ -1,0 +1,105 @@
+"""LiMA configuration: sizes, horizons, bridge, and the paper's ablation switches, with presets.
+
+``tiny`` trains on a laptop CPU: 128 px views -> 16x16x16 latents, patch 4, 128 tokens per model, a
+few million parameters (a slot holds 4096 values, enough for a 32 x 56 action chunk). ``paper``
+matches the paper: 224 px views -> 28x28x16 latents, patch 2, Dreamer about 2B and Refiner about 1B
+parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from lima.bridge import BridgeConfig
+
+
+@dataclass(frozen=True)
+class LimaConfig:
+    preset: str = "tiny"  # name of the preset this config came from
+    image_size: int = 128  # square camera views fed to the visual tokenizer, px
+    latent_channels: int = 16  # C of the latent tensor (Wan2.1 VAE: 16)
+    downsample: int = 8  # spatial downsampling of the visual tokenizer
+    patch: int = 4  # DiT patch size on the latent grid (paper preset: 2)
+    chunk: int = 32  # K, action steps per chunk
+    coarse_steps: int = 8  # steps of the Dreamer's coarse action prior (replicated up to K)
+    delta_t: int = 4  # Dreamer refresh interval in Refiner updates
+    action_dim: int = 56  # the 56-vector
+    dreamer_width: int = 192
+    dreamer_depth: int = 4
+    dreamer_heads: int = 4
+    refiner_width: int = 128
+    refiner_depth: int = 4
+    refiner_heads: int = 4
+    mlp_ratio: float = 4.0
+    text_dim: int = 128  # language embedding width (T5-XXL: 4096)
+    dreamer_steps: int = 3  # "preliminary" denoising steps of the Dreamer at inference
+    refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
+    bridge: BridgeConfig = field(default_factory=BridgeConfig)
+    # --- the paper's ablations as switches ---
+    future_visual_intent: bool = True  # False: the Dreamer's imagined views are not passed on
+    refiner_prior: str = (
+        "bridge"  # "bridge" (I2SB from Z_int) | "gaussian_crossattn" (noise + cross-attention)
+    )
+    objective: str = "bridge"  # "bridge" | "flow_matching"
+    adaptive_modulation: bool = True  # eq. 2 per-camera AdaLN fusion
+    multi_action_tokens: bool = True  # False: one action slot instead of arm / left hand / right hand
+    asynchronous: bool = True  # False: the Dreamer runs every control step
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> None:
+            raise ValueError(f"LimaConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        if self.image_size % self.downsample:
+            bad("image_size", f"must be divisible by downsample {self.downsample}")
+        if self.latent_hw % self.patch:
+            bad("patch", f"must divide the latent grid {self.latent_hw}")
+        for name in ("dreamer", "refiner"):
+            w, h = getattr(self, f"{name}_width"), getattr(self, f"{name}_heads")
+            if w % h:
+                bad(f"{name}_width", f"must be divisible by {name}_heads {h}")
+        if self.chunk % self.coarse_steps:
+            bad("coarse_steps", f"must divide chunk {self.chunk}")
+        if self.delta_t < 1:
+            bad("delta_t", "must be >= 1")
+        if self.refiner_prior not in ("bridge", "gaussian_crossattn"):
+            bad("refiner_prior", "expected 'bridge' or 'gaussian_crossattn'")
+        if self.objective not in ("bridge", "flow_matching"):
+            bad("objective", "expected 'bridge' or 'flow_matching'")
+        slot = self.latent_channels * self.latent_hw**2
+        if self.chunk * self.action_dim > slot:
+            bad(
+                "chunk",
+                f"chunk x action_dim = {self.chunk * self.action_dim} does not fit a {slot}-value slot",
+            )
+
+    @property
+    def latent_hw(self) -> int:
+        return self.image_size // self.downsample
+
+    def replace(self, **kw) -> LimaConfig:
+        return dataclasses.replace(self, **kw)
+
+
+PRESETS = {
+    "tiny": LimaConfig(),
+    "paper": LimaConfig(
+        preset="paper",
+        image_size=224,
+        patch=2,
+        dreamer_width=2048,
+        dreamer_depth=28,
+        dreamer_heads=16,
+        refiner_width=1536,
+        refiner_depth=24,
+        refiner_heads=16,
+        text_dim=4096,
+        dreamer_steps=4,
+    ),
+}
+
+
+def preset(name: str, **overrides) -> LimaConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; presets: {sorted(PRESETS)}")
+    return PRESETS[name].replace(**overrides) if overrides else PRESETS[name]

@@ -1,0 +1,63 @@
+"""DiT blocks start as the identity; Dreamer and Refiner shapes for both presets; paper sizes."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lima.configuration_lima import LimaConfig, preset
+from lima.dit import AdaLNZeroBlock, init_dit_weights
+from lima.latent_layout import DREAMER_SLOTS
+from lima.modeling_dreamer import FutureDreamer
+from lima.modeling_refiner import MotionRefiner
+
+
+def test_adaln_zero_block_starts_as_identity():
+    torch.manual_seed(0)
+    block = AdaLNZeroBlock(64, 4)
+    init_dit_weights(block)
+    x, cond = torch.randn(2, 10, 64), torch.randn(2, 64)
+    assert torch.equal(block(x, cond), x)
+
+
+@pytest.mark.parametrize(
+    "variant", [{}, {"refiner_prior": "gaussian_crossattn"}, {"adaptive_modulation": False}]
+)
+def test_tiny_shapes_and_given_views(variant):
+    torch.manual_seed(0)
+    cfg = preset("tiny", **variant)
+    hw, c = cfg.latent_hw, cfg.latent_channels
+    dreamer, refiner = FutureDreamer(cfg), MotionRefiner(cfg)
+    z = torch.randn(2, c, 8, hw, hw)
+    text = torch.randn(2, 5, cfg.text_dim)
+    out = dreamer(z, torch.rand(2), text, torch.tensor([[1, 1, 1, 0, 0], [1, 1, 1, 1, 1]]))
+    assert out.shape == z.shape
+    views = [DREAMER_SLOTS.index(s) for s in ("left_wrist", "right_wrist", "primary")]
+    assert torch.equal(out[:, :, views], z[:, :, views])  # observed views pass through
+    r = refiner(torch.randn(2, c, 8, hw, hw), torch.rand(2), out, torch.randn(2, 56))
+    assert r.shape == z.shape and torch.isfinite(r).all()
+    # zero-initialized outputs: an untrained model predicts zeros for what it denoises
+    assert torch.count_nonzero(r) == 0
+
+
+def test_paper_preset_sizes_on_the_meta_device():
+    cfg = preset("paper")
+    assert cfg.latent_hw == 28 and cfg.latent_channels == 16
+    with torch.device("meta"):
+        dreamer, refiner = FutureDreamer(cfg), MotionRefiner(cfg)
+    n_d = sum(p.numel() for p in dreamer.parameters())
+    n_r = sum(p.numel() for p in refiner.parameters())
+    assert 1.8e9 < n_d < 2.4e9, f"Dreamer {n_d / 1e9:.2f}B"
+    assert 0.8e9 < n_r < 1.2e9, f"Refiner {n_r / 1e9:.2f}B"
+    assert dreamer.embed.tokens == 8 * 14 * 14
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match=r"LimaConfig.image_size = 60"):
+        LimaConfig(image_size=60)
+    with pytest.raises(ValueError, match=r"LimaConfig.chunk = 32: chunk x action_dim = 1792"):
+        LimaConfig(image_size=64)  # an 8x8x16 slot cannot hold a 32 x 56 chunk
+    with pytest.raises(ValueError, match="refiner_prior"):
+        LimaConfig(refiner_prior="magic")
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("huge")
