@@ -1,0 +1,126 @@
+"""The whole LiMA policy: tokenizers, Future Dreamer, Motion Refiner, latent bridge, and its losses.
+
+Training (``losses``): views and future views are encoded by the visual tokenizer (its reconstruction
+loss trains it jointly; diffusion losses see detached latents). The Dreamer learns x0-prediction on a
+rectified noising path of its target slots (action, *_future); its prediction, detached, is the intent
+Z_int. The Refiner learns x0-prediction on the latent bridge between its target X0 and the prior X1
+built from Z_int (with Boundary Noise Injection). L = L_dream + lambda L_refine (+ L_recon).
+Inference: ``dream`` runs a few preliminary denoising steps; ``refine`` samples the bridge from X1 in
+N steps; ``read_chunk`` decodes the (K, 56) chunk (normalized; the policy de-normalizes).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lima.bridge import LatentBridge
+from lima.configuration_lima import LimaConfig
+from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS
+from lima.modeling_dreamer import FutureDreamer
+from lima.modeling_refiner import MotionRefiner
+from lima.processor_lima import LimaProcessor
+from lima.tokenizers import ConvAutoencoder, LearnedTextEncoder
+
+_VIEW_SLOTS = set(CAMERA_SLOTS.values())
+DREAM_TARGET = torch.tensor([s not in _VIEW_SLOTS and s != "blank" for s in DREAMER_SLOTS])
+REFINE_TARGET = torch.tensor([s not in _VIEW_SLOTS and s != "blank" for s in REFINER_SLOTS])
+
+
+def _mask(m: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    return m.to(z.device).view(1, 1, -1, 1, 1)
+
+
+class LimaModel(nn.Module):
+    def __init__(self, config: LimaConfig, processor: LimaProcessor):
+        super().__init__()
+        self.config, self.processor = config, processor
+        self.tokenizer = ConvAutoencoder(config.latent_channels)
+        self.text = LearnedTextEncoder(config.text_dim)
+        self.dreamer = FutureDreamer(config)
+        self.refiner = MotionRefiner(config)
+        self.bridge = LatentBridge(config.bridge)
+
+    # --- pieces ----------------------------------------------------------------------------------
+    def encode(self, images: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {cam: self.tokenizer.encode(img) for cam, img in images.items()}
+
+    def _dream_x0(self, z_t, t, text, mask, views_target):
+        x0 = self.dreamer(z_t, t, text, mask)
+        m = _mask(DREAM_TARGET, z_t)
+        return torch.where(m, x0, views_target)
+
+    # --- training --------------------------------------------------------------------------------
+    def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        c = self.config
+        images, futures = batch["images"], batch["future_images"]
+        recon = sum(F.mse_loss(self.tokenizer(img), img) for img in images.values()) / len(images)
+        views = {k: v.detach() for k, v in self.encode(images).items()}
+        fut = {k: v.detach() for k, v in self.encode(futures).items()}
+        chunk = batch["action"]  # (B, K, 56) normalized
+        b = chunk.shape[0]
+        text, tmask = self.text(batch["instruction"])
+
+        # Dreamer: rectified noising of its target slots, x0 prediction
+        z0 = self.processor.dreamer_target(views, fut, chunk)
+        t = torch.rand(b, generator=generator, device=z0.device)
+        eps = torch.randn(z0.shape, generator=generator, device=z0.device)
+        m = _mask(DREAM_TARGET, z0)
+        tt = t.view(-1, 1, 1, 1, 1)
+        z_t = torch.where(m, (1 - tt) * z0 + tt * eps, z0)
+        z0_hat = self._dream_x0(z_t, t, text, tmask, z0)
+        dream = F.mse_loss(z0_hat[:, :, DREAM_TARGET], z0[:, :, DREAM_TARGET])
+
+        # Refiner: the latent bridge from the intent prior to the execution latent
+        x0 = self.processor.refiner_target(views, fut, chunk)
+        z_int = z0_hat.detach()
+        r = _mask(REFINE_TARGET, x0)
+        if c.refiner_prior == "bridge" and c.objective == "bridge":
+            x1 = self.processor.bridge_prior(z_int, views)
+            x_t, tb = self.bridge.training_pair(x0, x1, generator)
+        else:  # ablations: Gaussian source (cross-attention variant) or flow matching from the prior
+            src = self.processor.bridge_prior(z_int, views) if c.objective == "flow_matching" else None
+            tb = torch.rand(b, generator=generator, device=x0.device)
+            noise = torch.randn(x0.shape, generator=generator, device=x0.device)
+            src = noise if src is None else src
+            w = tb.view(-1, 1, 1, 1, 1)
+            x_t = (1 - w) * x0 + w * src
+        x_t = torch.where(r, x_t, x0)  # the current views are given
+        x0_hat = self.refiner(x_t, tb, z_int, batch["state"])
+        refine = F.mse_loss(x0_hat[:, :, REFINE_TARGET], x0[:, :, REFINE_TARGET])
+        total = dream + c.refine_loss_weight * refine + recon
+        return {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach()}
+
+    # --- inference -------------------------------------------------------------------------------
+    @torch.no_grad()
+    def dream(self, views, text, tmask, generator=None, steps: int | None = None) -> torch.Tensor:
+        """Z_int after a few preliminary denoising steps (Dreamer layout)."""
+        steps = steps or self.config.dreamer_steps
+        b = next(iter(views.values())).shape[0]
+        target = self.processor.dream.empty(b, device=next(iter(views.values())).device)
+        for cam, lat in views.items():
+            self.processor.dream.write(target, CAMERA_SLOTS[cam], lat)
+        m = _mask(DREAM_TARGET, target)
+        eps = torch.randn(target.shape, generator=generator, device=target.device)
+        z = torch.where(m, eps, target)
+        ts = torch.linspace(1.0, 0.0, steps + 1)
+        x0 = z
+        for t, s in itertools.pairwise(ts):
+            x0 = self._dream_x0(z, torch.full((b,), float(t), device=z.device), text, tmask, target)
+            eps_hat = (z - (1 - t) * x0) / t
+            z = torch.where(m, (1 - s) * x0 + s * eps_hat, target)
+        return x0
+
+    @torch.no_grad()
+    def refine(self, z_int, views, state, generator=None, steps: int | None = None) -> torch.Tensor:
+        """The execution latent sampled on the bridge from X1 (Refiner layout)."""
+        x1 = self.processor.bridge_prior(z_int, views)
+        r = _mask(REFINE_TARGET, x1)
+
+        def predict(x_t, t):
+            return torch.where(r, self.refiner(torch.where(r, x_t, x1), t, z_int, state), x1)
+
+        return self.bridge.sample(x1, predict, steps, generator)

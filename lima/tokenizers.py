@@ -1,0 +1,111 @@
+"""Visual and text tokenizers behind small interfaces.
+
+- :class:`ConvAutoencoder` (default): a small convolutional autoencoder giving C=16 latents at 8x
+  spatial downsampling, trained on the recorded frames (``lima train`` trains it jointly at first;
+  see the trainer). It stands in for Wan2.1's VAE, which has the same latent shape.
+- :func:`load_wan_vae` uses Wan2.1's VAE through diffusers when its weights are on this machine.
+- :class:`LearnedTextEncoder` (default): bytes -> embeddings -> a 2-layer Transformer, learned with the
+  policy; :func:`load_t5_encoder` uses T5 through transformers from a local folder.
+Missing optional libraries or weights give a clear error naming what to install or where to point.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+
+class TokenizerUnavailable(RuntimeError):
+    """An optional tokenizer whose library or local weights are missing."""
+
+
+class ConvAutoencoder(nn.Module):
+    """(B, 3, H, W) in [0, 1] -> (B, C, H/8, W/8) latents -> (B, 3, H, W)."""
+
+    def __init__(self, latent_channels: int = 16, width: int = 32):
+        super().__init__()
+        w = width
+
+        def down(i, o):
+            return nn.Sequential(nn.Conv2d(i, o, 4, 2, 1), nn.GroupNorm(8, o), nn.SiLU())
+
+        def up(i, o):
+            return nn.Sequential(nn.ConvTranspose2d(i, o, 4, 2, 1), nn.GroupNorm(8, o), nn.SiLU())
+
+        self.encoder = nn.Sequential(
+            down(3, w), down(w, 2 * w), down(2 * w, 4 * w), nn.Conv2d(4 * w, latent_channels, 1)
+        )
+        self.decoder = nn.Sequential(
+            nn.Conv2d(latent_channels, 4 * w, 1),
+            up(4 * w, 2 * w),
+            up(2 * w, w),
+            up(w, w),
+            nn.Conv2d(w, 3, 3, 1, 1),
+        )
+        self.latent_channels = latent_channels
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        if images.ndim != 4 or images.shape[1] != 3 or images.shape[2] % 8 or images.shape[3] % 8:
+            raise ValueError(
+                f"images must be (B, 3, H, W) with H, W divisible by 8, got {tuple(images.shape)}"
+            )
+        return self.encoder(images * 2 - 1)  # (B, C, H/8, W/8)
+
+    def decode(self, latents: torch.Tensor) -> torch.Tensor:
+        return (self.decoder(latents) + 1) / 2  # (B, 3, H, W)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(images))
+
+
+def load_wan_vae(path: str | Path) -> nn.Module:
+    """Wan2.1's VAE from a local diffusers folder (no download)."""
+    try:
+        from diffusers import AutoencoderKLWan  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise TokenizerUnavailable("the Wan2.1 VAE needs diffusers: pip install diffusers") from exc
+    if not Path(path).is_dir():
+        raise TokenizerUnavailable(f"no Wan2.1 VAE weights at {path!r} (give a local diffusers folder)")
+    return AutoencoderKLWan.from_pretrained(str(path), local_files_only=True)
+
+
+class LearnedTextEncoder(nn.Module):
+    """Instruction text -> (B, L, D) embeddings and a mask; learned with the policy."""
+
+    def __init__(self, dim: int = 128, max_len: int = 96, layers: int = 2, heads: int = 4):
+        super().__init__()
+        self.max_len = max_len
+        self.embed = nn.Embedding(257, dim)  # bytes + padding (256)
+        self.pos = nn.Parameter(torch.zeros(1, max_len, dim))
+        layer = nn.TransformerEncoderLayer(
+            dim, heads, 4 * dim, dropout=0.0, batch_first=True, norm_first=True
+        )
+        self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+
+    def tokenize(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        ids = torch.full((len(texts), self.max_len), 256, dtype=torch.long)
+        for i, t in enumerate(texts):
+            b = list(t.encode("utf-8"))[: self.max_len]
+            ids[i, : len(b)] = torch.tensor(b, dtype=torch.long)
+        return ids, ids != 256
+
+    def forward(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        ids, mask = self.tokenize(texts)
+        ids, mask = ids.to(self.pos.device), mask.to(self.pos.device)
+        x = self.embed(ids) + self.pos  # (B, L, D)
+        return self.encoder(x, src_key_padding_mask=~mask), mask
+
+
+def load_t5_encoder(path: str | Path):
+    """T5's encoder and tokenizer from a local transformers folder (no download)."""
+    try:
+        from transformers import AutoTokenizer, T5EncoderModel  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise TokenizerUnavailable("T5 needs transformers: pip install transformers") from exc
+    if not Path(path).is_dir():
+        raise TokenizerUnavailable(f"no T5 weights at {path!r} (give a local transformers folder)")
+    return T5EncoderModel.from_pretrained(str(path), local_files_only=True), AutoTokenizer.from_pretrained(
+        str(path), local_files_only=True
+    )
