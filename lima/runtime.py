@@ -1,0 +1,99 @@
+"""The asynchronous dual-system runtime (paper, Sec. 3.4).
+
+Every control step the Refiner runs on the newest observation with the cached intent Z_int. Every
+``delta_t`` steps a Dreamer refresh is started on its own worker thread (and CUDA stream on a GPU);
+while it runs, the Refiner keeps using the previous intent, and the new one replaces it when ready.
+The very first step waits for the first intent. ``asynchronous=False`` (the ablation) runs the Dreamer
+inline every step. Counters say exactly when each system ran.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import torch
+
+
+@dataclass
+class RuntimeStats:
+    steps: int = 0
+    dreamer_started_at: list[int] = field(default_factory=list)  # control steps at which a refresh began
+    refiner_calls: int = 0
+    dreamer_s: list[float] = field(default_factory=list)  # wall time of each Dreamer run
+    refiner_s: list[float] = field(default_factory=list)  # wall time of each Refiner run
+
+    def amortized_latency_s(self, delta_t: int) -> float:
+        """(T_D + delta_t * T_R) / delta_t, the paper's amortized per-step latency."""
+        if not self.dreamer_s or not self.refiner_s:
+            return float("nan")
+        td = sum(self.dreamer_s) / len(self.dreamer_s)
+        tr = sum(self.refiner_s) / len(self.refiner_s)
+        return (td + delta_t * tr) / delta_t
+
+
+class AsyncRuntime:
+    """``dream(obs) -> z_int`` slow, ``refine(obs, z_int) -> chunk`` fast."""
+
+    def __init__(
+        self,
+        dream: Callable[[dict], torch.Tensor],
+        refine: Callable[[dict, torch.Tensor], torch.Tensor],
+        delta_t: int = 4,
+        asynchronous: bool = True,
+    ):
+        if delta_t < 1:
+            raise ValueError(f"delta_t must be >= 1, got {delta_t}")
+        self.dream_fn, self.refine_fn, self.delta_t, self.asynchronous = dream, refine, delta_t, asynchronous
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="dreamer") if asynchronous else None
+        self._lock = threading.Lock()
+        self.reset()
+
+    def reset(self) -> None:
+        self.stats = RuntimeStats()
+        self._z_int: torch.Tensor | None = None
+        self._pending: Future | None = None
+
+    def _run_dreamer(self, obs: dict) -> torch.Tensor:
+        t0 = time.perf_counter()
+        stream = torch.cuda.Stream() if torch.cuda.is_available() else None
+        if stream is not None:
+            with torch.cuda.stream(stream):
+                z = self.dream_fn(obs)
+            stream.synchronize()
+        else:
+            z = self.dream_fn(obs)
+        with self._lock:
+            self.stats.dreamer_s.append(time.perf_counter() - t0)
+        return z
+
+    def step(self, obs: dict) -> torch.Tensor:
+        k = self.stats.steps
+        if not self.asynchronous:
+            self.stats.dreamer_started_at.append(k)
+            self._z_int = self._run_dreamer(obs)
+        else:
+            if self._pending is not None and self._pending.done():
+                self._z_int = self._pending.result()
+                self._pending = None
+            if k % self.delta_t == 0:
+                if self._pending is not None:  # the previous refresh is late: wait, never skip one
+                    self._z_int = self._pending.result()
+                self.stats.dreamer_started_at.append(k)
+                self._pending = self._pool.submit(self._run_dreamer, obs)  # type: ignore[union-attr]
+            if self._z_int is None:  # the first step has no intent yet
+                self._z_int = self._pending.result()  # type: ignore[union-attr]
+                self._pending = None
+        t0 = time.perf_counter()
+        chunk = self.refine_fn(obs, self._z_int)
+        self.stats.refiner_s.append(time.perf_counter() - t0)
+        self.stats.refiner_calls += 1
+        self.stats.steps += 1
+        return chunk
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
