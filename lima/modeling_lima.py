@@ -94,6 +94,10 @@ class LimaModel(nn.Module):
         total = dream + c.refine_loss_weight * refine + recon
         return {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach()}
 
+    def forward(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """The training losses (so that DDP wraps it)."""
+        return self.losses(batch, generator)
+
     # --- inference -------------------------------------------------------------------------------
     @torch.no_grad()
     def dream(self, views, text, tmask, generator=None, steps: int | None = None) -> torch.Tensor:

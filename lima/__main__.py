@@ -1,0 +1,5 @@
+import sys
+
+from lima.cli import main
+
+sys.exit(main())

@@ -1,0 +1,90 @@
+"""``Policy``: a trained LiMA run behind ``load / reset / act``, used by the evaluator, the dashboard
+and the real rig alike.
+
+``act(observation)`` takes a rig :class:`~robots.rig.Observation` (or a dict with ``images``, ``q``)
+and returns the next action chunk, (K, 56) absolute joint targets, de-normalized. Calls go through the
+asynchronous runtime (Dreamer every ``delta_t`` calls, Refiner every call). Consecutive chunks are
+blended over ``blend_steps`` so the commanded trajectory stays continuous at chunk boundaries.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from lima.runtime import AsyncRuntime
+from lima.trainer import load_model
+
+
+class Policy:
+    def __init__(self, model, state: dict, instruction: str | None = None, blend_steps: int = 4):
+        self.model, self.state_info = model, state
+        self.config = model.config
+        self.cameras = tuple(state["cameras"])
+        self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
+        self.state_std = np.asarray(state["state_std"], dtype=np.float32)
+        self.instruction = instruction or ""
+        self.blend_steps = blend_steps
+        self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.config.asynchronous)
+        self.generator = torch.Generator().manual_seed(0)
+        self._prev: np.ndarray | None = None
+
+    @classmethod
+    def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:
+        model, state = load_model(run)
+        return cls(model, state, instruction, **kw)
+
+    def reset(self, instruction: str | None = None, seed: int = 0) -> None:
+        if instruction is not None:
+            self.instruction = instruction
+        self.runtime.reset()
+        self.generator = torch.Generator().manual_seed(seed)
+        self._prev = None
+
+    # --- runtime callbacks -------------------------------------------------------------------------
+    def _dream(self, obs: dict) -> torch.Tensor:
+        text, mask = self.model.text([self.instruction])
+        return self.model.dream(obs["views"], text, mask, self.generator)
+
+    def _refine(self, obs: dict, z_int: torch.Tensor) -> torch.Tensor:
+        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator)
+        return self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
+
+    # --- public --------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, observation) -> np.ndarray:
+        images = observation.images if hasattr(observation, "images") else observation["images"]
+        q = observation.q if hasattr(observation, "q") else observation["q"]
+        missing = [c for c in self.cameras if c not in images]
+        if missing:
+            raise ValueError(f"observation lacks camera images {missing}")
+        size = self.config.image_size
+        tensors = {}
+        for cam in self.cameras:
+            img = images[cam]
+            if img.shape[:2] != (size, size):
+                img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+            tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
+        views = self.model.encode(tensors)
+        state = torch.from_numpy(((np.asarray(q, np.float32) - self.state_mean) / self.state_std)[None])
+        chunk = self.runtime.step({"views": views, "state": state}).numpy().astype(np.float64)
+        return self._blend(chunk)
+
+    def _blend(self, chunk: np.ndarray) -> np.ndarray:
+        """Crossfade the start of the new chunk from the previous chunk's continuation."""
+        prev, self._prev = self._prev, chunk
+        n = min(self.blend_steps, len(chunk) - 1)
+        if prev is None or n < 1:
+            return chunk
+        continuation = prev[1 : 1 + n]  # the previous chunk one step on
+        w = np.linspace(0.0, 1.0, n + 2)[1:-1, None]  # (n, 1) weights of the new chunk
+        out = chunk.copy()
+        out[:n] = (1 - w) * continuation + w * chunk[:n]
+        self._prev = out
+        return out
+
+    def close(self) -> None:
+        self.runtime.close()

@@ -1,0 +1,261 @@
+"""``lima train``: the LiMA trainer.
+
+AdamW with the paper's learning-rate schedule (linear warm-up to the peak over ``warmup_steps``, linear
+decay to 0.3x by ``decay_steps``, then 0.06x constant — the paper's numbers are 1e-4, 2.5K and 40K), an
+EMA copy of the weights, mixed precision on GPU, checkpoints as safetensors beside their config and
+normalization statistics, a tqdm progress bar with loss and throughput, TensorBoard logs, loss curves
+saved as a PNG, resume, and multi-GPU/CPU data parallelism with ``torchrun`` (DDP; gloo on CPU, NCCL on
+GPU). Bad data fails before the first step (the dataset checks it).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch.utils.data import DataLoader
+
+from lima.batching import collate
+from lima.bridge import BridgeConfig
+from lima.configuration_lima import LimaConfig, preset
+from lima.modeling_lima import LimaModel
+from lima.processor_lima import LimaProcessor
+from recorder.dataset import EpisodeDataset, WindowConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 2000  # optimizer steps
+    batch_size: int = 8
+    peak_lr: float = 1e-4  # the paper's peak learning rate
+    warmup_steps: int = 2500  # linear warm-up (paper: 2.5K)
+    decay_steps: int = 40_000  # reach 0.3x here (paper: 40K), then 0.06x
+    weight_decay: float = 0.01
+    ema_decay: float = 0.999
+    seed: int = 0
+    num_workers: int = 2  # DataLoader workers (2 is best on 2 cores)
+    log_every: int = 10
+    checkpoint_every: int = 500
+    grad_clip: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "log_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.peak_lr > 0:
+            raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
+
+
+def lr_at(step: int, tc: TrainConfig) -> float:
+    """The paper's schedule: warm-up, linear decay to 0.3x by decay_steps, then 0.06x."""
+    if step < tc.warmup_steps:
+        return tc.peak_lr * (step + 1) / tc.warmup_steps
+    if step < tc.decay_steps:
+        frac = (step - tc.warmup_steps) / max(1, tc.decay_steps - tc.warmup_steps)
+        return tc.peak_lr * (1.0 - 0.7 * frac)
+    return tc.peak_lr * 0.06
+
+
+def _config_to_json(cfg: LimaConfig) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_json(d: dict) -> LimaConfig:
+    d = dict(d)
+    d["bridge"] = BridgeConfig(**d["bridge"])
+    return LimaConfig(**d)
+
+
+def save_checkpoint(
+    run: Path, name: str, model: LimaModel, ema: LimaModel | None, step: int, extra: dict
+) -> Path:
+    ckpt = run / "checkpoints" / name
+    ckpt.mkdir(parents=True, exist_ok=True)
+
+    def tensors(m: LimaModel) -> dict[str, torch.Tensor]:
+        return {k: v.detach().cpu().contiguous() for k, v in m.state_dict().items()}
+
+    save_file(tensors(model), str(ckpt / "model.safetensors"))
+    if ema is not None:
+        save_file(tensors(ema), str(ckpt / "ema.safetensors"))
+    (ckpt / "config.json").write_text(json.dumps(_config_to_json(model.config), indent=2))
+    (ckpt / "state.json").write_text(json.dumps({"step": step, **extra}, indent=2))
+    return ckpt
+
+
+def load_model(ckpt: str | Path, use_ema: bool = True) -> tuple[LimaModel, dict]:
+    """A trained model (EMA weights when present) and its saved state (stats, step)."""
+    ckpt = Path(ckpt)
+    if (ckpt / "checkpoints").is_dir():
+        ckpt = ckpt / "checkpoints" / "last"
+    if not (ckpt / "config.json").is_file():
+        raise FileNotFoundError(f"no LiMA checkpoint at {ckpt} (expected config.json and model.safetensors)")
+    cfg = config_from_json(json.loads((ckpt / "config.json").read_text()))
+    state = json.loads((ckpt / "state.json").read_text())
+    proc = LimaProcessor(cfg, np.array(state["action_mean"]), np.array(state["action_std"]))
+    model = LimaModel(cfg, proc)
+    weights = ckpt / (
+        "ema.safetensors" if use_ema and (ckpt / "ema.safetensors").is_file() else "model.safetensors"
+    )
+    model.load_state_dict(load_file(str(weights)))
+    model.eval()
+    return model, state
+
+
+def _plot(history: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    steps = [h["step"] for h in history]
+    for key in ("loss", "dream", "refine", "recon"):
+        ax.plot(steps, [h[key] for h in history], label=key)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.legend()
+    ax.set_title("LiMA training losses")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def train(
+    data: str | Path,
+    out: str | Path,
+    config: LimaConfig | str = "tiny",
+    train_config: TrainConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Train on the episodes in ``data``; writes checkpoints, logs and curves into ``out``."""
+    tc = train_config or TrainConfig()
+    cfg = preset(config) if isinstance(config, str) else config
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    rank = 0
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if distributed:
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        rank = torch.distributed.get_rank()
+        if device.type == "cuda":
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    torch.manual_seed(tc.seed + rank)
+    window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
+    dataset = EpisodeDataset(data, window)
+    run = Path(out)
+    run.mkdir(parents=True, exist_ok=True)
+    proc = LimaProcessor(cfg, dataset.action_stats.mean, dataset.action_stats.std)
+    model = LimaModel(cfg, proc).to(device)
+    start = 0
+    history: list[dict] = []
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.peak_lr, weight_decay=tc.weight_decay)
+    last = run / "checkpoints" / "last"
+    if resume and (last / "model.safetensors").is_file():
+        model.load_state_dict(load_file(str(last / "model.safetensors")))
+        if (last / "optimizer.pt").is_file():
+            opt.load_state_dict(torch.load(last / "optimizer.pt", weights_only=True))
+        start = json.loads((last / "state.json").read_text())["step"]
+        if (run / "history.json").is_file():
+            history = json.loads((run / "history.json").read_text())
+    ema = copy.deepcopy(model).eval()
+    if resume and (last / "ema.safetensors").is_file():
+        ema.load_state_dict(load_file(str(last / "ema.safetensors")))
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    train_model = model
+    if distributed:
+        ids = [device.index] if device.type == "cuda" else None
+        train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    sampler = torch.utils.data.DistributedSampler(dataset, seed=tc.seed) if distributed else None
+    g = torch.Generator().manual_seed(tc.seed)
+    loader = DataLoader(
+        dataset,
+        batch_size=tc.batch_size,
+        shuffle=sampler is None,
+        sampler=sampler,
+        num_workers=tc.num_workers,
+        collate_fn=functools.partial(collate, dataset=dataset),
+        drop_last=len(dataset) >= tc.batch_size,
+        generator=g,
+        persistent_workers=tc.num_workers > 0,
+    )
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run / "tensorboard"))
+    extra = {
+        "action_mean": dataset.action_stats.mean.tolist(),
+        "action_std": dataset.action_stats.std.tolist(),
+        "state_mean": dataset.state_stats.mean.tolist(),
+        "state_std": dataset.state_stats.std.tolist(),
+        "cameras": list(dataset.cameras),
+        "data": str(data),
+    }
+    from tqdm import tqdm
+
+    bar = tqdm(total=tc.steps, initial=start, disable=not (progress and rank == 0), desc="lima train")
+    amp = device.type == "cuda"
+    step, t_last, seen = start, time.perf_counter(), 0
+    gen = torch.Generator(device=device.type).manual_seed(tc.seed + 1000 * rank + start)
+    epoch = 0
+    while step < tc.steps:
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        for batch in loader:
+            if step >= tc.steps:
+                break
+            batch = {k: ({c: v.to(device) for c, v in x.items()} if isinstance(x, dict) else x.to(device)
+                         if torch.is_tensor(x) else x) for k, x in batch.items()}  # fmt: skip
+            for group in opt.param_groups:
+                group["lr"] = lr_at(step, tc)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                losses = train_model(batch, gen)  # forward = losses; through DDP when distributed
+            opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+            opt.step()
+            with torch.no_grad():
+                for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+                    pe.lerp_(pm, 1 - tc.ema_decay)
+            step += 1
+            seen += batch["action"].shape[0]
+            if rank == 0 and (step % tc.log_every == 0 or step == tc.steps):
+                rate = seen / (time.perf_counter() - t_last)
+                t_last, seen = time.perf_counter(), 0
+                rec = {k: float(v.detach()) for k, v in losses.items()}
+                rec |= {"step": step, "lr": lr_at(step - 1, tc), "samples_per_s": rate}
+                history.append(rec)
+                for k, v in rec.items():
+                    if k != "step":
+                        writer.add_scalar(f"train/{k}", v, step)  # type: ignore[union-attr]
+                bar.set_postfix(loss=f"{rec['loss']:.4f}", samples_s=f"{rate:.1f}")
+            bar.update(1)
+            if rank == 0 and (step % tc.checkpoint_every == 0 or step == tc.steps):
+                _save_all(run, model, ema, opt, step, extra, history)
+        epoch += 1
+    bar.close()
+    if rank == 0:
+        _save_all(run, model, ema, opt, step, extra, history)
+        if history:
+            _plot(history, run / "loss_curves.png")
+        writer.close()  # type: ignore[union-attr]
+    if distributed:
+        torch.distributed.destroy_process_group()
+    return run
+
+
+def _save_all(run: Path, model, ema, opt, step: int, extra: dict, history: list[dict]) -> None:
+    ckpt = save_checkpoint(run, "last", model, ema, step, extra)
+    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
+    (run / "history.json").write_text(json.dumps(history))

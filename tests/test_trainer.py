@@ -1,0 +1,104 @@
+"""lima train: schedule, checkpoints round trip, resume, determinism, torchrun DDP on CPU, the Policy."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from lima.configuration_lima import preset
+from lima.policy import Policy
+from lima.trainer import TrainConfig, load_model, lr_at, train
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def episodes(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train_eps")
+    r = subprocess.run(
+        [str(BIN / "lima-teleop"), "record", "--episodes", "2", "--seconds", "1.5", "--out", str(out),
+         "--image-size", "128"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+def test_paper_learning_rate_schedule():
+    tc = TrainConfig()
+    assert lr_at(0, tc) == pytest.approx(1e-4 / 2500)
+    assert lr_at(2499, tc) == pytest.approx(1e-4)
+    assert lr_at(40_000, tc) == pytest.approx(0.06e-4)
+    assert lr_at(39_999, tc) == pytest.approx(0.3e-4, rel=1e-3)
+    with pytest.raises(ValueError, match="steps"):
+        TrainConfig(steps=0)
+
+
+def _tc(steps: int) -> TrainConfig:
+    return TrainConfig(
+        steps=steps, batch_size=2, warmup_steps=2, decay_steps=steps, num_workers=0, log_every=2,
+        checkpoint_every=100, peak_lr=1e-3,
+    )  # fmt: skip
+
+
+def test_train_checkpoint_resume_and_determinism(episodes, tmp_path):
+    run = train(episodes, tmp_path / "a", "tiny", _tc(6), progress=False)
+    ckpt = run / "checkpoints" / "last"
+    assert (ckpt / "model.safetensors").is_file() and (run / "loss_curves.png").is_file()
+    assert any((run / "tensorboard").iterdir())
+    model, state = load_model(run, use_ema=False)
+    saved = load_file(str(ckpt / "model.safetensors"))
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, saved[k]), k
+    assert state["step"] == 6 and len(state["action_mean"]) == 56
+    # same seed, same data: the same losses
+    run_b = train(episodes, tmp_path / "b", "tiny", _tc(6), progress=False)
+    ha = json.loads((run / "history.json").read_text())
+    hb = json.loads((run_b / "history.json").read_text())
+    assert [h["loss"] for h in ha] == [h["loss"] for h in hb]
+    # resume continues where it stopped
+    train(episodes, tmp_path / "a", "tiny", _tc(10), resume=True, progress=False)
+    assert json.loads((ckpt / "state.json").read_text())["step"] == 10
+    assert [h["step"] for h in json.loads((run / "history.json").read_text())] == [2, 4, 6, 8, 10]
+
+
+def test_policy_acts_with_smooth_chunk_boundaries(episodes, tmp_path):
+    from robots.sim_rig import SimRig
+
+    run = train(episodes, tmp_path / "p", "tiny", _tc(4), progress=False)
+    policy = Policy.load(run, instruction="stack the cups")
+    with SimRig(image_size=(96, 96)) as rig:
+        obs = rig.reset(0)
+        chunks = [policy.act(obs) for _ in range(6)]
+    policy.close()
+    for c in chunks:
+        assert c.shape == (preset("tiny").chunk, 56) and np.all(np.isfinite(c))
+    assert policy.runtime.stats.dreamer_started_at == [0, 4] and policy.runtime.stats.refiner_calls == 6
+    with pytest.raises(ValueError, match="lacks camera images"):
+        policy.act({"images": {}, "q": np.zeros(56)})
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_torchrun_two_processes_on_cpu(episodes, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+        "--master_port", str(_free_port()), "-m", "lima", "train", "--data", str(episodes), "--out", str(out),
+        "--steps", "3", "--batch-size", "2", "--workers", "0",
+    ]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((out / "checkpoints" / "last" / "state.json").read_text())["step"] == 3
