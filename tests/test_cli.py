@@ -23,7 +23,7 @@ def test_console_scripts_answer_help(script):
 
 
 def test_unimplemented_commands_say_so():
-    res = subprocess.run([str(BIN / "lima"), "train"], capture_output=True, text=True, check=False)
+    res = subprocess.run([str(BIN / "lima"), "eval"], capture_output=True, text=True, check=False)
     assert res.returncode == 2 and "not implemented yet" in res.stderr
 
 
