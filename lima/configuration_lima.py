@@ -25,15 +25,16 @@ class LimaConfig:
     coarse_steps: int = 8  # steps of the Dreamer's coarse action prior (replicated up to K)
     delta_t: int = 4  # Dreamer refresh interval in Refiner updates
     action_dim: int = 56  # the 56-vector
-    dreamer_width: int = 192
-    dreamer_depth: int = 4
+    # the slow system is the heavy one (paper: Dreamer ~2B, Refiner ~1B); tiny keeps that proportion
+    dreamer_width: int = 256
+    dreamer_depth: int = 6
     dreamer_heads: int = 4
     refiner_width: int = 128
-    refiner_depth: int = 4
+    refiner_depth: int = 3
     refiner_heads: int = 4
     mlp_ratio: float = 4.0
     text_dim: int = 128  # language embedding width (T5-XXL: 4096)
-    dreamer_steps: int = 3  # "preliminary" denoising steps of the Dreamer at inference
+    dreamer_steps: int = 4  # "preliminary" denoising steps of the Dreamer at inference
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---

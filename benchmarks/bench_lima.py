@@ -1,0 +1,127 @@
+"""LiMA tiny on this CPU: training throughput, and inference latency per chunk, synchronous (Dreamer
+every step) against asynchronous (Dreamer every delta_t steps), in one run.
+
+    .venv/bin/python -m benchmarks.bench_lima [--out benchmarks/results/lima_tiny.md]
+
+Amortized asynchronous latency is the paper's (T_D + delta_t * T_R) / delta_t, with T_D and T_R the
+measured Dreamer and Refiner times; it is also measured directly as wall time per runtime step. The
+paper reports 0.325 s against 0.45 s (ratio 0.72) on its GPU setup; the goal here is at most 0.6.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/lima_tiny.md"))
+    ap.add_argument("--train-steps", type=int, default=30)
+    ap.add_argument("--act-steps", type=int, default=24)
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    from benchmarks.machine import describe
+    from lima.configuration_lima import preset
+    from lima.policy import Policy
+    from lima.trainer import TrainConfig, train
+    from robots.sim_rig import SimRig
+
+    tmp = Path(tempfile.mkdtemp(prefix="lima_bench_"))
+    subprocess.run(
+        [str(Path(sys.executable).parent / "lima-teleop"), "record", "--episodes", "2", "--seconds", "3",
+         "--out", str(tmp / "eps"), "--image-size", "128"],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    tc = TrainConfig(steps=args.train_steps, batch_size=8, warmup_steps=5, decay_steps=args.train_steps,
+                     num_workers=2, log_every=5, checkpoint_every=10_000)  # fmt: skip
+    t0 = time.perf_counter()
+    run = train(tmp / "eps", tmp / "run", "tiny", tc, progress=False)
+    wall = time.perf_counter() - t0
+    hist = json.loads((run / "history.json").read_text())
+    rates = [h["samples_per_s"] for h in hist[1:]] or [h["samples_per_s"] for h in hist]
+    results = {
+        "machine": describe(),
+        "train": {"steps": args.train_steps, "batch_size": 8, "samples_per_s": statistics.median(rates),
+                  "wall_s_including_setup": wall},
+    }  # fmt: skip
+    cfg = preset("tiny")
+    with SimRig(image_size=(128, 128)) as rig:
+        obs = rig.reset(0)
+        lat = {}
+        for mode in ("sync", "async"):
+            # async on 2 cores: one intra-op thread each for the Dreamer worker and the Refiner, so the
+            # two systems do not oversubscribe the cores
+            torch.set_num_threads(2 if mode == "sync" else 1)
+            policy = Policy.load(run, instruction="stack")
+            policy.runtime.asynchronous = mode == "async"
+            if mode == "async" and policy.runtime._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                policy.runtime._pool = ThreadPoolExecutor(1)
+            policy.act(obs)  # warm-up
+            policy.reset()
+            times = []
+            for _ in range(args.act_steps):
+                t = time.perf_counter()
+                policy.act(obs)
+                times.append(time.perf_counter() - t)
+            st = policy.runtime.stats
+            lat[mode] = {
+                "wall_per_step_s": statistics.mean(times),
+                "dreamer_s": statistics.median(st.dreamer_s),
+                "refiner_s": statistics.median(st.refiner_s),
+                "amortized_s": st.amortized_latency_s(cfg.delta_t),
+                "dreamer_calls": len(st.dreamer_started_at),
+            }
+            policy.close()
+    sync, asy = lat["sync"], lat["async"]
+    sync_latency = sync["dreamer_s"] + sync["refiner_s"]
+    # the paper's amortized latency from the uncontended T_D and T_R (measured in the synchronous run)
+    amortized = (sync["dreamer_s"] + cfg.delta_t * sync["refiner_s"]) / cfg.delta_t
+    results["inference"] = lat | {
+        "sync_latency_s": sync_latency,
+        "amortized_s": amortized,
+        "ratio_amortized_over_sync": amortized / sync_latency,
+        "ratio_wall_async_over_sync": asy["wall_per_step_s"] / sync["wall_per_step_s"],
+        "delta_t": cfg.delta_t,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
+    m, inf = results["machine"], results["inference"]
+    lines = [
+        "# LiMA tiny on CPU",
+        "",
+        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, torch {m.get('torch')}, 2 threads.",
+        "",
+        "Command: `.venv/bin/python -m benchmarks.bench_lima`",
+        "",
+        f"- Training throughput (tiny, batch 8, 3 cameras at 128 px, 2 loader workers): "
+        f"**{results['train']['samples_per_s']:.1f} samples/s**.",
+        f"- Inference per chunk (K = {cfg.chunk}, bridge steps {cfg.bridge.sampling_steps}, Dreamer steps "
+        f"{cfg.dreamer_steps}): Dreamer T_D = {sync['dreamer_s'] * 1e3:.1f} ms, Refiner T_R = "
+        f"{sync['refiner_s'] * 1e3:.1f} ms (medians, synchronous run, 2 threads).",
+        f"- Synchronous (Dreamer every step): {sync_latency * 1e3:.1f} ms per chunk; asynchronous amortized "
+        f"(T_D + {cfg.delta_t} T_R) / {cfg.delta_t} = {inf['amortized_s'] * 1e3:.1f} ms: ratio "
+        f"**{inf['ratio_amortized_over_sync']:.2f}** (paper 0.72, goal <= 0.6).",
+        f"- Measured wall time per runtime step, Dreamer on its worker thread (1 intra-op thread each): "
+        f"asynchronous {asy['wall_per_step_s'] * 1e3:.1f} ms against synchronous "
+        f"{sync['wall_per_step_s'] * 1e3:.1f} ms (ratio {inf['ratio_wall_async_over_sync']:.2f}): on 2 CPU "
+        "cores the worker and the Refiner share the machine, so the measured gain is smaller than the "
+        "formula's.",
+        "",
+    ]
+    args.out.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
