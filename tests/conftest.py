@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -33,3 +35,25 @@ def sim_rig():
     rig = SimRig(image_size=(96, 96))
     yield rig
     rig.close()
+
+
+def record_episodes(
+    out: Path, *, episodes: int = 2, seconds: float = 1.5, image_size: int = 64, seed: int = 0
+):
+    """Record scripted episodes on the simulated rig with the real CLI; returns ``out``."""
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).parent / "lima-teleop"
+    cmd = [str(exe), "record", "--episodes", str(episodes), "--seconds", str(seconds), "--out", str(out)]
+    r = subprocess.run(
+        [*cmd, "--image-size", str(image_size), "--seed", str(seed)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def episodes_128(tmp_path_factory) -> Path:
+    """Two short recorded Stack Cup episodes at 128 px (the tiny preset's view size)."""
+    return record_episodes(tmp_path_factory.mktemp("episodes_128"), image_size=128)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
@@ -19,19 +18,10 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    out = tmp_path_factory.mktemp("lima_eps")
-    r = subprocess.run(
-        [str(BIN / "lima-teleop"), "record", "--episodes", "2", "--seconds", "1.5", "--out", str(out),
-         "--image-size", "128"],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr[-2000:]
+def data(episodes_128):
     cfg = preset("tiny")
-    ds = EpisodeDataset(
-        out, WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
-    )
-    return cfg, ds
+    window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
+    return cfg, EpisodeDataset(episodes_128, window)
 
 
 def test_processor_round_trips_the_chunk(data):

@@ -21,15 +21,8 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
-def episodes(tmp_path_factory):
-    out = tmp_path_factory.mktemp("train_eps")
-    r = subprocess.run(
-        [str(BIN / "lima-teleop"), "record", "--episodes", "2", "--seconds", "1.5", "--out", str(out),
-         "--image-size", "128"],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out
+def episodes(episodes_128):
+    return episodes_128
 
 
 def test_paper_learning_rate_schedule():
