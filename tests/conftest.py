@@ -39,16 +39,12 @@ def sim_rig():
 
 def record_episodes(
     out: Path, *, episodes: int = 2, seconds: float = 1.5, image_size: int = 64, seed: int = 0
-):
+) -> Path:
     """Record scripted episodes on the simulated rig with the real CLI; returns ``out``."""
-    import subprocess
-    import sys
-
     exe = Path(sys.executable).parent / "lima-teleop"
     cmd = [str(exe), "record", "--episodes", str(episodes), "--seconds", str(seconds), "--out", str(out)]
-    r = subprocess.run(
-        [*cmd, "--image-size", str(image_size), "--seed", str(seed)], capture_output=True, text=True
-    )
+    cmd += ["--image-size", str(image_size), "--seed", str(seed)]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     return out
 
