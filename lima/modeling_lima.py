@@ -120,11 +120,26 @@ class LimaModel(nn.Module):
 
     @torch.no_grad()
     def refine(self, z_int, views, state, generator=None, steps: int | None = None) -> torch.Tensor:
-        """The execution latent sampled on the bridge from X1 (Refiner layout)."""
+        """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler."""
+        c = self.config
+        steps = steps or c.bridge.sampling_steps
         x1 = self.processor.bridge_prior(z_int, views)
         r = _mask(REFINE_TARGET, x1)
 
         def predict(x_t, t):
             return torch.where(r, self.refiner(torch.where(r, x_t, x1), t, z_int, state), x1)
 
-        return self.bridge.sample(x1, predict, steps, generator)
+        if c.refiner_prior == "bridge" and c.objective == "bridge":
+            return self.bridge.sample(x1, predict, steps, generator)
+        # ablations: a straight path x_t = (1 - t) x0 + t src from src = Gaussian noise (cross-attention
+        # variant) or src = X1 (flow matching), integrated deterministically with x0 prediction
+        if c.objective == "flow_matching":
+            src = x1
+        else:
+            src = torch.where(r, torch.randn(x1.shape, generator=generator, device=x1.device), x1)
+        x, b = src, x1.shape[0]
+        ts = torch.linspace(1.0, 0.0, steps + 1)
+        for t, s_ in itertools.pairwise(ts):
+            x0_hat = predict(x, torch.full((b,), float(t), device=x.device))
+            x = x0_hat + (float(s_) / float(t)) * (x - x0_hat)  # stays on the path through x0_hat
+        return x

@@ -61,3 +61,19 @@ def test_config_validation_names_the_field():
         LimaConfig(refiner_prior="magic")
     with pytest.raises(ValueError, match="unknown preset"):
         preset("huge")
+
+
+@pytest.mark.parametrize("variant", [{"refiner_prior": "gaussian_crossattn"}, {"objective": "flow_matching"}])
+def test_ablation_inference_paths_run(variant):
+    from lima.modeling_lima import LimaModel
+    from lima.processor_lima import LimaProcessor
+
+    torch.manual_seed(0)
+    cfg = preset("tiny", **variant)
+    model = LimaModel(cfg, LimaProcessor(cfg, torch.zeros(56).numpy(), torch.ones(56).numpy()))
+    views = {
+        c: torch.randn(1, 16, cfg.latent_hw, cfg.latent_hw) for c in ("head", "left_wrist", "right_wrist")
+    }
+    text, mask = model.text(["stack"])
+    z = model.refine(model.dream(views, text, mask), views, torch.zeros(1, 56), steps=3)
+    assert model.processor.read_chunk(z).shape == (1, cfg.chunk, 56) and torch.isfinite(z).all()
