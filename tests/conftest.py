@@ -53,3 +53,9 @@ def record_episodes(
 def episodes_128(tmp_path_factory) -> Path:
     """Two short recorded Stack Cup episodes at 128 px (the tiny preset's view size)."""
     return record_episodes(tmp_path_factory.mktemp("episodes_128"), image_size=128)
+
+
+@pytest.fixture(scope="session")
+def episodes_64(tmp_path_factory) -> Path:
+    """Two short recorded Stack Cup episodes at 64 px."""
+    return record_episodes(tmp_path_factory.mktemp("episodes_64"), image_size=64)

@@ -40,27 +40,41 @@ def test_processor_round_trips_the_chunk(data):
     torch.testing.assert_close(un[0, 0].double(), torch.from_numpy(ds[0]["action"][0]), rtol=1e-5, atol=1e-5)
 
 
-def test_losses_fall_when_fitting_a_few_recorded_frames(data):
-    cfg, ds = data
+def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(episodes_64):
+    """Tiny architecture at 64 px with 16-step chunks (so it fits in a test): 250 steps on two frames."""
     torch.manual_seed(0)
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    ds = EpisodeDataset(
+        episodes_64, WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=64)
+    )
     model = LimaModel(cfg, LimaProcessor(cfg, ds.action_stats.mean, ds.action_stats.std))
-    batch = collate([ds[i] for i in (0, 15, 30, 45)], ds)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    batch = collate([ds[5], ds[50]], ds)
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
     g = torch.Generator().manual_seed(0)
+
+    def chunk_error() -> float:
+        with torch.no_grad():
+            views = model.encode(batch["images"])
+            text, mask = model.text(batch["instruction"])
+            z_int = model.dream(views, text, mask, torch.Generator().manual_seed(1))
+            z = model.refine(z_int, views, batch["state"], torch.Generator().manual_seed(2))
+            return float((model.processor.read_chunk(z) - batch["action"]).abs().mean())
+
+    before = chunk_error()
     first = None
-    for _ in range(40):
+    for _ in range(250):
         out = model.losses(batch, g)
         opt.zero_grad()
         out["loss"].backward()
         opt.step()
-        first = first or {k: float(v) for k, v in out.items()}
-    last = {k: float(v) for k, v in model.losses(batch, torch.Generator().manual_seed(1)).items()}
-    assert last["loss"] < first["loss"] / 2, (first, last)
-    assert last["refine"] < first["refine"] / 2 and last["recon"] < first["recon"] / 3, (first, last)
-    # inference runs end to end: Dreamer intent -> bridge refinement -> a (K, 56) chunk
-    views = model.encode(batch["images"])
-    text, mask = model.text(batch["instruction"])
-    z_int = model.dream(views, text, mask)
-    z = model.refine(z_int, views, batch["state"], steps=cfg.bridge.sampling_steps)
-    chunk = model.processor.unnormalize(model.processor.read_chunk(z))
-    assert chunk.shape == (4, cfg.chunk, 56) and torch.isfinite(chunk).all()
+        first = first or float(out["loss"].detach())
+    last = float(model.losses(batch, torch.Generator().manual_seed(5))["loss"].detach())
+    after = chunk_error()
+    assert last < first / 10, (first, last)
+    # the sampled chunk (Dreamer intent -> bridge) returns the recorded actions: mean error in units of
+    # the actions' standard deviation
+    assert after < 0.1 and before > 0.4, (before, after)
+    chunk = model.processor.unnormalize(model.processor.read_chunk(model.refine(
+        model.dream(model.encode(batch["images"]), *model.text(batch["instruction"])),
+        model.encode(batch["images"]), batch["state"])))  # fmt: skip
+    assert chunk.shape == (2, cfg.chunk, 56) and torch.isfinite(chunk).all()
