@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 
@@ -83,6 +84,7 @@ def main() -> None:
                 "dreamer_calls": len(st.dreamer_started_at),
             }
             policy.close()
+    results["chunk_smoothing"] = _smoothing_options(tmp / "eps")
     sync, asy = lat["sync"], lat["async"]
     sync_latency = sync["dreamer_s"] + sync["refiner_s"]
     # the paper's amortized latency from the uncontended T_D and T_R (measured in the synchronous run)
@@ -119,8 +121,48 @@ def main() -> None:
         "formula's.",
         "",
     ]
+    lines += [
+        "## Chunk-boundary smoothing options",
+        "",
+        "Recorded Stack Cup action chunks (K = 32), each perturbed by its own offset (0.02 rad std: "
+        "chunks of a stochastic policy disagree), executed one step per chunk as the runtime does; "
+        "ground truth = the recorded actions.",
+        "",
+        "| crossfade steps | largest jump at a boundary, rad | mean jump, rad | mean error, rad |",
+        "|---|---|---|---|",
+        *[
+            f"| {k} | {v['max_jump']:.4f} | {v['mean_jump']:.4f} | {v['mean_error']:.4f} |"
+            for k, v in results["chunk_smoothing"].items()
+        ],
+        "",
+    ]
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+def _smoothing_options(episodes: Path) -> dict:
+    """Boundary jumps and tracking error of the Policy's crossfade, for 0, 2, 4 and 8 blended steps."""
+    from lima.policy import Policy
+    from recorder.episode_file import load_episode
+
+    actions = load_episode(sorted(episodes.glob("episode_*.h5"))[0], images=False)["action"]
+    rng = np.random.default_rng(0)
+    out = {}
+    for blend in (0, 2, 4, 8):
+        p = Policy.__new__(Policy)  # only the blending is exercised here
+        p.blend_steps, p._prev = blend, None
+        executed = []
+        for t in range(len(actions) - 33):
+            chunk = actions[t : t + 32] + rng.normal(0, 0.02, (1, 56))  # one offset per chunk
+            executed.append(p._blend(chunk)[0])
+        ex = np.array(executed)
+        jumps = np.abs(np.diff(ex, axis=0)).max(axis=1)
+        out[str(blend)] = {
+            "max_jump": float(jumps.max()),
+            "mean_jump": float(jumps.mean()),
+            "mean_error": float(np.abs(ex - actions[: len(ex)]).mean()),
+        }
+    return out
 
 
 if __name__ == "__main__":

@@ -24,8 +24,10 @@ def data(episodes_128):
     return cfg, EpisodeDataset(episodes_128, window)
 
 
-def test_processor_round_trips_the_chunk(data):
+@pytest.mark.parametrize("multi_action_tokens", [True, False])
+def test_processor_round_trips_the_chunk(data, multi_action_tokens):
     cfg, ds = data
+    cfg = cfg.replace(multi_action_tokens=multi_action_tokens)
     proc = LimaProcessor(cfg, ds.action_stats.mean, ds.action_stats.std)
     batch = collate([ds[0], ds[20]], ds)
     views = {c: torch.randn(2, 16, cfg.latent_hw, cfg.latent_hw) for c in ds.cameras}
