@@ -1,8 +1,7 @@
-"""JPEG for camera frames: chosen by measurement (MEASURED.md, and benchmarks/bench_recording.py).
-
-On this class of machine JPEG q90 via OpenCV writes three 480x640 streams at 30 fps four times faster
-than HDF5's lzf and 2.5x faster than gzip-1, at about a tenth of their size, with ~41 dB PSNR; OpenCV's
-encoder releases the GIL, so a small thread pool encodes beside the control loop.
+"""JPEG for camera frames, chosen by measurement: ``benchmarks/bench_recording.py`` encodes the same
+rendered frames as JPEG q90 (OpenCV), HDF5 lzf and HDF5 gzip-1 and reports time, size and PSNR per
+image (results in ``benchmarks/results/recording.md``); JPEG was the fastest and by far the smallest,
+at about 41 dB. OpenCV's encoder releases the GIL, so a small thread pool encodes beside the loop.
 """
 
 from __future__ import annotations
