@@ -7,7 +7,7 @@ Modelling choices, and why:
 - Robot bodies have gravity compensation (the real controllers compensate gravity too).
 - Collision filtering: robot geoms (contype 1, conaffinity 2) touch objects and the table
   (contype 2, conaffinity 3) but not each other, so self-contacts never fight the position servos.
-- Shadows are off by default: in software rendering they cost 4-8x.
+- Shadows are off by default: software rendering with shadows is many times slower (see the benchmark).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class SceneOptions:
     """Physics and rendering settings of the generated scene."""
 
     timestep: float = 0.002  # physics step, s (SimRig picks one that divides its control period)
-    shadows: bool = False  # cast shadows (4-8x slower in software rendering)
+    shadows: bool = False  # cast shadows (many times slower in software rendering)
     offscreen_size: tuple[int, int] = (640, 480)  # max render width, height the offscreen buffer allows
 
 

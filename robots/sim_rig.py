@@ -35,7 +35,7 @@ class SimRigConfig:
     image_size: tuple[int, int] = (224, 224)  # camera image height, width in pixels
     cameras: tuple[str, ...] | None = None  # cameras to render; None = all three
     render: bool = True  # render camera images in observe()
-    shadows: bool = False  # shadows cost 4-8x in software rendering
+    shadows: bool = False  # many times slower in software rendering (benchmarks/results/sim_rig.md)
     task: str | None = "stack_cup"  # registered task whose objects are added; None = empty table
     velocity_scale: float = 1.0  # per-step rate limit as a fraction of the rated joint velocities
     description: RigDescription = field(default_factory=RigDescription)  # rig geometry and hand model
