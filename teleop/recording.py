@@ -15,10 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
+from retarget.operator_frame import OperatorFrame
 from retarget.profile import CalibrationProfile
-from retarget.retargeter import RetargetConfig, Retargeter
+from retarget.retargeter import RetargetConfig, Retargeter, RetargetResult
+from robots.rig import Observation
 from robots.sim_rig import SimRig
-from teleop.loop import TeleopLoop
+from teleop.loop import LoopStats, TeleopLoop
 from teleop.session_control import HELP, AutoControl, Command, QueueControl
 from teleop.sources import OperatorSource
 
@@ -35,6 +37,22 @@ class EpisodeResult:
     holds: int
 
 
+@dataclass
+class SessionTick:
+    """One recorded control tick as a watcher (the dashboard) sees it; handed over on the loop's thread,
+    so a watcher must only copy what it needs and return (it must never block)."""
+
+    episode: int  # number of the episode being recorded, from 1
+    episodes: int  # episodes asked for
+    kept: int  # episodes kept so far
+    k: int  # control tick within the episode
+    obs: Observation
+    result: RetargetResult
+    operator: OperatorFrame  # the operator's latest state this tick
+    counts: dict[str, int]  # the episode writer's counts (dropped frames and samples)
+    stats: LoopStats
+
+
 def record_episodes(
     rig: SimRig,
     make_source: Callable[[int], OperatorSource],
@@ -49,8 +67,14 @@ def record_episodes(
     seed: int = 0,
     control: QueueControl | None = None,
     log: Callable[[str], None] = print,
+    on_tick: Callable[[SessionTick], None] | None = None,
+    instruction: Callable[[], str] | None = None,
 ) -> list[EpisodeResult]:
-    """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept."""
+    """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept.
+
+    ``on_tick`` sees every recorded tick (the dashboard publishes it); ``instruction``, when given, is
+    read at each episode's start and replaces the task's instruction in that episode's attributes.
+    """
     if episodes < 1 or seconds <= 0:
         raise ValueError(f"episodes must be >= 1 and seconds > 0, got {episodes}, {seconds}")
     profile = profile or CalibrationProfile.default(operator)
@@ -86,7 +110,10 @@ def record_episodes(
         attempts += 1
         episode_seed = seed + len(kept)  # a discarded or re-recorded episode retries the same scene
         rig.reset(episode_seed)
-        writer = EpisodeWriter(out, dataclasses.replace(meta, seed=episode_seed), recorder)
+        ep_meta = dataclasses.replace(meta, seed=episode_seed)
+        if instruction is not None:
+            ep_meta = dataclasses.replace(ep_meta, instruction=instruction() or meta.instruction)
+        writer = EpisodeWriter(out, ep_meta, recorder)
         source = make_source(attempts - 1)
         listener = writer.add_operator_sample
         source.state.add_listener(listener)
@@ -104,6 +131,9 @@ def record_episodes(
 
         def on_step(k, obs, result, _w=writer, _loop=loop, _period=period_ns, _t=t_start):
             _w.add_frame(obs, result.command, t_ns=None if realtime else _loop._t0_ns + k * _period)
+            if on_tick is not None:
+                op, n = _loop.source.latest(obs.t_ns), len(kept)
+                on_tick(SessionTick(n + 1, episodes, n, k, obs, result, op, dict(_w.counts), _loop.stats))
             if k % round(rig.fps) == 0:
                 fps = (k + 1) / max(time.perf_counter() - _t, 1e-9)
                 log(
