@@ -8,7 +8,6 @@ from pathlib import Path
 
 PENDING = {
     "eval": "closed-loop evaluation (issue #6)",
-    "dashboard": "the viser dashboard (issue #7)",
 }
 
 
@@ -41,7 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="evaluate a policy in closed loop (not yet available)")
     e.add_argument("--policy")
     e.add_argument("--task", default="stack_cup")
-    sub.add_parser("dashboard", help="open the browser dashboard (not yet available)")
+    db = sub.add_parser("dashboard", help="open the browser dashboard (viser): episodes, rollouts")
+    db.add_argument("--episodes", type=Path, help="folder of episode files to browse")
+    db.add_argument("--policy", type=Path, help="trained run folder for rollouts on the simulated rig")
+    db.add_argument("--task", default="stack_cup", help="simulated task of the rollouts")
+    db.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
+    db.add_argument("--port", type=int, default=8080)
     return p
 
 
@@ -64,6 +68,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         print(f"trained: {run}")
+        return 0
+    if args.command == "dashboard":
+        from dashboard.config import DashboardConfig
+        from dashboard.session import serve
+
+        try:
+            config = DashboardConfig(host=args.host, port=args.port)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        serve(config, episodes=args.episodes, policy=args.policy, task=args.task)
         return 0
     if args.command == "demo":
         from lima.demo import DemoConfig, run_demo

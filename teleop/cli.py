@@ -46,6 +46,17 @@ def _cmd_record(a: argparse.Namespace) -> int:
     profile = CalibrationProfile.load(a.profile) if a.profile else None
     from teleop.session_control import AutoControl, KeyboardControl
 
+    if a.dashboard:  # CLI wiring: the dashboard package sits above teleop, so it is imported only here
+        from dashboard.config import DashboardConfig
+        from dashboard.session import record_with_dashboard
+
+        config = DashboardConfig(host=a.host, port=a.port)
+        with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
+            record_with_dashboard(
+                rig, make, a.out, a.episodes, a.seconds, config=config, profile=profile, operator=a.operator,
+                recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed,
+            )  # fmt: skip
+        return 0
     interactive = not a.auto and sys.stdin.isatty()
     realtime = interactive or a.operator == "live"  # live devices run on the host clock
     control = KeyboardControl() if interactive else AutoControl()
@@ -143,6 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--auto", action="store_true",
         help="no keyboard: start each episode at once, record --seconds, keep (default without a terminal)",
     )  # fmt: skip
+    r.add_argument(
+        "--dashboard", action="store_true",
+        help="drive and watch the session from the browser dashboard (its buttons replace the keyboard)",
+    )  # fmt: skip
+    r.add_argument("--host", default="127.0.0.1", help="--dashboard: address to bind (default loopback)")
+    r.add_argument("--port", type=int, default=8080, help="--dashboard: port")
     i = sub.add_parser("inspect", help="validate episode files and print a summary")
     i.add_argument("path", type=Path)
     c = sub.add_parser("recover", help="finalize episodes left partial by a crash")
