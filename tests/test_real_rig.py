@@ -1,0 +1,163 @@
+"""RealRig from a rig file: faked UR controllers and Sharpa SDK at their API boundary, a CAN hand on the
+virtual bus with simulated actuators, and RealSense software devices through the real librealsense."""
+
+import textwrap
+import time
+
+import can
+import numpy as np
+import pytest
+from hardware_fakes import FakeSharpaSdk, FakeUrController, rtde_factory
+
+from robots.hardware_errors import SafetyStopError
+from robots.layout import ARM_SLICES, HAND_SLICES
+from robots.mit_protocol import MitRanges
+from robots.mit_sim_node import MitActuatorNode
+from robots.real_rig import RigBackends, open_rig
+from robots.rig_description import home_configuration
+from robots.rig_file import load_rig_file
+from robots.sharpa_hand import HandFaultError
+
+HOME = home_configuration()
+W, H = 64, 48
+
+RIG_YAML = """
+fps: 30
+arms:
+  left: {ip: 10.0.0.1, controller: cb3, hold_after_s: 0.2, stop_after_s: 0.8}
+  right: {ip: 10.0.0.2, controller: e-series}
+hands:
+  left: {driver: sharpa_sdk, serial: SW-L-1}
+  right: {driver: can, channel: rr_test, interface: virtual, motor_ids: [IDS], reply_timeout_s: 0.05}
+cameras:
+  serials: {head: "111", left_wrist: "222", right_wrist: "333"}
+  width: WIDTH
+  height: HEIGHT
+"""
+RIG_YAML = RIG_YAML.replace("IDS", ", ".join(str(i) for i in range(1, 23)))
+RIG_YAML = RIG_YAML.replace("WIDTH", str(W)).replace("HEIGHT", str(H))
+
+
+def _software_camera(rs, serial):
+    dev = rs.software_device()
+    sensor = dev.add_sensor("RGB Camera")
+    vs = rs.video_stream()
+    vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp = rs.stream.color, 0, 0, W, H, 30, 3
+    vs.fmt = rs.format.rgb8
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = W, H, 50.0, 50.0, W / 2, H / 2
+    vs.intrinsics = intr
+    profile = sensor.add_video_stream(vs)
+    dev.register_info(rs.camera_info.serial_number, serial)
+    return dev, sensor, profile
+
+
+def _push(rs, sensor, profile, n, keep):
+    f = rs.software_video_frame()
+    img = np.full((H, W, 3), n % 256, np.uint8)
+    keep.append(img)  # librealsense reads the buffer later
+    f.pixels, f.bpp, f.stride = img, 3, W * 3
+    f.timestamp, f.domain, f.frame_number = 5000.0 + n * 33.3, rs.timestamp_domain.hardware_clock, n
+    f.profile = profile.as_video_stream_profile()
+    sensor.on_video_frame(f)
+
+
+@pytest.fixture
+def rig(tmp_path):
+    rs = pytest.importorskip("pyrealsense2")
+    path = tmp_path / "rig.yaml"
+    path.write_text(textwrap.dedent(RIG_YAML))
+    ctls = {
+        "10.0.0.1": FakeUrController(HOME[ARM_SLICES["left"]]),
+        "10.0.0.2": FakeUrController(HOME[ARM_SLICES["right"]]),
+    }
+    sdk = FakeSharpaSdk()
+    peer = can.Bus(interface="virtual", channel="rr_test")
+    node = MitActuatorNode(peer, {i: MitRanges() for i in range(1, 23)}).start()
+    cams = {s: _software_camera(rs, s) for s in ("111", "222", "333")}
+    backends = RigBackends(rtde=rtde_factory(ctls), sharpa_sdk=sdk, realsense=lambda s: cams[s][0])
+    r = open_rig(path, backends)
+    yield r, ctls, sdk, node, cams, rs
+    r.close()
+    node.stop()
+    peer.shutdown()
+
+
+def test_rig_file_errors_name_the_key(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("arms:\n  left: {ip: 1.2.3.4, lookahed_time: 0.1}\n")
+    with pytest.raises(ValueError, match=r"arms.left: unknown keys \['lookahed_time'\]"):
+        load_rig_file(p)
+    p.write_text("hands:\n  left: {driver: can, channel: can0, motor_ids: [1, 2]}\n")
+    with pytest.raises(ValueError, match="22 distinct motor_ids"):
+        load_rig_file(p)
+    p.write_text("cameras:\n  serials: {head: '1', left_wrist: '1'}\n")
+    with pytest.raises(ValueError, match="distinct serials"):
+        load_rig_file(p)
+
+
+def test_example_rig_file_loads():
+    from pathlib import Path
+
+    rf = load_rig_file(Path(__file__).parents[1] / "docs" / "example_rig.yaml")
+    assert set(rf.arms) == {"left", "right"} and rf.cameras is not None and rf.link is not None
+
+
+def test_command_observe_and_hold(rig):
+    r, _, sdk, _, cams, rs = rig
+    obs = r.reset()
+    np.testing.assert_allclose(obs.q[ARM_SLICES["left"]], HOME[ARM_SLICES["left"]])
+    assert sdk.devices["left"].mode == "position"
+    keep = []
+    target = obs.q.copy()
+    target[HAND_SLICES["left"]] += 0.2
+    target[HAND_SLICES["right"]] = np.clip(
+        target[HAND_SLICES["right"]] + 0.1, r.limits.lower[34:56], r.limits.upper[34:56]
+    )
+    target[ARM_SLICES["left"]] += 0.02
+    for k in range(20):
+        for s, (_, sensor, prof) in cams.items():
+            _push(rs, sensor, prof, k if s != "222" or k % 5 else k + 1, keep)  # camera 222 skips numbers
+        r.command(target)
+        r.step()
+    obs = r.observe()
+    np.testing.assert_allclose(obs.q[HAND_SLICES["left"]], target[HAND_SLICES["left"]], atol=1e-9)
+    np.testing.assert_allclose(obs.q[HAND_SLICES["right"]], target[HAND_SLICES["right"]], atol=0.03)
+    np.testing.assert_allclose(obs.q[ARM_SLICES["left"]], target[ARM_SLICES["left"]], atol=1e-6)
+    assert set(obs.images) == {"head", "left_wrist", "right_wrist"} and obs.images["head"].shape == (H, W, 3)
+    assert obs.image_device_t_domain["head"] == "hardware_clock" and obs.image_device_t_ms["head"] > 5000
+    assert (
+        r.status()["cameras"]["left_wrist"]["dropped"] > 0 and r.status()["cameras"]["head"]["dropped"] == 0
+    )
+    assert np.all(np.isfinite(obs.pose_base_wrist["left"])) and obs.p_wrist_fingertips["right"].shape == (
+        5,
+        3,
+    )
+    r.hold("test")
+    q_hold = r.observe().target
+    r.command(q_hold + 0.05)
+    np.testing.assert_allclose(r.observe().target, q_hold)
+    r.resume()
+
+
+def test_stop_latches_and_hand_fault_surfaces(rig):
+    r, ctls, sdk, *_ = rig
+    r.reset()
+    r.stop("operator link: no heartbeat")
+    assert ctls["10.0.0.1"].named("servoStop")
+    with pytest.raises(SafetyStopError, match="no heartbeat"):
+        r.command(r.observe().q)
+    r.rearm()
+    sdk.devices["left"].fault_codes.append(0x21)
+    with pytest.raises(HandFaultError, match="33: over-temperature"):
+        r.command(r.observe().q)
+    assert r.status()["left_hand"]["faults"][0]["code"] == 0x21
+
+
+def test_deadman_stops_when_the_caller_goes_silent(rig):
+    r, *_ = rig
+    r.command(r.reset().q)
+    end = time.monotonic() + 3
+    while time.monotonic() < end and r.arms["left"].stopped_reason is None:
+        time.sleep(0.01)
+    assert "deadman" in r.arms["left"].stopped_reason
