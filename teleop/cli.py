@@ -22,10 +22,28 @@ def _cmd_record(a: argparse.Namespace) -> int:
     from teleop.sources import ReplayOperator, ScriptedOperator
     from teleop.synthetic_operator import operator_motion
 
-    if a.rig != "sim":
-        print("error: --rig real needs the real-rig drivers (issue #8); use --rig sim", file=sys.stderr)
+    if a.rig == "real" and not a.rig_file:
+        print("error: --rig real needs --rig-file RIGFILE (see docs/rig_file.md)", file=sys.stderr)
         return 2
-    if a.operator == "scripted":
+    opened: dict = {}  # the rig, once open: the operator link's watchdog holds and stops it
+
+    def open_rig():
+        if a.rig == "real":
+            from robots.real_rig import open_rig as open_real_rig
+
+            opened["rig"] = open_real_rig(a.rig_file)
+        else:
+            size = (a.image_size, a.image_size)
+            opened["rig"] = SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=size))
+        return opened["rig"]
+
+    if a.operator == "link":
+        from teleop.link_source import link_receiver_from_rig_file
+
+        def make(i):
+            return link_receiver_from_rig_file(a.rig_file, opened["rig"])
+
+    elif a.operator == "scripted":
 
         def make(i):
             return ScriptedOperator(
@@ -58,10 +76,11 @@ def _cmd_record(a: argparse.Namespace) -> int:
             )  # fmt: skip
         return 0
     interactive = not a.auto and sys.stdin.isatty()
-    realtime = interactive or a.operator == "live"  # live devices run on the host clock
+    # live devices and the real rig run on the host clock
+    realtime = interactive or a.operator in ("live", "link") or a.rig == "real"
     control = KeyboardControl() if interactive else AutoControl()
     try:
-        with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
+        with open_rig() as rig:
             record_episodes(
                 rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
@@ -126,6 +145,48 @@ def _cmd_export(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_doctor(a: argparse.Namespace) -> int:
+    from teleop.doctor import run_doctor
+
+    checks = run_doctor(a.rig_file, a.timeout)
+    for c in checks:
+        print(c.format())
+    return 0 if all(c.status == "ok" for c in checks) else 2
+
+
+def _cmd_link_send(a: argparse.Namespace) -> int:
+    from teleop.link_sender import stream
+    from teleop.sources import DeviceStation, ScriptedOperator
+    from teleop.station_link import StationLinkSender, load_key
+    from teleop.synthetic_operator import operator_motion
+
+    host, _, port = a.to.rpartition(":")
+    if not host or not port.isdigit():
+        print(f"error: --to must be HOST:PORT, got {a.to!r}", file=sys.stderr)
+        return 2
+    if a.operator == "live":
+        serials = {"left": a.left_serial, "right": a.right_serial}
+        source = DeviceStation(a.trackers, serials, glove_port=a.glove_port)
+    else:
+        source = ScriptedOperator(
+            lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1]
+        )
+    sender = StationLinkSender(load_key(a.key_file), (host, int(port)))
+    with source:
+        n = stream(source, sender, a.rate, duration_s=a.seconds)
+    sender.close()
+    print(f"sent {n} operator frames to {a.to}")
+    return 0
+
+
+def _cmd_link_keygen(a: argparse.Namespace) -> int:
+    from teleop.station_link import generate_key
+
+    generate_key(a.path)
+    print(f"wrote a new link key to {a.path}; copy it to the operator PC (keep it private)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="lima-teleop", description="Teleoperate the rig and record demonstrations."
@@ -133,8 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("record", help="record teleoperated episodes")
     r.add_argument("--rig", default="sim", choices=["sim", "real"])
+    r.add_argument("--rig-file", type=Path, help="real rig: the YAML rig file (docs/rig_file.md)")
     r.add_argument("--task", default="stack_cup")
-    r.add_argument("--operator", default="scripted", help="scripted | replay:PATH | live")
+    r.add_argument("--operator", default="scripted", help="scripted | replay:PATH | live | link")
     r.add_argument(
         "--trackers", default="openvr", choices=["openvr", "survive"], help="live: tracker library"
     )
@@ -173,6 +235,21 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", type=Path, required=True)
     ex.add_argument("--repo-id", default="local/lima")
     ex.add_argument("--vcodec", default="h264", help="video codec (LeRobot's default: libsvtav1)")
+    dr = sub.add_parser("doctor", help="check a real-rig file and each device it names")
+    dr.add_argument("rig_file", type=Path)
+    dr.add_argument("--timeout", type=float, default=1.0, help="seconds per network check")
+    ls = sub.add_parser("link-send", help="operator PC: stream signed operator frames to the rig host")
+    ls.add_argument("--to", required=True, help="HOST:PORT of the rig host's link")
+    ls.add_argument("--key-file", type=Path, required=True)
+    ls.add_argument("--operator", default="live", choices=["live", "scripted"])
+    ls.add_argument("--rate", type=float, default=120.0, help="frames per second")
+    ls.add_argument("--seconds", type=float, default=None, help="stop after this long (default: run)")
+    ls.add_argument("--trackers", default="openvr", choices=["openvr", "survive"])
+    ls.add_argument("--left-serial", default="")
+    ls.add_argument("--right-serial", default="")
+    ls.add_argument("--glove-port", type=int, default=9760)
+    kg = sub.add_parser("link-keygen", help="write a new 32-byte operator-link signing key")
+    kg.add_argument("path", type=Path)
     for name, what in PENDING.items():
         sub.add_parser(name, help=f"{what} (not yet available)")
     return p
@@ -186,11 +263,13 @@ def main(argv: list[str] | None = None) -> int:
     from recorder.errors import EpisodeFormatError, RecorderError
     from retarget.profile import ProfileError
     from robots.errors import UnknownTaskError
+    from robots.hardware_errors import DeviceError, HardwareMissingError
     from teleop.operator_stream import StreamFormatError
 
     try:
         commands = {"record": _cmd_record, "inspect": _cmd_inspect, "recover": _cmd_recover,
                     "replay": _cmd_replay, "export": _cmd_export}  # fmt: skip
+        commands |= {"doctor": _cmd_doctor, "link-send": _cmd_link_send, "link-keygen": _cmd_link_keygen}
         return commands[a.command](a)
     except (
         RecorderError,
@@ -199,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         StreamFormatError,
         UnknownTaskError,
         ValueError,
+        DeviceError,
+        HardwareMissingError,
+        FileExistsError,
     ) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,38 @@
+import textwrap
+
+from teleop.cli import main
+from teleop.doctor import run_doctor
+from teleop.station_link import generate_key
+
+
+def test_doctor_reports_what_is_missing(tmp_path):
+    generate_key(tmp_path / "op.key")
+    (tmp_path / "rig.yaml").write_text(
+        textwrap.dedent(
+            """
+        arms:
+          left: {{ip: 127.0.0.1}}
+        hands:
+          right: {{driver: sharpa_sdk, serial: X1, sdk_module: no_such_sdk_module}}
+          left: {{driver: can, channel: doctor_test, interface: virtual, motor_ids: [{}]}}
+        link: {{key_file: op.key}}
+    """.format(", ".join(str(i) for i in range(1, 23)))
+        )
+    )
+    checks = {c.what: c for c in run_doctor(tmp_path / "rig.yaml", timeout_s=0.2)}
+    assert checks["left arm RTDE at 127.0.0.1:30004"].status == "FAIL"  # nothing listens here
+    assert (
+        checks["right hand SDK"].status == "MISSING"
+        and "no_such_sdk_module" in checks["right hand SDK"].detail
+    )
+    assert checks["left hand CAN virtual:doctor_test"].status == "ok"
+    assert checks["operator link key"].status == "ok"
+    assert main(["doctor", str(tmp_path / "rig.yaml"), "--timeout", "0.2"]) == 2
+
+
+def test_doctor_bad_file_and_record_needs_rig_file(tmp_path, capsys):
+    (tmp_path / "bad.yaml").write_text("arms: {middle: {ip: 1.2.3.4}}\n")
+    [check] = run_doctor(tmp_path / "bad.yaml")
+    assert check.status == "FAIL" and "middle" in check.detail
+    assert main(["record", "--rig", "real", "--out", str(tmp_path / "o")]) == 2
+    assert "--rig-file" in capsys.readouterr().err
