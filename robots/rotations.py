@@ -110,3 +110,16 @@ def quat_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """Pinocchio/Eigen order -> toolkit order."""
     q = np.asarray(q)
     return np.concatenate([q[..., 3:4], q[..., :3]], axis=-1)
+
+
+def quat_slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (w, x, y, z) along the shorter arc, s in [0, 1]."""
+    q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+    d = float(q0 @ q1)
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:  # nearly parallel: normalized lerp is exact enough and avoids dividing by sin(~0)
+        q = q0 + s * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = math.acos(d)
+    return (math.sin((1 - s) * theta) * q0 + math.sin(s * theta) * q1) / math.sin(theta)

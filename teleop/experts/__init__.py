@@ -1,0 +1,8 @@
+"""Scripted task experts that operate the rig through the teleop path. Importing registers them."""
+
+from teleop.experts import stack_cup as _stack_cup  # noqa: F401  (registers "stack_cup")
+from teleop.experts.expert import ExpertOperator, TaskExpert
+from teleop.experts.operator_script import Disturbances
+from teleop.experts.registry import expert_tasks, make_expert, register_expert
+
+__all__ = ["Disturbances", "ExpertOperator", "TaskExpert", "expert_tasks", "make_expert", "register_expert"]

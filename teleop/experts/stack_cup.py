@@ -1,0 +1,129 @@
+"""The Stack Cup expert: the right hand grasps the red cup from the side, carries it over the blue cup,
+lowers it in and lets go.
+
+Closed loop, like an operator watching the scene: it aims at the red cup where it actually stands;
+if the cup is not in the hand after lifting it opens, backs off and grasps again where the cup now is;
+before lowering it compares the cup's axis to the blue cup's and corrects the wrist by the difference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from robots.tasks.stack_cup import BASE, PICK
+from teleop.experts.expert import OPEN_HAND, TaskExpert
+from teleop.experts.registry import register_expert
+
+# Right wrist orientation for a side power grasp: palm normal (+x_hand) along +x, fingers (+z_hand)
+# along -y, so the thumb side (+y_hand) points up.
+R_GRASP = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]], axis=1)
+PALM_TO_CUP_AXIS = 0.062  # wrist behind the cup axis (x), m
+FINGER_REACH = 0.125  # wrist beside the cup axis along the fingers (y), m
+GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m: the fingers stay clear of the blue rim when nested
+
+
+def wrap_joints() -> np.ndarray:
+    """22 SharpaWave joints of a wrapping grasp around a cup."""
+    from robots.sharpa_wave import HAND_JOINTS
+
+    q = np.zeros(len(HAND_JOINTS))
+    flex = {"MCP_FE": 0.95, "PIP": 1.1, "DIP": 0.8}
+    for i, name in enumerate(HAND_JOINTS):
+        for key, val in flex.items():
+            if name.endswith(key) and not name.startswith("thumb"):
+                q[i] = val
+    q[HAND_JOINTS.index("thumb_CMC_FE")] = 1.3
+    q[HAND_JOINTS.index("thumb_MCP_FE")] = 0.6
+    q[HAND_JOINTS.index("thumb_IP")] = 0.6
+    return q
+
+
+@register_expert("stack_cup")
+class StackCupExpert(TaskExpert):
+    task = "stack_cup"
+    max_grasps = 3  # attempts before giving up on the cup
+    max_corrections = 2  # aim corrections above the blue cup
+
+    def _wrist_at(self, p: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R_GRASP, p
+        return T
+
+    def _beside(self, p_cup: np.ndarray, dx: float = 0.0, dz: float = 0.0) -> np.ndarray:
+        return self._wrist_at(
+            np.array(
+                [p_cup[0] - PALM_TO_CUP_AXIS + dx, p_cup[1] + FINGER_REACH, p_cup[2] + GRASP_HEIGHT + dz]
+            )
+        )
+
+    def _cup_in_hand(self) -> bool:
+        status = self.rig.task_status()
+        return bool(status.stages["grasp_cup"])
+
+    def plan(self) -> Iterator[None]:
+        R = self.script["right"]
+        grip = self.gloves["right"].shape_for_joints(wrap_joints())
+        nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
+        regrasp = self.rng.random() < self.disturbances.regrasp_prob
+        for attempt in range(self.max_grasps):
+            red = self.body_pos(PICK)
+            R.add(1.5 if attempt == 0 else 1.0, self._beside(red, dx=-0.08, dz=0.10), OPEN_HAND)
+            R.add(1.0, self._beside(red, dx=-0.07))
+            yield
+            red = self.body_pos(PICK)  # look again before the final approach
+            R.add(0.8, self._beside(red))
+            R.add(0.2)
+            R.add(0.8, hand=grip)
+            R.add(1.2, self._beside(red, dz=0.13))
+            R.add(0.3)
+            yield
+            if regrasp and attempt == 0:  # a human-like do-over: set it down, let go, grasp again
+                self.notes.append("re-grasp (disturbance)")
+                regrasp = False
+                R.add(1.0, self._beside(self.body_pos(PICK), dz=0.005 - self.body_pos(PICK)[2]))
+                R.add(0.6, hand=OPEN_HAND)
+                R.add(0.6, self._beside(self.body_pos(PICK), dx=-0.07))
+                yield
+                continue
+            if self._cup_in_hand():
+                break
+            self.notes.append(f"grasp {attempt + 1} missed: re-grasping")
+            R.add(0.6, hand=OPEN_HAND)
+            R.add(0.8, self._beside(self.body_pos(PICK), dx=-0.08, dz=0.10))
+            yield
+        else:
+            self.notes.append("gave up: the cup is not in the hand")
+            return
+        # carry: keep the cup where it sits in the hand, put its axis over the blue cup's
+        T_w, _ = R.last
+        offset = self.body_pos(PICK) - self.T_base_wrist("right")[:3, 3]
+        blue = self.body_pos(BASE)
+        R.add(1.8, self._wrist_at(blue + [0, 0, nest + 0.10] - offset))
+        R.add(0.3)
+        yield
+        for _ in range(self.max_corrections):
+            err = self.body_pos(BASE)[:2] - self.body_pos(PICK)[:2]
+            if np.hypot(*err) < 0.004:
+                break
+            T_w, _ = R.last
+            T_w[:2, 3] += err
+            R.add(0.5, T_w)
+            R.add(0.2)
+            yield
+        T_w, _ = R.last
+        drop = self.body_pos(PICK)[2] - (self.body_pos(BASE)[2] + nest + 0.01)
+        T_w[2, 3] -= drop
+        R.add(1.4, T_w)
+        R.add(0.2)
+        R.add(1.0, hand=OPEN_HAND)  # opened over 1 s: snapping open knocks the cups
+        back = T_w.copy()
+        back[0, 3] -= 0.06
+        R.add(1.0, back)
+        up = back.copy()
+        up[0, 3] -= 0.02
+        up[2, 3] += 0.11
+        R.add(0.8, up)
+        R.add(0.5)
+        yield
