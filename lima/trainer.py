@@ -40,7 +40,8 @@ class TrainConfig:
     warmup_steps: int = 2500  # linear warm-up (paper: 2.5K)
     decay_steps: int = 40_000  # reach 0.3x here (paper: 40K), then 0.06x
     weight_decay: float = 0.01
-    ema_decay: float = 0.999
+    ema_decay: float = 0.999  # upper bound; early on it is (1 + step) / (10 + step), so short runs use it
+    max_minutes: float | None = None  # stop at this wall-clock budget even before ``steps`` (demo)
     seed: int = 0
     num_workers: int = 2  # DataLoader workers (2 is best on 2 cores)
     log_every: int = 10
@@ -53,6 +54,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.peak_lr > 0:
             raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
+        if self.max_minutes is not None and not self.max_minutes > 0:
+            raise ValueError(f"TrainConfig.max_minutes must be > 0 or None, got {self.max_minutes}")
 
 
 def lr_at(step: int, tc: TrainConfig) -> float:
@@ -209,11 +212,13 @@ def train(
     step, t_last, seen = start, time.perf_counter(), 0
     gen = torch.Generator(device=device.type).manual_seed(tc.seed + 1000 * rank + start)
     epoch = 0
-    while step < tc.steps:
+    deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
+    out_of_time = False
+    while step < tc.steps and not out_of_time:
         if sampler is not None:
             sampler.set_epoch(epoch)
         for batch in loader:
-            if step >= tc.steps:
+            if step >= tc.steps or out_of_time:
                 break
             batch = {k: ({c: v.to(device) for c, v in x.items()} if isinstance(x, dict) else x.to(device)
                          if torch.is_tensor(x) else x) for k, x in batch.items()}  # fmt: skip
@@ -225,9 +230,10 @@ def train(
             losses["loss"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
             opt.step()
+            decay = min(tc.ema_decay, (1 + step) / (10 + step))
             with torch.no_grad():
                 for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
-                    pe.lerp_(pm, 1 - tc.ema_decay)
+                    pe.lerp_(pm, 1 - decay)
             step += 1
             seen += batch["action"].shape[0]
             if rank == 0 and (step % tc.log_every == 0 or step == tc.steps):
@@ -243,6 +249,11 @@ def train(
             bar.update(1)
             if rank == 0 and (step % tc.checkpoint_every == 0 or step == tc.steps):
                 _save_all(run, model, ema, opt, step, extra, history)
+            if deadline is not None:
+                flag = torch.tensor([float(time.monotonic() > deadline)])
+                if distributed:  # every rank stops at the same step, or DDP would hang
+                    torch.distributed.broadcast(flag, src=0)
+                out_of_time = bool(flag.item())
         epoch += 1
     bar.close()
     if rank == 0:

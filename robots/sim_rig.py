@@ -132,7 +132,8 @@ class SimRig(Rig):
         if self.task is not None:
             self.tracker.update(self.task.evaluate(self.model, self.data))
 
-    def observe(self) -> Observation:
+    def observe(self, images: bool | None = None) -> Observation:
+        """The current state; camera images when ``images`` (default: the config's ``render``)."""
         self._check_open()
         t_ns = time.monotonic_ns()
         d = self.data
@@ -142,8 +143,9 @@ class SimRig(Rig):
             p_w, R_w = d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3).copy()
             poses[side] = np.concatenate([p_w, matrix_to_quat(R_w)])
             tips[side] = (d.site_xpos[self._tip_sites[side]] - p_w) @ R_w  # R_w^T (p - p_w), row-wise
+        want_images = self.config.render if images is None else images
         images, image_t = {}, {}
-        if self.config.render:
+        if want_images:
             for cam in self.camera_names:
                 images[cam] = self.render(cam)
                 image_t[cam] = time.monotonic_ns()

@@ -14,6 +14,12 @@ from pathlib import Path
 PENDING: dict[str, str] = {}
 
 
+def _expert_tasks() -> list[str]:
+    from teleop.experts import expert_tasks
+
+    return expert_tasks()
+
+
 def _cmd_record(a: argparse.Namespace) -> int:
     from recorder.episode_writer import RecorderConfig
     from retarget.profile import CalibrationProfile
@@ -25,6 +31,7 @@ def _cmd_record(a: argparse.Namespace) -> int:
     if a.rig == "real" and not a.rig_file:
         print("error: --rig real needs --rig-file RIGFILE (see docs/rig_file.md)", file=sys.stderr)
         return 2
+    profile = CalibrationProfile.load(a.profile) if a.profile else None
     opened: dict = {}  # the rig, once open: the operator link's watchdog holds and stops it
 
     def open_rig():
@@ -43,7 +50,20 @@ def _cmd_record(a: argparse.Namespace) -> int:
         def make(i):
             return link_receiver_from_rig_file(a.rig_file, opened["rig"])
 
-    elif a.operator == "scripted":
+    elif a.operator == "scripted" and a.task in _expert_tasks():
+        from teleop.experts import Disturbances, ExpertOperator, make_expert
+
+        disturbances = Disturbances.human() if a.disturbances == "human" else None
+        if profile is None:  # the expert and the retargeter must share one calibration
+            profile = CalibrationProfile.default("scripted")
+
+        def make(i):
+            expert = make_expert(
+                a.task, opened["rig"], profile=profile, disturbances=disturbances, seed=a.seed + i
+            )
+            return ExpertOperator(expert)
+
+    elif a.operator == "scripted":  # no expert for this task (or no task): synthetic free motion
 
         def make(i):
             return ScriptedOperator(
@@ -61,7 +81,6 @@ def _cmd_record(a: argparse.Namespace) -> int:
             "error: --operator must be 'scripted' or 'replay:PATH' (live devices: issue #8)", file=sys.stderr
         )
         return 2
-    profile = CalibrationProfile.load(a.profile) if a.profile else None
     from teleop.session_control import AutoControl, KeyboardControl
 
     if a.dashboard:  # CLI wiring: the dashboard package sits above teleop, so it is imported only here
@@ -69,7 +88,7 @@ def _cmd_record(a: argparse.Namespace) -> int:
         from dashboard.session import record_with_dashboard
 
         config = DashboardConfig(host=a.host, port=a.port)
-        with SimRig(SimRigConfig(fps=a.fps, task=a.task, image_size=(a.image_size, a.image_size))) as rig:
+        with open_rig() as rig:
             record_with_dashboard(
                 rig, make, a.out, a.episodes, a.seconds, config=config, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed,
@@ -205,7 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--glove-host", default="127.0.0.1", help="live: where the Manus stream arrives")
     r.add_argument("--glove-port", type=int, default=9760)
     r.add_argument("--episodes", type=int, default=1)
-    r.add_argument("--seconds", type=float, default=10.0, help="length of each episode")
+    r.add_argument(
+        "--seconds", type=float, default=25.0,
+        help="longest episode, s (a scripted expert or a replay ends its episode when it is done)",
+    )  # fmt: skip
+    r.add_argument(
+        "--disturbances", choices=["none", "human"], default="none",
+        help="scripted expert: add human-like tremor, delay, glove noise and re-grasps",
+    )  # fmt: skip
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--fps", type=float, default=30.0)
     r.add_argument("--profile", type=Path, help="operator calibration profile")

@@ -122,7 +122,10 @@ def record_episodes(
         t_start = time.perf_counter()
         stopped: list[Command] = []
 
-        def should_stop(_stopped=stopped) -> bool:
+        def should_stop(_stopped=stopped, _source=source) -> bool:
+            done = getattr(_source, "done", None)  # a script or a replay that has run to its end
+            if done is not None and done.is_set():
+                return True
             cmd = control.poll()
             if cmd in (Command.STOP, Command.QUIT):
                 _stopped.append(cmd)

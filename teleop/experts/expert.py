@@ -155,3 +155,9 @@ class ExpertOperator(ScriptedOperator):
     ):
         super().__init__(expert.wrist, expert.glove, state, tracker_hz, glove_hz, duration_s)
         self.expert = expert
+
+    def _publish_until(self, t_rel_ns: int, t0_ns: int) -> int:
+        wait = super()._publish_until(t_rel_ns, t0_ns)
+        if self.expert.finished:
+            self.done.set()  # the session ends the episode here
+        return wait

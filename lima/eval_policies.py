@@ -1,0 +1,175 @@
+"""What ``lima eval`` can roll out, behind one small interface.
+
+Every policy under evaluation answers ``reset(seed, instruction)`` and ``act(observation) -> (K, 56)``
+(a chunk of absolute joint targets; the evaluator executes a prefix of it, then asks again), and says
+whether it needs camera images (so the evaluator renders only when it must) and whether it is done.
+
+- :class:`LimaEvalPolicy`: a trained LiMA run through :class:`~lima.policy.Policy` and its asynchronous
+  runtime; reports the paper's amortized inference time.
+- :class:`ScriptedEvalPolicy`: the task's scripted expert operating through the teleop path
+  (expert -> operator state -> retargeter), the demonstrator itself — the upper reference.
+- :class:`ReplayEvalPolicy`: recorded episodes' actions played open loop on their own seeds, which
+  shows how repeatable the simulation is (a recorded success should replay as a success).
+- LeRobot baselines plug in through :mod:`lima.lerobot_baseline`.
+"""
+
+from __future__ import annotations
+
+import abc
+from pathlib import Path
+
+import numpy as np
+
+from robots.sim_rig import SimRig
+
+
+class EvalPolicy(abc.ABC):
+    """A policy the evaluator can roll out on the simulated rig."""
+
+    name: str = ""
+    needs_images: bool = True  # False: the evaluator may skip rendering for this policy
+
+    @abc.abstractmethod
+    def reset(self, seed: int, instruction: str) -> None:
+        """Start a trial (the rig has just been reset with ``seed``)."""
+
+    @abc.abstractmethod
+    def act(self, observation) -> np.ndarray:
+        """(K, 56) joint targets; the evaluator executes a prefix and asks again."""
+
+    def done(self) -> bool:
+        """True when the policy has nothing more to do this trial (scripts and replays end)."""
+        return False
+
+    def timing(self) -> dict[str, float]:
+        """Inference-time figures of the trial so far (seconds)."""
+        return {}
+
+    def trial_notes(self) -> list[str]:
+        return []
+
+    def close(self) -> None:  # noqa: B027  (optional hook)
+        """Release threads and models."""
+
+
+class LimaEvalPolicy(EvalPolicy):
+    """A trained LiMA run (a folder written by ``lima train``)."""
+
+    def __init__(self, run: str | Path, blend_steps: int = 4):
+        from lima.policy import Policy
+
+        self.run = Path(run)
+        self.policy = Policy.load(self.run, blend_steps=blend_steps)
+        self.name = f"lima:{self.run.name}"
+        self.cameras = self.policy.cameras
+        self.chunk = self.policy.config.chunk
+
+    def reset(self, seed: int, instruction: str) -> None:
+        self.policy.reset(instruction, seed=seed)
+
+    def act(self, observation) -> np.ndarray:
+        return self.policy.act(observation)
+
+    def timing(self) -> dict[str, float]:
+        st = self.policy.runtime.stats
+        dt = self.policy.config.delta_t
+        out = {"amortized_s": st.amortized_latency_s(dt), "chunks": float(st.refiner_calls)}
+        if st.dreamer_s:
+            out["dreamer_s"] = float(np.mean(st.dreamer_s))
+        if st.refiner_s:
+            out["refiner_s"] = float(np.mean(st.refiner_s))
+        return out
+
+    def close(self) -> None:
+        self.policy.close()
+
+
+class ScriptedEvalPolicy(EvalPolicy):
+    """The task's scripted expert, through the operator state and the retargeter, one step per call."""
+
+    needs_images = False
+
+    def __init__(self, rig: SimRig, task: str, disturbances=None, profile=None):
+        from retarget.profile import CalibrationProfile
+        from teleop.experts import expert_tasks
+
+        if task not in expert_tasks():
+            raise ValueError(f"no scripted expert for task {task!r}; experts exist for {expert_tasks()}")
+        self.rig, self.task = rig, task
+        self.disturbances = disturbances
+        self.profile = profile or CalibrationProfile.default("scripted")
+        self.name = "scripted" if disturbances is None else "scripted+disturbances"
+        self._expert = None
+
+    def reset(self, seed: int, instruction: str) -> None:
+        from retarget.retargeter import RetargetConfig, Retargeter
+        from teleop.experts import ExpertOperator, make_expert
+
+        self._expert = make_expert(
+            self.task, self.rig, profile=self.profile, disturbances=self.disturbances, seed=seed
+        )
+        self.source = ExpertOperator(self._expert)
+        self.retargeter = Retargeter(self.profile, RetargetConfig(fps=self.rig.fps))
+        self.retargeter.reset(self.rig.target)
+        self._k = 0
+        self._period_ns = round(1e9 / self.rig.fps)
+        self.compute_s: list[float] = []
+
+    def act(self, observation) -> np.ndarray:
+        t_ns = self._k * self._period_ns
+        self.source.advance_to(t_ns, 0)
+        result = self.retargeter.step(self.source.latest(t_ns), now_ns=t_ns)
+        self.compute_s.append(result.compute_s)
+        self._k += 1
+        return result.command[None]
+
+    def done(self) -> bool:
+        return self._expert is not None and self._expert.finished
+
+    def timing(self) -> dict[str, float]:
+        return {"retarget_s": float(np.median(self.compute_s))} if self.compute_s else {}
+
+    def trial_notes(self) -> list[str]:
+        return list(self._expert.notes) if self._expert is not None else []
+
+
+class ReplayEvalPolicy(EvalPolicy):
+    """Recorded actions, open loop: trial ``i`` replays the ``i``-th episode of a folder on its seed."""
+
+    needs_images = False
+
+    def __init__(self, folder: str | Path):
+        from recorder.episode_file import load_episode
+
+        self.folder = Path(folder)
+        paths = sorted(self.folder.glob("episode_*.h5"))
+        if not paths:
+            raise ValueError(f"replay: no finished episode files (episode_*.h5) in {self.folder}")
+        self.episodes = []
+        for p in paths:
+            ep = load_episode(p, images=False)
+            seed = int(ep["attrs"].get("seed", -1))
+            if seed < 0:
+                raise ValueError(f"replay: {p.name} has no task seed, so its scene cannot be rebuilt")
+            self.episodes.append((p.name, seed, ep["action"], str(ep["attrs"].get("task", ""))))
+        self.name = f"replay:{self.folder.name}"
+        self._actions: np.ndarray | None = None
+
+    @property
+    def seeds(self) -> list[int]:
+        return [seed for _, seed, _, _ in self.episodes]
+
+    def reset(self, seed: int, instruction: str) -> None:
+        match = [e for e in self.episodes if e[1] == seed]
+        if not match:
+            raise ValueError(f"replay: no episode in {self.folder} was recorded with seed {seed}")
+        self._actions, self._i = match[0][2], 0
+
+    def act(self, observation) -> np.ndarray:
+        assert self._actions is not None
+        i = min(self._i, len(self._actions) - 1)  # past the end: hold the last action
+        self._i += 1
+        return self._actions[i : i + 1]
+
+    def done(self) -> bool:
+        return self._actions is not None and self._i >= len(self._actions)
