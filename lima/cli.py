@@ -6,9 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-PENDING = {
-    "eval": "closed-loop evaluation (issue #6)",
-}
+PENDING: dict[str, str] = {}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,9 +16,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="run the main job on the simulated rig and write a report")
     d.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
-    d.add_argument("--seed", type=int, default=0, help="task initial-condition seed")
-    d.add_argument("--image-size", type=int, default=224, help="camera resolution, px (square)")
-    d.add_argument("--quick", action="store_true", help="smaller images and montage, for CI")
+    d.add_argument("--seed", type=int, default=0, help="seed of the demonstrations' and trials' scenes")
+    d.add_argument("--episodes", type=int, default=None, help="demonstrations to record (default 12)")
+    d.add_argument("--train-minutes", type=float, default=None, help="training budget (default 6)")
+    d.add_argument("--trials", type=int, default=None, help="closed-loop evaluation trials (default 4)")
+    d.add_argument("--quick", action="store_true", help="every stage at toy scale, well under a minute (CI)")
+    d.add_argument("--dashboard", action="store_true", help="then show episodes and policy in the browser")
+    d.add_argument("--host", default="127.0.0.1", help="dashboard address (default loopback only)")
+    d.add_argument("--port", type=int, default=8080, help="dashboard port")
     t = sub.add_parser("train", help="train LiMA on recorded episodes")
     t.add_argument("--data", type=Path, required=True, help="folder of episode files")
     t.add_argument("--preset", choices=["tiny", "paper"], default="tiny")
@@ -37,9 +40,29 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=2)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true")
-    e = sub.add_parser("eval", help="evaluate a policy in closed loop (not yet available)")
-    e.add_argument("--policy")
-    e.add_argument("--task", default="stack_cup")
+    e = sub.add_parser("eval", help="roll a policy out in closed loop on the simulated rig; SR, PSR, stages")
+    e.add_argument(
+        "--policy", required=True, help="RUN (a lima train folder) | scripted | replay:DIR | lerobot:RUN"
+    )
+    e.add_argument("--task", default="stack_cup", help="simulated task")
+    e.add_argument("--trials", type=int, default=20)
+    e.add_argument("--seed", type=int, default=0, help="trial i uses seed + i")
+    e.add_argument("--out", type=Path, default=None, help="report folder (default runs/eval/<policy>-<task>)")
+    e.add_argument("--max-seconds", type=float, default=25.0, help="simulated time limit per trial")
+    e.add_argument("--execute-steps", type=int, default=8, help="actions executed from each chunk")
+    e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
+    e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
+    e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
+    b = sub.add_parser("baseline-train", help="export episodes to a LeRobotDataset; train ACT/Diffusion with LeRobot")
+    b.add_argument("--data", type=Path, required=True, help="folder of episode files")
+    b.add_argument("--policy", choices=["act", "diffusion"], default="act", help="LeRobot policy type")
+    b.add_argument("--out", type=Path, required=True, help="run folder (dataset/, train/, baseline.json)")
+    b.add_argument("--steps", type=int, default=20_000)
+    b.add_argument("--batch-size", type=int, default=8)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--device", default="cpu", help="torch device LeRobot trains on")
+    b.add_argument("--workers", type=int, default=0, help="LeRobot dataloader workers")
+    b.add_argument("--lerobot-arg", action="append", default=[], help="extra lerobot_train option (repeat)")
     db = sub.add_parser("dashboard", help="open the browser dashboard (viser): episodes, rollouts")
     db.add_argument("--episodes", type=Path, help="folder of episode files to browse")
     db.add_argument("--policy", type=Path, help="trained run folder for rollouts on the simulated rig")
@@ -69,6 +92,22 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"trained: {run}")
         return 0
+    if args.command == "eval":
+        return _cmd_eval(args)
+    if args.command == "baseline-train":
+        from lima.lerobot_baseline import train_baseline_from_episodes
+        from recorder.errors import EpisodeFormatError
+
+        try:
+            model = train_baseline_from_episodes(
+                args.data, args.out, args.policy, steps=args.steps, batch_size=args.batch_size,
+                seed=args.seed, device=args.device, num_workers=args.workers, extra_args=args.lerobot_arg,
+            )  # fmt: skip
+        except (EpisodeFormatError, ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"trained: {model}")
+        return 0
     if args.command == "dashboard":
         from dashboard.config import DashboardConfig
         from dashboard.session import serve
@@ -81,10 +120,52 @@ def main(argv: list[str] | None = None) -> int:
         serve(config, episodes=args.episodes, policy=args.policy, task=args.task)
         return 0
     if args.command == "demo":
+        import dataclasses
+
         from lima.demo import DemoConfig, run_demo
 
-        size = 96 if args.quick else args.image_size
-        rows = 4 if args.quick else 8
-        result = run_demo(DemoConfig(out=args.out, seed=args.seed, image_size=size, montage_rows=rows))
-        return 0 if result.control_steps > 0 else 1
+        quick = args.quick
+        config = DemoConfig.quick(args.out, args.seed) if quick else DemoConfig(out=args.out, seed=args.seed)
+        given = {"episodes": args.episodes, "train_minutes": args.train_minutes, "eval_trials": args.trials}
+        try:
+            config = dataclasses.replace(config, **{k: v for k, v in given.items() if v is not None})
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        result = run_demo(config)
+        if args.dashboard:
+            from dashboard.config import DashboardConfig
+            from dashboard.session import serve
+
+            serve(DashboardConfig(host=args.host, port=args.port), episodes=args.out / "episodes",
+                  policy=args.out / "run", task=config.task)  # fmt: skip
+        return 0 if result.train_steps > 0 else 1
     return 2
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from lima.eval_policies import choose_policy
+    from lima.evaluate import EvalConfig, evaluate
+
+    disturbances = None
+    if args.disturbances == "human":
+        from teleop.experts import Disturbances
+
+        disturbances = Disturbances.human()
+    try:
+        choice = choose_policy(args.policy, args.task, disturbances)
+        size = args.image_size or choice.image_size or 128
+        config = EvalConfig(
+            task=args.task, trials=args.trials, seed=args.seed, max_seconds=args.max_seconds,
+            execute_steps=args.execute_steps, image_size=size, video_trials=args.video_trials,
+        )  # fmt: skip
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    name = Path(args.policy.split(":", 1)[-1]).name or args.policy
+    out = args.out or Path("runs/eval") / f"{name}-{args.task}"
+    report = evaluate(choice.make, out, config, seeds=choice.seeds)
+    print()
+    print(report.format_tables())
+    print(f"\nreport: {out / 'report.json'}  videos: {out / 'videos'}  per-trial logs: {out / 'trials'}")
+    return 0

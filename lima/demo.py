@@ -1,9 +1,15 @@
-"""``lima demo``: the README's main job.
+"""``lima demo``: the README's main job — the whole toolkit end to end on the simulated rig.
 
-Today (foundation stage) it runs one simulated Stack Cup episode on ``SimRig``, driven by the scripted
-joint trajectory of :mod:`robots.tasks.stack_cup_script`, and saves a montage of the three camera views
-over time plus a JSON summary (stages reached, success, real-time factor). Later stages add recording,
-training and evaluation to the same command.
+1. **Record**: the Stack Cup scripted expert demonstrates the task through the real teleop path
+   (expert -> operator state -> retargeter -> SimRig), and the recorder writes the episodes.
+2. **Train**: LiMA's ``tiny`` preset trains on them for a wall-clock budget, with a progress bar.
+3. **Evaluate**: the trained policy is rolled out in closed loop with the asynchronous runtime on
+   unseen seeds; SR, PSR, per-stage rates and the amortized inference time are measured.
+4. **Report**: ``report.md`` (tables), ``summary.json``, the loss curves, a per-stage bar chart, a
+   montage of a rollout and its video; ``--dashboard`` then serves episodes and policy in the browser.
+
+``--quick`` runs the same chain at toy scale (two short episodes, a few training steps, one short trial)
+in well under a minute, so CI exercises every stage. Its policy is not expected to succeed.
 """
 
 from __future__ import annotations
@@ -16,105 +22,243 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from robots.sim_rig import SimRig, SimRigConfig
-from robots.tasks.stack_cup_script import StackCupScript, play
-
 
 @dataclass(frozen=True)
 class DemoConfig:
     out: Path = Path("runs/demo")  # output folder
-    seed: int = 0  # initial-condition seed of the task
-    image_size: int = 224  # square camera resolution, px
-    montage_rows: int = 8  # time samples shown in the montage
-    fps: float = 30.0  # control and camera rate, Hz
+    task: str = "stack_cup"  # simulated task
+    episodes: int = 12  # demonstrations to record
+    episode_seconds: float = 20.0  # longest demonstration (the expert usually ends it sooner), s
+    image_size: int = 128  # camera and policy resolution, px (the tiny preset's)
+    train_minutes: float = 6.0  # training budget, wall clock
+    train_steps: int = 20_000  # upper bound on optimizer steps (the budget usually stops first)
+    batch_size: int = 8
+    eval_trials: int = 4  # closed-loop trials on unseen seeds
+    eval_seconds: float = 20.0  # simulated time limit per trial, s
+    chunk: int = 32  # action steps per chunk (the paper's K)
+    seed: int = 0  # demonstrations use seeds 1000 + seed + i, trials seed + i: never the same scene
+    montage_rows: int = 6  # time samples in the rollout montage
+    fps: float = 30.0
 
     def __post_init__(self) -> None:
-        if self.montage_rows < 1:
-            raise ValueError(f"montage_rows must be >= 1, got {self.montage_rows}")
-        if not 16 <= self.image_size <= 640:
-            raise ValueError(f"image_size must be in [16, 640], got {self.image_size}")
+        for name in ("episodes", "eval_trials", "train_steps", "batch_size", "montage_rows", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DemoConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 16 <= self.image_size <= 640 or self.image_size % 32:
+            raise ValueError(f"image_size must be a multiple of 32 in [32, 640], got {self.image_size}")
+        for name in ("episode_seconds", "train_minutes", "eval_seconds"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"DemoConfig.{name} must be > 0, got {getattr(self, name)}")
+
+    @classmethod
+    def quick(cls, out: Path = Path("runs/demo"), seed: int = 0) -> DemoConfig:
+        """Every stage at toy scale, for CI (well under a minute)."""
+        return cls(
+            out=out,
+            seed=seed,
+            episodes=2,
+            episode_seconds=3.0,
+            image_size=64,
+            train_minutes=0.25,
+            train_steps=6,
+            batch_size=2,
+            eval_trials=1,
+            eval_seconds=2.0,
+            chunk=16,
+            montage_rows=3,
+        )
 
 
 @dataclass
 class DemoResult:
-    montage: str
-    summary: str
-    seed: int
-    stages: dict[str, bool]
-    success: bool
-    sim_seconds: float
-    wall_seconds: float
-    real_time_factor: float
-    control_steps: int
-    clamped_commands: int
-    rate_limited_commands: int
-
-
-def montage(frames: list[tuple[float, dict[str, np.ndarray]]], cameras: tuple[str, ...]) -> Image.Image:
-    """Rows = time samples, columns = cameras, each tile labelled with camera and time."""
-    h, w = frames[0][1][cameras[0]].shape[:2]
-    label_h = 14
-    sheet = Image.new("RGB", (w * len(cameras), (h + label_h) * len(frames)), (20, 20, 20))
-    draw = ImageDraw.Draw(sheet)
-    for r, (t, images) in enumerate(frames):
-        for c, cam in enumerate(cameras):
-            x, y = c * w, r * (h + label_h)
-            draw.text((x + 3, y + 1), f"{cam}  t={t:.1f}s", fill=(230, 230, 230))
-            sheet.paste(Image.fromarray(images[cam]), (x, y + label_h))
-    return sheet
+    report: str  # report.md
+    summary: str  # summary.json
+    episodes: int
+    demo_success_rate: float  # of the recorded demonstrations
+    train_steps: int
+    final_loss: float
+    eval_success_rate: float
+    eval_progress_success_rate: float
+    amortized_inference_ms: float
+    stage_seconds: dict[str, float]  # wall time of record / train / eval / report
+    video: str | None
 
 
 def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
+    from lima.configuration_lima import preset
+    from lima.eval_policies import LimaEvalPolicy
+    from lima.evaluate import EvalConfig, evaluate
+    from lima.trainer import TrainConfig, train
+    from robots.sim_rig import SimRig, SimRigConfig
+    from teleop.experts import ExpertOperator, make_expert
+    from teleop.recording import record_episodes
+
     cfg = config or DemoConfig()
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    rig = SimRig(SimRigConfig(fps=cfg.fps, image_size=(cfg.image_size, cfg.image_size), render=False))
-    try:
-        rig.reset(cfg.seed)
-        script = StackCupScript(rig)
-        log(f"[demo] Stack Cup, seed {cfg.seed}: {rig.task.instruction if rig.task else ''}")
-        grasp = script.grasp_phase()
-        wall0 = time.perf_counter()
-        captured: list[tuple[float, dict[str, np.ndarray]]] = []
-        steps = [0]
-        total_estimate = round(grasp.duration * rig.fps * 2)
-        sample_every = max(1, total_estimate // cfg.montage_rows)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    episodes_dir, run_dir, eval_dir = out / "episodes", out / "run", out / "eval"
+    for old in episodes_dir.glob("episode_*.h5*"):  # a rerun starts from fresh demonstrations
+        old.unlink()
+    seconds: dict[str, float] = {}
 
-        def on_step(r: SimRig, k: int) -> None:
-            steps[0] += 1
-            # render every step, as a recorder would, so the real-time factor is the honest one
-            images = {cam: r.render(cam) for cam in r.camera_names}
-            if steps[0] % sample_every == 0 and len(captured) < cfg.montage_rows:
-                captured.append((r.data.time, images))
-            if steps[0] % int(r.fps) == 0:
-                log(f"[demo] t={r.data.time:4.1f}s  stages={r.tracker.reached}")
+    # 1. record
+    t0 = time.perf_counter()
+    log(f"[demo] 1/4 recording {cfg.episodes} {cfg.task} demonstrations with the scripted expert")
+    size = (cfg.image_size, cfg.image_size)
+    with SimRig(SimRigConfig(fps=cfg.fps, task=cfg.task, image_size=size)) as rig:
+        from retarget.profile import CalibrationProfile
 
-        play(rig, grasp, on_step)
-        play(rig, script.place_phase(), on_step)
-        wall = time.perf_counter() - wall0
-        captured.append((rig.data.time, {cam: rig.render(cam) for cam in rig.camera_names}))
-        sheet = montage(captured[-cfg.montage_rows :], rig.camera_names)
-        montage_path = cfg.out / "montage.png"
-        sheet.save(montage_path)
-        result = DemoResult(
-            montage=str(montage_path),
-            summary=str(cfg.out / "summary.json"),
-            seed=cfg.seed,
-            stages=dict(rig.tracker.reached),
-            success=bool(rig.tracker.success),
-            sim_seconds=float(rig.data.time),
-            wall_seconds=wall,
-            real_time_factor=float(rig.data.time) / wall,
-            control_steps=steps[0],
-            clamped_commands=rig.filter.counts["clamped"],
-            rate_limited_commands=rig.filter.counts["rate_limited"],
+        profile = CalibrationProfile.default("scripted")
+        kept = record_episodes(
+            rig,
+            lambda i: ExpertOperator(make_expert(cfg.task, rig, profile=profile, seed=i)),
+            episodes_dir,
+            cfg.episodes,
+            cfg.episode_seconds,
+            profile=profile,
+            operator="scripted",
+            seed=1000 + cfg.seed,
+            log=lambda m: log(m) if "kept" in m else None,
         )
-        Path(result.summary).write_text(json.dumps(asdict(result), indent=2) + "\n")
-        log(
-            f"[demo] done: success={result.success} stages={result.stages} "
-            f"sim {result.sim_seconds:.1f}s in {wall:.1f}s wall (x{result.real_time_factor:.2f} real time, "
-            f"3 cameras at {cfg.image_size}px every step)"
-        )
-        log(f"[demo] montage: {montage_path}")
-        return result
-    finally:
-        rig.close()
+    seconds["record"] = time.perf_counter() - t0
+    demo_sr = float(np.mean([k.success for k in kept]))
+
+    # 2. train
+    t0 = time.perf_counter()
+    log(f"[demo] 2/4 training LiMA tiny for up to {cfg.train_minutes:g} min")
+    model_cfg = preset("tiny", image_size=cfg.image_size, chunk=cfg.chunk)
+    tc = TrainConfig(
+        steps=cfg.train_steps,
+        batch_size=cfg.batch_size,
+        warmup_steps=min(100, cfg.train_steps),
+        decay_steps=cfg.train_steps,
+        max_minutes=cfg.train_minutes,
+        seed=cfg.seed,
+        checkpoint_every=max(cfg.train_steps, 1),
+        log_every=min(10, cfg.train_steps),
+    )
+    train(episodes_dir, run_dir, model_cfg, tc)
+    history = json.loads((run_dir / "history.json").read_text())
+    seconds["train"] = time.perf_counter() - t0
+
+    # 3. evaluate
+    t0 = time.perf_counter()
+    log(f"[demo] 3/4 evaluating {cfg.eval_trials} closed-loop trials on unseen seeds")
+    ec = EvalConfig(
+        task=cfg.task,
+        trials=cfg.eval_trials,
+        seed=cfg.seed,
+        max_seconds=cfg.eval_seconds,
+        image_size=cfg.image_size,
+        video_trials=1,
+        settle_seconds=min(1.0, cfg.eval_seconds / 4),
+    )
+    report = evaluate(lambda rig: LimaEvalPolicy(run_dir), eval_dir, ec, log=log)
+    seconds["eval"] = time.perf_counter() - t0
+
+    # 4. report
+    t0 = time.perf_counter()
+    video = report.trials[0].video
+    montage_path = out / "rollout_montage.png"
+    if video:
+        rollout_montage(Path(video), cfg.montage_rows).save(montage_path)
+    stage_chart(report, out / "stage_rates.png")
+    seconds["report"] = time.perf_counter() - t0
+    result = DemoResult(
+        report=str(out / "report.md"),
+        summary=str(out / "summary.json"),
+        episodes=len(kept),
+        demo_success_rate=demo_sr,
+        train_steps=int(history[-1]["step"]) if history else 0,
+        final_loss=float(history[-1]["loss"]) if history else float("nan"),
+        eval_success_rate=report.success_rate,
+        eval_progress_success_rate=report.progress_success_rate,
+        amortized_inference_ms=report.inference_time_s() * 1e3,
+        stage_seconds=seconds,
+        video=video,
+    )
+    Path(result.summary).write_text(json.dumps(asdict(result), indent=2) + "\n")
+    Path(result.report).write_text(_report_md(cfg, result, report, montage_path if video else None))
+    log(report.format_tables())
+    log(
+        f"[demo] done in {sum(seconds.values()) / 60:.1f} min: demonstrations "
+        f"{100 * demo_sr:.0f}% successful, "
+        f"{result.train_steps} training steps, policy SR {100 * result.eval_success_rate:.0f}%"
+    )
+    log(f"[demo] report: {result.report}")
+    return result
+
+
+def rollout_montage(video: Path, rows: int) -> Image.Image:
+    """``rows`` frames sampled evenly from a rollout video, stacked top to bottom with time labels."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame[:, :, ::-1])
+    cap.release()
+    if not frames:
+        raise ValueError(f"no frames could be read from {video}")
+    fps = 30.0
+    idx = np.linspace(0, len(frames) - 1, min(rows, len(frames))).round().astype(int)
+    h, w = frames[0].shape[:2]
+    label_h = 14
+    sheet = Image.new("RGB", (w, (h + label_h) * len(idx)), (20, 20, 20))
+    draw = ImageDraw.Draw(sheet)
+    for r, i in enumerate(idx):
+        y = r * (h + label_h)
+        draw.text((3, y + 1), f"head | right wrist   t={i / fps:.1f}s", fill=(230, 230, 230))
+        sheet.paste(Image.fromarray(np.ascontiguousarray(frames[i])), (0, y + label_h))
+    return sheet
+
+
+def stage_chart(report, path: Path) -> None:
+    """Bar chart of the per-stage success rates and SR / PSR."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = report.stage_rates()
+    labels = [f"P{i + 1}\n{s}" for i, s in enumerate(rates)] + ["SR", "PSR"]
+    values = [100 * v for v in rates.values()]
+    values += [100 * report.success_rate, 100 * report.progress_success_rate]
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.bar(labels, values, color=["#4c72b0"] * len(rates) + ["#55a868", "#c44e52"])
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("%")
+    ax.set_title(f"{report.policy} on {report.task}, {len(report.trials)} trials")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _report_md(cfg: DemoConfig, result: DemoResult, report, montage: Path | None) -> str:
+    s = result.stage_seconds
+    lines = [
+        f"# lima demo — {cfg.task}",
+        "",
+        f"Machine: {report.machine}.",
+        "",
+        "| stage | what | wall time |",
+        "|---|---|---|",
+        f"| record | {result.episodes} demonstrations by the scripted expert through the teleop path, "
+        f"{100 * result.demo_success_rate:.0f}% successful | {s['record']:.0f} s |",
+        f"| train | LiMA tiny ({cfg.image_size} px, chunk {cfg.chunk}), {result.train_steps} steps, "
+        f"final loss {result.final_loss:.4f} | {s['train']:.0f} s |",
+        f"| eval | {len(report.trials)} closed-loop trials on unseen seeds | {s['eval']:.0f} s |",
+        "",
+        report.format_tables(),
+        "",
+        "Loss curves: `run/loss_curves.png`; per-stage rates: `stage_rates.png`; "
+        "per-trial logs: `eval/trials/`.",
+    ]
+    if result.video:
+        lines.append(f"Rollout video: `{Path(result.video).relative_to(cfg.out)}`.")
+    if montage is not None:
+        lines += ["", f"![rollout]({montage.name})"]
+    return "\n".join(lines) + "\n"

@@ -16,6 +16,9 @@ whether it needs camera images (so the evaluator renders only when it must) and 
 from __future__ import annotations
 
 import abc
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -173,3 +176,39 @@ class ReplayEvalPolicy(EvalPolicy):
 
     def done(self) -> bool:
         return self._actions is not None and self._i >= len(self._actions)
+
+
+@dataclass
+class PolicyChoice:
+    """What ``--policy`` named: how to build it on the rig, and what the rig must provide."""
+
+    make: Callable[[SimRig], EvalPolicy]
+    seeds: list[int] | None = None  # fixed trial seeds (replays), else seed + i
+    image_size: int | None = None  # the camera resolution it was trained on, if it has one
+
+
+def choose_policy(spec: str, task: str, disturbances=None) -> PolicyChoice:
+    """``RUN`` (a ``lima train`` folder) | ``scripted`` | ``replay:DIR`` | ``lerobot:RUN``."""
+    if spec == "scripted":
+        return PolicyChoice(lambda rig: ScriptedEvalPolicy(rig, task, disturbances))
+    if spec.startswith("replay:"):
+        replay = ReplayEvalPolicy(spec.split(":", 1)[1])
+        tasks = {t for *_, t in replay.episodes}
+        if tasks != {task}:
+            raise ValueError(f"replay: the episodes are of task(s) {sorted(tasks)}, not {task!r}")
+        return PolicyChoice(lambda rig: replay, seeds=replay.seeds)
+    if spec.startswith("lerobot:"):
+        from lima.lerobot_baseline import LeRobotEvalPolicy
+
+        run = spec.split(":", 1)[1]
+        return PolicyChoice(lambda rig: LeRobotEvalPolicy(run))
+    run = Path(spec)
+    config = run / "checkpoints" / "last" / "config.json"
+    if not config.is_file():
+        config = run / "config.json"  # a checkpoint folder itself
+    if not config.is_file():
+        raise ValueError(
+            f"--policy {spec!r} is none of 'scripted', 'replay:DIR', 'lerobot:RUN' or a lima train run folder"
+        )
+    size = int(json.loads(config.read_text())["image_size"])
+    return PolicyChoice(lambda rig: LimaEvalPolicy(run), image_size=size)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -22,12 +23,20 @@ def test_console_scripts_answer_help(script):
     assert res.returncode == 0 and "usage:" in res.stdout
 
 
-def test_unimplemented_commands_say_so():
+def test_lima_eval_without_policy_names_the_missing_option():
     res = subprocess.run([str(BIN / "lima"), "eval"], capture_output=True, text=True, check=False)
-    assert res.returncode == 2 and "not implemented yet" in res.stderr
+    assert res.returncode == 2 and "--policy" in res.stderr
 
 
-def test_lima_demo_quick_writes_montage_and_summary(tmp_path):
+def test_lima_eval_rejects_an_unknown_policy(tmp_path):
+    res = subprocess.run(
+        [str(BIN / "lima"), "eval", "--policy", str(tmp_path / "nothing"), "--trials", "1"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert res.returncode == 2 and "lima train run folder" in res.stderr
+
+
+def test_lima_demo_quick_runs_every_stage_and_writes_its_report(tmp_path):
     res = subprocess.run(
         [str(BIN / "lima"), "demo", "--quick", "--out", str(tmp_path)],
         capture_output=True,
@@ -36,6 +45,15 @@ def test_lima_demo_quick_writes_montage_and_summary(tmp_path):
     )
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["control_steps"] > 100 and set(summary["stages"]) == {"grasp_cup", "stack_cup"}
-    img = Image.open(tmp_path / "montage.png")
-    assert img.size == (3 * 96, 4 * (96 + 14))
+    assert summary["episodes"] == 2 and summary["train_steps"] >= 1
+    assert np.isfinite(summary["final_loss"]) and summary["amortized_inference_ms"] > 0
+    assert set(summary["stage_seconds"]) == {"record", "train", "eval", "report"}
+    assert len(list((tmp_path / "episodes").glob("episode_*.h5"))) == 2
+    assert (tmp_path / "run" / "loss_curves.png").is_file()
+    report = json.loads((tmp_path / "eval" / "report.json").read_text())
+    assert report["summary"]["trials"] == 1 and set(report["stages"]) == {"grasp_cup", "stack_cup"}
+    md = (tmp_path / "report.md").read_text()
+    assert "| Method | SR | PSR | Time (ms) |" in md and "P1 grasp_cup" in md
+    img = Image.open(tmp_path / "rollout_montage.png")
+    assert img.size[0] == 2 * 64 and img.size[1] >= 2 * 64  # head | right wrist, several time samples
+    assert Image.open(tmp_path / "stage_rates.png").size[0] > 100
