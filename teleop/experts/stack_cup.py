@@ -13,31 +13,13 @@ from collections.abc import Iterator
 import numpy as np
 
 from robots.tasks.stack_cup import BASE, PICK
+from robots.tasks.stack_cup_script import FINGER_REACH, PALM_TO_CUP_AXIS, R_GRASP, closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
 from teleop.experts.registry import register_expert
 
-# Right wrist orientation for a side power grasp: palm normal (+x_hand) along +x, fingers (+z_hand)
-# along -y, so the thumb side (+y_hand) points up.
-R_GRASP = np.stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]], axis=1)
-PALM_TO_CUP_AXIS = 0.062  # wrist behind the cup axis (x), m
-FINGER_REACH = 0.125  # wrist beside the cup axis along the fingers (y), m
-GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m: the fingers stay clear of the blue rim when nested
-
-
-def wrap_joints() -> np.ndarray:
-    """22 SharpaWave joints of a wrapping grasp around a cup."""
-    from robots.sharpa_wave import HAND_JOINTS
-
-    q = np.zeros(len(HAND_JOINTS))
-    flex = {"MCP_FE": 0.95, "PIP": 1.1, "DIP": 0.8}
-    for i, name in enumerate(HAND_JOINTS):
-        for key, val in flex.items():
-            if name.endswith(key) and not name.startswith("thumb"):
-                q[i] = val
-    q[HAND_JOINTS.index("thumb_CMC_FE")] = 1.3
-    q[HAND_JOINTS.index("thumb_MCP_FE")] = 0.6
-    q[HAND_JOINTS.index("thumb_IP")] = 0.6
-    return q
+# The grasp geometry of the joint-space script (palm behind the cup, fingers around it, thumb up), with
+# the wrist higher on the cup: the fingers then stay clear of the blue rim when the cups nest.
+GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m
 
 
 @register_expert("stack_cup")
@@ -64,7 +46,7 @@ class StackCupExpert(TaskExpert):
 
     def plan(self) -> Iterator[None]:
         R = self.script["right"]
-        grip = self.gloves["right"].shape_for_joints(wrap_joints())
+        grip = self.gloves["right"].shape_for_joints(closed_hand(1.0))
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
         for attempt in range(self.max_grasps):
