@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
-    b = sub.add_parser("baseline-train", help="export episodes to a LeRobotDataset; train ACT/Diffusion with LeRobot")
+    b = sub.add_parser("baseline-train", help="train a LeRobot baseline (ACT, Diffusion) on episodes")
     b.add_argument("--data", type=Path, required=True, help="folder of episode files")
     b.add_argument("--policy", choices=["act", "diffusion"], default="act", help="LeRobot policy type")
     b.add_argument("--out", type=Path, required=True, help="run folder (dataset/, train/, baseline.json)")
