@@ -22,6 +22,11 @@ from teleop.experts.registry import register_expert
 GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m
 
 
+def wrap_joints() -> np.ndarray:
+    """22 SharpaWave joints of a wrapping grasp around a cup (the joint-space script's closed hand)."""
+    return closed_hand(1.0)
+
+
 @register_expert("stack_cup")
 class StackCupExpert(TaskExpert):
     task = "stack_cup"
@@ -46,7 +51,7 @@ class StackCupExpert(TaskExpert):
 
     def plan(self) -> Iterator[None]:
         R = self.script["right"]
-        grip = self.gloves["right"].shape_for_joints(closed_hand(1.0))
+        grip = self.gloves["right"].shape_for_joints(wrap_joints())
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
         for attempt in range(self.max_grasps):
