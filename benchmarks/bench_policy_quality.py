@@ -1,0 +1,150 @@
+"""Policy quality in simulation: LiMA ``tiny`` against its ablations and a LeRobot baseline, one harness.
+
+    .venv/bin/lima-teleop record --rig sim --task stack_cup --operator scripted --episodes 100 \\
+        --seed 1000 --out runs/bench_pq/episodes --image-size 128 --auto
+    .venv/bin/python -m benchmarks.bench_policy_quality --data runs/bench_pq/episodes --out runs/bench_pq \\
+        --train-minutes 15 --trials 20
+
+Same data for every method (the recorded demonstrations, seeds 1000+, disjoint from the evaluation
+seeds 0..trials-1), same training budget (each LiMA variant trains for the same wall-clock minutes; the
+LeRobot policy then trains for as many optimizer steps at the same batch size as full LiMA reached, so
+it sees the same number of samples), same evaluation (``lima.evaluate``: same seeds, time limit, chunk
+execution). The scripted expert, evaluated on the same seeds, is the reference the data came from.
+Results: ``benchmarks/results/policy_quality.md`` / ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+VARIANTS = {
+    "lima": {},  # the full method
+    "lima_gaussian_prior": {"refiner_prior": "gaussian_crossattn"},  # w/o the latent Schroedinger bridge
+    "lima_no_visual_intent": {"future_visual_intent": False},  # w/o the Dreamer's imagined views
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, required=True, help="recorded demonstrations")
+    ap.add_argument("--out", type=Path, required=True, help="runs and evaluation reports")
+    ap.add_argument("--task", default="stack_cup")
+    ap.add_argument("--train-minutes", type=float, default=15.0)
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--methods", default="scripted,lima,lima_gaussian_prior,lima_no_visual_intent,act")
+    ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
+    ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
+    args = ap.parse_args()
+
+    from benchmarks.machine import describe
+    from lima.configuration_lima import preset
+    from lima.eval_policies import LimaEvalPolicy, ScriptedEvalPolicy
+    from lima.evaluate import EvalConfig, evaluate
+    from lima.trainer import TrainConfig, train
+
+    methods = args.methods.split(",")
+    episodes = sorted(args.data.glob("episode_*.h5"))
+    if not episodes:
+        sys.exit(f"no episodes in {args.data}")
+    ec = EvalConfig(
+        task=args.task, trials=args.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
+    )
+    rows: dict[str, dict] = {}
+    lima_steps = None
+    for m in methods:
+        run, report_dir = args.out / "runs" / m, args.out / "eval" / m
+        t_train, steps = 0.0, 0
+        if m in VARIANTS:
+            if not (args.reuse and (run / "history.json").is_file()):
+                t0 = time.perf_counter()
+                tc = TrainConfig(
+                    steps=1_000_000, batch_size=args.batch_size, warmup_steps=200, decay_steps=4000,
+                    max_minutes=args.train_minutes, checkpoint_every=500,
+                )  # fmt: skip
+                train(args.data, run, preset("tiny", **VARIANTS[m]), tc)
+                t_train = time.perf_counter() - t0
+            hist = json.loads((run / "history.json").read_text())
+            steps = int(hist[-1]["step"])
+            if m == "lima":
+                lima_steps = steps
+            make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
+        elif m == "act":
+            from lima.lerobot_baseline import LeRobotEvalPolicy, train_lerobot_policy
+
+            if lima_steps is None:
+                sys.exit("act needs the full LiMA run first (its step count fixes the sample budget)")
+            steps = lima_steps
+            model_dir = run / "pretrained_model_path.txt"
+            if not (args.reuse and model_dir.is_file()):
+                from recorder.lerobot_export import export_lerobot
+
+                t0 = time.perf_counter()
+                ds = args.out / "lerobot_dataset"
+                if not ds.is_dir():
+                    export_lerobot(episodes, ds, repo_id="lima/bench_pq")
+                trained = train_lerobot_policy(ds, run, "act", steps=steps, batch_size=args.batch_size)
+                model_dir.write_text(str(trained))
+                t_train = time.perf_counter() - t0
+            trained_path = Path(model_dir.read_text())
+            make = lambda rig, _p=trained_path: LeRobotEvalPolicy(_p)  # noqa: E731
+        elif m == "scripted":
+            make = lambda rig: ScriptedEvalPolicy(rig, args.task)  # noqa: E731
+        else:
+            sys.exit(f"unknown method {m!r}")
+        if args.reuse and (report_dir / "report.json").is_file():
+            rep = json.loads((report_dir / "report.json").read_text())
+        else:
+            rep = evaluate(make, report_dir, ec).to_json()
+        rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
+                   "train_minutes": t_train / 60 if t_train else None}  # fmt: skip
+        print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
+        _write(args, rows, describe(), len(episodes), ec)
+
+
+def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    cmd = "python -m benchmarks.bench_policy_quality " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    doc = {"command": cmd, "machine": machine, "episodes": n_episodes, "eval": ec.__dict__, "methods": rows}
+    args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
+    stages = next(iter(rows.values()))["summary"]["stage_rates"].keys() if rows else []
+    lines = [
+        f"# Policy quality on `{args.task}` (simulation)",
+        "",
+        f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
+        f"torch {machine.get('torch')}.",
+        f"Data: {n_episodes} demonstrations by the scripted expert (seeds 1000+), recorded with "
+        f"`lima-teleop record --rig sim --task {args.task} --operator scripted --episodes {n_episodes} "
+        "--seed 1000 --out runs/bench_pq/episodes --image-size 128 --auto`.",
+        f"Evaluation: {ec.trials} trials per method on seeds 0..{ec.trials - 1}, "
+        f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk.",
+        f"Command: `{cmd}`",
+        "",
+        "| Method | SR | PSR | "
+        + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
+        + " | Time (ms) | train steps | train min |",
+        "|---|---|---|" + "---|" * len(stages) + "---|---|---|",
+    ]
+    for m, r in rows.items():
+        s = r["summary"]
+        tmin = f"{r['train_minutes']:.1f}" if r["train_minutes"] else "-"
+        lines.append(
+            f"| {m} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
+            + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
+            + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} |"
+        )
+    lines += [
+        "",
+        "Time: LiMA's amortized inference time per Refiner update, (T_D + dT T_R) / dT, on this CPU; the "
+        "LeRobot policy's mean time per chunk; the scripted expert's retarget time per step.",
+    ]
+    args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
