@@ -96,6 +96,8 @@ def train_lerobot_policy(
     a new ``out_dir``); the log goes to ``out_dir/train.log`` and the command, wall time and LeRobot's
     own per-step times to ``out_dir/baseline.json``. Returns the final ``pretrained_model`` folder.
     """
+    if policy_type not in POLICY_TYPES:
+        raise ValueError(f"unknown LeRobot policy type {policy_type!r}; choose one of {POLICY_TYPES}")
     root = Path(dataset_root)
     if not (root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"{root} is not a LeRobotDataset (no meta/info.json); export episodes first")
@@ -208,7 +210,14 @@ class LeRobotEvalPolicy(EvalPolicy):
     resolution than the policy was trained on.
     """
 
-    def __init__(self, run: str | Path, mode: str | None = None, device: str = "cpu"):
+    def __init__(
+        self,
+        run: str | Path,
+        mode: str | None = None,
+        device: str = "cpu",
+        camera_names: Sequence[str] | None = None,
+    ):
+        """``camera_names``: the rig's cameras, checked against the policy's now (else at the first act)."""
         import torch
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies import make_pre_post_processors
@@ -241,6 +250,8 @@ class LeRobotEvalPolicy(EvalPolicy):
         prefix = "observation.images."
         self.cameras = {k[len(prefix) :]: tuple(f.shape[1:]) for k, f in cfg.image_features.items()}
         self.needs_images = bool(self.cameras)
+        if camera_names is not None:
+            self.check_cameras(camera_names)
         self._forward_s: list[float] = []
         self._steps = 0
         self._instruction = ""
