@@ -1,6 +1,7 @@
 """Scripted task experts that operate the rig through the teleop path. Importing registers them."""
 
 from teleop.experts import assemble_package as _assemble_package  # noqa: F401  (registers "assemble_package")
+from teleop.experts import make_coffee as _make_coffee  # noqa: F401  (registers "make_coffee")
 from teleop.experts import stack_cup as _stack_cup  # noqa: F401  (registers "stack_cup")
 from teleop.experts.expert import ExpertOperator, TaskExpert
 from teleop.experts.operator_script import Disturbances
