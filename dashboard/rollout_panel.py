@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,7 +178,9 @@ class RolloutPanel:
             aspect=2.0,
         )
         self.runner: RolloutRunner | None = None
-        self.thread: threading.Thread | None = None
+        # one worker thread owns the runner: the rig's GL context must be made, used and freed there
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="rollout")
+        self.job: Future | None = None
         self.error: str | None = None
         self._prev_chunk: np.ndarray | None = None
         self.latest: LatestValue[tuple[np.ndarray | None, RolloutStep]] = LatestValue()
@@ -188,7 +191,7 @@ class RolloutPanel:
 
     @property
     def running(self) -> bool:
-        return self.thread is not None and self.thread.is_alive()
+        return self.job is not None and not self.job.done()
 
     def launch(self) -> None:
         if self.running:
@@ -198,8 +201,7 @@ class RolloutPanel:
             self.status.content = "⚠ no policy run given"
             return
         self.error = None
-        self.thread = threading.Thread(target=self._work, args=(Path(text),), name="rollout", daemon=True)
-        self.thread.start()
+        self.job = self._pool.submit(self._work, Path(text))
 
     def _work(self, run: Path) -> None:
         try:
@@ -277,7 +279,5 @@ class RolloutPanel:
     def close(self) -> None:
         if self.runner is not None:
             self.runner.stop.set()
-        if self.thread is not None:
-            self.thread.join(timeout=10)
-        if self.runner is not None:
-            self.runner.close()
+            self._pool.submit(self.runner.close).result(timeout=60)
+        self._pool.shutdown(wait=True)

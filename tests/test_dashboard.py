@@ -237,3 +237,45 @@ def test_lima_dashboard_cli_rejects_a_bad_port_and_warns_when_exposed(tmp_path):
     finally:
         p.terminate()
         p.wait(timeout=20)
+
+
+def test_rollout_panel_runs_a_policy_on_the_sim_rig_and_replays_it(episodes_64, tmp_path):
+    """A tiny checkpoint (2 training steps: the panel is under test, not the policy's skill)."""
+    from dashboard.server import Dashboard
+    from lima.configuration_lima import preset
+    from lima.trainer import TrainConfig, train
+
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    tc = TrainConfig(steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, log_every=1,
+                     checkpoint_every=100)  # fmt: skip
+    run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)
+    d = Dashboard(DashboardConfig(port=free_port()), policy=run, log=lambda _m: None)
+    try:
+        p = d.rollouts
+        p.seconds.value = 0.3  # 9 control steps at 30 fps
+        p.launch()
+        p.job.result(timeout=120)
+        assert p.error is None, p.error
+        trace = p.runner.trace
+        assert len(trace) == 9
+        assert all(s.chunk.shape == (16, 56) and np.isfinite(s.chunk).all() for s in trace)
+        # the Dreamer refreshed every delta_t = 4 steps; its imagined views were decoded for each intent
+        assert p.runner.policy.runtime.stats.dreamer_started_at == [0, 4, 8]
+        assert {s.intent_step for s in trace} <= {0, 4, 8} and trace[0].intent_step == 0
+        for s in trace:
+            assert set(s.imagined) == {"head", "left_wrist", "right_wrist"}
+            assert all(img.shape == (64, 64, 3) and img.dtype == np.uint8 for img in s.imagined.values())
+            assert s.act_ms > 0 and s.refiner_ms > 0
+        # commands sent are the chunks' first actions, within the joint limits
+        lim = joint_limits()
+        for s in trace:
+            assert lim.contains(s.command, tol=1e-9)
+        p.refresh()
+        assert "act" in p.status.content and "Dreamer" in p.status.content
+        # replay: the scrubber poses the scene from the stored step
+        p.replay.value = 5
+        assert d.view.value == "rollout replay"
+        np.testing.assert_allclose(d.rig.last_q, trace[5].q)
+        assert p.chart.data[1].shape == (16,)
+    finally:
+        d.close()
