@@ -1,0 +1,110 @@
+"""lima.evaluate: closed-loop trials, the paper's metrics, reports, videos and per-trial logs."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from lima.configuration_lima import preset
+from lima.eval_policies import LimaEvalPolicy, ReplayEvalPolicy, ScriptedEvalPolicy, choose_policy
+from lima.evaluate import EvalConfig, EvalReport, TrialResult, evaluate
+from lima.trainer import TrainConfig, train
+
+
+def _trial(i: int, stages: tuple[bool, bool], success: bool) -> TrialResult:
+    reached = dict(zip(("grasp_cup", "stack_cup"), stages, strict=True))
+    return TrialResult(i, i, success, reached, sum(stages) / 2, 10, 1.0, 1.0, {"amortized_s": 0.05})
+
+
+def test_report_computes_sr_psr_and_stage_rates_as_the_paper_defines_them():
+    trials = [_trial(0, (True, True), True), _trial(1, (True, False), False)]
+    trials.append(_trial(2, (False, False), False))
+    rep = EvalReport("p", "stack_cup", "", ("grasp_cup", "stack_cup"), {}, trials)
+    assert rep.success_rate == pytest.approx(1 / 3)
+    assert rep.progress_success_rate == pytest.approx(0.5)  # (1 + 0.5 + 0) / 3
+    assert rep.stage_rates() == pytest.approx({"grasp_cup": 2 / 3, "stack_cup": 1 / 3})
+    assert rep.inference_time_s() == pytest.approx(0.05)
+    tables = rep.format_tables()
+    assert "| p | 33.3% | 50.0% | 50.0 |" in tables
+    assert "| p | 66.7 | 33.3 | 50.0 |" in tables
+
+
+def test_eval_config_names_bad_values():
+    with pytest.raises(ValueError, match="trials"):
+        EvalConfig(trials=0)
+    with pytest.raises(ValueError, match="execute_steps"):
+        EvalConfig(execute_steps=0)
+
+
+def test_scripted_expert_succeeds_and_the_trial_is_logged_and_filmed(tmp_path):
+    cfg = EvalConfig(trials=1, seed=3, image_size=64, video_trials=1)
+    rep = evaluate(lambda rig: ScriptedEvalPolicy(rig, "stack_cup"), tmp_path, cfg, log=lambda m: None)
+    t = rep.trials[0]
+    assert t.success and all(t.stages.values()) and t.progress == 1.0
+    doc = json.loads((tmp_path / "report.json").read_text())
+    assert doc["summary"]["SR"] == 1.0
+    assert doc["summary"]["stage_rates"] == {"grasp_cup": 1.0, "stack_cup": 1.0}
+    log = np.load(tmp_path / "trials" / "trial_000.npz")
+    assert log["action"].shape == (t.steps, 56) and log["state"].shape == (t.steps, 56)
+    stages = log["stages"]  # latched: once reached, a stage stays reached
+    assert stages.shape == (t.steps, 2) and np.all(np.diff(stages.astype(int), axis=0) >= 0)
+    cap = cv2.VideoCapture(t.video)
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == t.steps  # one frame per control step
+
+
+@pytest.fixture(scope="module")
+def demonstration(tmp_path_factory):
+    """One complete expert demonstration (the expert ends the episode), seed 7."""
+    from conftest import record_episodes
+
+    return record_episodes(tmp_path_factory.mktemp("demo"), episodes=1, seconds=25.0, image_size=32, seed=7)
+
+
+def test_replaying_a_recorded_success_succeeds_again(demonstration, tmp_path):
+    from recorder.episode_file import load_episode
+
+    ep = load_episode(next(demonstration.glob("episode_*.h5")), images=False)
+    assert ep["attrs"]["success"] and int(ep["attrs"]["seed"]) == 7
+    choice = choose_policy(f"replay:{demonstration}", "stack_cup")
+    assert choice.seeds == [7]
+    rep = evaluate(choice.make, tmp_path, EvalConfig(trials=1, video_trials=0), seeds=choice.seeds)
+    assert rep.trials[0].seed == 7 and rep.trials[0].success
+    with pytest.raises(ValueError, match="not 'assemble_package'"):
+        choose_policy(f"replay:{demonstration}", "assemble_package")
+    with pytest.raises(ValueError, match="no finished episode"):
+        ReplayEvalPolicy(tmp_path / "nothing")
+
+
+def test_a_tiny_checkpoint_evaluates_to_a_well_formed_report(episodes_64, tmp_path):
+    cfg = preset("tiny", image_size=64, chunk=16)
+    tc = TrainConfig(steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, log_every=1)
+    run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)
+    choice = choose_policy(str(run), "stack_cup")
+    assert choice.image_size == 64
+    ec = EvalConfig(trials=2, max_seconds=1.0, image_size=64, video_trials=0, execute_steps=4)
+    rep = evaluate(choice.make, tmp_path / "eval", ec, log=lambda m: None)
+    doc = json.loads((tmp_path / "eval" / "report.json").read_text())
+    assert doc["policy"] == "lima:run" and doc["summary"]["trials"] == 2
+    assert 0.0 <= doc["summary"]["SR"] <= 1.0
+    assert set(doc["summary"]["stage_rates"]) == {"grasp_cup", "stack_cup"}
+    for t in doc["trials"]:
+        assert t["steps"] == 30 and t["seed"] in (0, 1)
+        # 30 steps at 4 per chunk = 8 Refiner updates; the Dreamer ran every delta_t = 4 of them
+        assert t["timing"]["chunks"] == 8 and t["timing"]["amortized_s"] > 0
+        assert t["timing"]["amortized_s"] == pytest.approx(
+            (t["timing"]["dreamer_s"] + 4 * t["timing"]["refiner_s"]) / 4
+        )
+    assert rep.inference_time_s() > 0
+    assert "| lima:run |" in (tmp_path / "eval" / "tables.md").read_text()
+    policy = LimaEvalPolicy(run)
+    try:
+        assert policy.chunk == 16 and policy.needs_images
+    finally:
+        policy.close()
