@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
+    e.add_argument("--rig", choices=["sim", "real"], default="sim", help="real: operator-judged trials")
+    e.add_argument("--rig-file", type=Path, default=None, help="the lab's rig file (--rig real)")
     b = sub.add_parser("baseline-train", help="train a LeRobot baseline (ACT, Diffusion) on episodes")
     b.add_argument("--data", type=Path, required=True, help="folder of episode files")
     b.add_argument("--policy", choices=["act", "diffusion"], default="act", help="LeRobot policy type")
@@ -163,8 +165,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     name = Path(args.policy.split(":", 1)[-1]).name or args.policy
-    out = args.out or Path("runs/eval") / f"{name}-{args.task}"
-    report = evaluate(choice.make, out, config, seeds=choice.seeds)
+    out = args.out or Path("runs/eval") / f"{name}-{args.task}{'-real' if args.rig == 'real' else ''}"
+    if args.rig == "real":
+        if args.rig_file is None or args.policy == "scripted" or args.policy.startswith("replay:"):
+            print("error: --rig real needs --rig-file RIG.yaml and a trained policy (RUN or lerobot:RUN)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        from lima.evaluate_real import evaluate_on_rig
+        from robots.real_rig import open_rig
+
+        with open_rig(args.rig_file) as rig:
+            report = evaluate_on_rig(rig, choice.make, out, config)
+    else:
+        report = evaluate(choice.make, out, config, seeds=choice.seeds)
     print()
     print(report.format_tables())
     print(f"\nreport: {out / 'report.json'}  videos: {out / 'videos'}  per-trial logs: {out / 'trials'}")

@@ -1,6 +1,7 @@
 """RealRig from a rig file: faked UR controllers and Sharpa SDK at their API boundary, a CAN hand on the
 virtual bus with simulated actuators, and RealSense software devices through the real librealsense."""
 
+import json
 import textwrap
 import time
 
@@ -161,3 +162,46 @@ def test_deadman_stops_when_the_caller_goes_silent(rig):
     while time.monotonic() < end and r.arms["left"].stopped_reason is None:
         time.sleep(0.01)
     assert "deadman" in r.arms["left"].stopped_reason
+
+
+def test_operator_judged_evaluation_on_the_real_rig(rig, tmp_path):
+    """lima eval --rig real: the policy's chunks reach the arms, the operator's verdicts latch in order."""
+    from lima.eval_policies import EvalPolicy
+    from lima.evaluate import EvalConfig
+    from lima.evaluate_real import evaluate_on_rig
+
+    r, ctls, *_ = rig
+
+    class Nudge(EvalPolicy):  # a test double at the evaluator's policy boundary
+        name = "nudge"
+
+        def reset(self, seed, instruction):
+            self.calls, self.instruction = 0, instruction
+
+        def act(self, observation):
+            self.calls += 1
+            chunk = np.repeat(observation.q[None], 4, axis=0)
+            chunk[:, ARM_SLICES["right"].start] += 0.002 * np.arange(1, 5)
+            return chunk
+
+    verdicts = [({"grasp_cup": True, "stack_cup": True}, True)]
+    verdicts.append(({"grasp_cup": False, "stack_cup": True}, False))
+    asked = []
+
+    def judge(trial, stages):
+        asked.append((trial, stages))
+        return verdicts[trial]
+
+    cfg = EvalConfig(task="stack_cup", trials=2, max_seconds=0.4, execute_steps=4, video_trials=0)
+    rep = evaluate_on_rig(r, lambda _rig: Nudge(), tmp_path, cfg, judge=judge, log=lambda m: None)
+    assert asked == [(0, ("grasp_cup", "stack_cup")), (1, ("grasp_cup", "stack_cup"))]
+    assert [t.steps for t in rep.trials] == [12, 12]
+    # P2 without P1 does not count: the second trial reached nothing
+    assert rep.trials[1].stages == {"grasp_cup": False, "stack_cup": False} and rep.trials[1].progress == 0
+    assert rep.success_rate == 0.5 and rep.progress_success_rate == 0.5
+    sent = ctls["10.0.0.2"].named("servoJ")
+    assert sent, "no servoJ reached the right arm"
+    q_right0 = HOME[ARM_SLICES["right"]][0]
+    assert max(c[2][0][0] for c in sent) > q_right0 + 1e-4  # the nudge arrived at the controller
+    doc = json.loads((tmp_path / "report.json").read_text())
+    assert doc["config"]["rig"] == "real" and doc["summary"]["SR"] == 0.5
