@@ -1,7 +1,8 @@
 """``lima-teleop doctor RIGFILE``: check a rig file and every device it names, and say what is missing.
 
 Checks, each reported as ok / MISSING / FAIL with the reason: the file itself; the Python libraries
-(ur-rtde, pyrealsense2, python-can, the hand SDK); each UR controller's RTDE port (TCP 30004) reachable;
+(ur-rtde, pyrealsense2, python-can, the hand SDK); each UR controller answers the RTDE protocol-version
+handshake on TCP 30004 (an open port alone proves little: proxies and other devices accept connections);
 each camera serial connected; each CAN channel openable; the link key readable. Nothing moves.
 """
 
@@ -9,10 +10,12 @@ from __future__ import annotations
 
 import importlib
 import socket
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 RTDE_PORT = 30004
+RTDE_REQUEST_PROTOCOL_VERSION = 86  # RTDE command 'V'; payload: uint16 version; reply: uint8 accepted
 
 
 @dataclass(frozen=True)
@@ -33,12 +36,26 @@ def _module(name: str, what: str) -> Check:
         return Check(what, "MISSING", f"module {name}: {exc} (pip install 'lima-toolkit[hardware]')")
 
 
-def _tcp(ip: str, port: int, timeout: float) -> str | None:
+def rtde_handshake(ip: str, port: int = RTDE_PORT, timeout: float = 1.0, version: int = 2) -> str | None:
+    """None if a UR controller at ``ip:port`` accepts RTDE protocol ``version``, else what went wrong."""
     try:
-        with socket.create_connection((ip, port), timeout=timeout):
-            return None
+        with socket.create_connection((ip, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            sock.sendall(struct.pack(">HBH", 5, RTDE_REQUEST_PROTOCOL_VERSION, version))
+            reply = b""
+            while len(reply) < 4:
+                part = sock.recv(4 - len(reply))
+                if not part:
+                    return "the port closed without an RTDE reply (not a UR controller?)"
+                reply += part
+    except TimeoutError:
+        return f"port open but no RTDE reply within {timeout:g} s (not a UR controller?)"
     except OSError as exc:
         return str(exc)
+    size, kind, accepted = struct.unpack(">HBB", reply)
+    if kind != RTDE_REQUEST_PROTOCOL_VERSION or size != 4:
+        return f"unexpected RTDE reply (size {size}, type {kind}): not a UR controller?"
+    return None if accepted else f"the controller refused RTDE protocol version {version}"
 
 
 def run_doctor(path: str | Path, timeout_s: float = 1.0) -> list[Check]:
@@ -52,7 +69,7 @@ def run_doctor(path: str | Path, timeout_s: float = 1.0) -> list[Check]:
     if rf.arms:
         out.append(lib := _module("rtde_control", "ur-rtde"))
         for side, a in rf.arms.items():
-            err = _tcp(a.ip, RTDE_PORT, timeout_s)
+            err = rtde_handshake(a.ip, RTDE_PORT, timeout_s)
             out.append(
                 Check(f"{side} arm RTDE at {a.ip}:{RTDE_PORT}", "ok" if err is None else "FAIL", err or "")
             )

@@ -36,3 +36,38 @@ def test_doctor_bad_file_and_record_needs_rig_file(tmp_path, capsys):
     assert check.status == "FAIL" and "middle" in check.detail
     assert main(["record", "--rig", "real", "--out", str(tmp_path / "o")]) == 2
     assert "--rig-file" in capsys.readouterr().err
+
+
+def _serve_once(reply: bytes | None):
+    """A TCP peer on 127.0.0.1 that reads the RTDE request and answers ``reply`` (None: stays silent)."""
+    import socket
+    import threading
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    got: list[bytes] = []
+
+    def run():
+        conn, _ = srv.accept()
+        with conn:
+            got.append(conn.recv(16))
+            if reply is not None:
+                conn.sendall(reply)
+            else:
+                conn.recv(16)  # hold the connection open until the client gives up
+        srv.close()
+
+    threading.Thread(target=run, daemon=True).start()
+    return srv.getsockname()[1], got
+
+
+def test_rtde_check_needs_a_real_handshake_not_just_an_open_port():
+    from teleop.doctor import rtde_handshake
+
+    port, got = _serve_once(b"\x00\x04V\x01")  # size 4, 'V', accepted
+    assert rtde_handshake("127.0.0.1", port, timeout=2.0) is None
+    assert got == [b"\x00\x05V\x00\x02"]  # size 5, 'V', protocol version 2
+    port, _ = _serve_once(None)  # something that accepts connections but is no UR controller
+    err = rtde_handshake("127.0.0.1", port, timeout=0.3)
+    assert err is not None and "no RTDE reply" in err
+    port, _ = _serve_once(b"\x00\x04V\x00")
+    assert "refused RTDE protocol version 2" in rtde_handshake("127.0.0.1", port, timeout=2.0)
