@@ -88,7 +88,9 @@ def main() -> None:
                 ds = args.out / "lerobot_dataset"
                 if not ds.is_dir():
                     export_lerobot(episodes, ds, repo_id="lima/bench_pq")
-                trained = train_lerobot_policy(ds, run, "act", steps=steps, batch_size=args.batch_size)
+                trained = train_lerobot_policy(
+                    ds, run, "act", steps=steps, batch_size=args.batch_size, num_workers=2
+                )
                 model_dir.write_text(str(trained))
                 t_train = time.perf_counter() - t0
             trained_path = Path(model_dir.read_text())
