@@ -9,6 +9,7 @@ the evaluator's report), not about what two steps learn.
 from __future__ import annotations
 
 import json
+import os
 import types
 
 import numpy as np
@@ -101,3 +102,24 @@ def test_bad_inputs_fail_clearly(tmp_path):
         train_lerobot_policy(tmp_path, tmp_path / "run", steps=1)
     with pytest.raises(ValueError, match="unknown LeRobot policy type"):
         train_lerobot_policy(tmp_path, tmp_path / "run", policy_type="pi0", steps=1)
+
+
+@pytest.mark.skipif(
+    not os.environ.get("LIMA_SLOW_TESTS"), reason="slow (~90 s on 2 cores): set LIMA_SLOW_TESTS=1 to run"
+)
+def test_diffusion_policy_rolls_out_one_step_at_a_time(episodes_64, sim_rig, tmp_path):
+    """Diffusion Policy keeps an observation history, so it runs LeRobot's select_action loop."""
+    tiny = ("--policy.down_dims=[32,64]", "--policy.diffusion_step_embed_dim=32",
+            "--policy.num_inference_steps=4")  # fmt: skip
+    train_baseline_from_episodes(
+        episodes_64, tmp_path / "run", "diffusion", steps=1, batch_size=2, extra_args=tiny, log=lambda _: None
+    )
+    policy = LeRobotEvalPolicy(tmp_path / "run", camera_names=sim_rig.camera_names)
+    assert policy.mode == "step" and policy.config.n_obs_steps == 2
+    with pytest.raises(ValueError, match="mode 'chunk' is for ACT"):
+        LeRobotEvalPolicy(tmp_path / "run", mode="chunk")
+    sim_rig.reset(0)
+    policy.reset(0, "")
+    actions = np.concatenate([policy.act(sim_rig.observe(images=True)) for _ in range(10)])
+    assert actions.shape == (10, 56) and np.isfinite(actions).all()
+    assert policy.timing()["chunks"] == 2  # a forward at steps 0 and 8 (n_action_steps = 8)
