@@ -197,6 +197,14 @@ def pretrained_model_dir(run: str | Path) -> Path:
     )
 
 
+def _run_name(path: Path) -> str:
+    """The run's folder name, also when given LeRobot's ``train/checkpoints/<step>/pretrained_model``."""
+    for part in reversed(path.absolute().parts):
+        if part not in ("pretrained_model", "last", "checkpoints", "train") and not part.isdigit():
+            return part
+    return path.name
+
+
 class LeRobotEvalPolicy(EvalPolicy):
     """A LeRobot policy trained by :func:`train_lerobot_policy`, behind the evaluator's interface.
 
@@ -240,7 +248,7 @@ class LeRobotEvalPolicy(EvalPolicy):
         if self.mode == "chunk" and cfg.type != "act":
             raise ValueError(f"mode 'chunk' is for ACT; {cfg.type} keeps an observation history: use 'step'")
         self.device = torch.device(device)
-        self.name = f"lerobot-{cfg.type}:{Path(run).name}"
+        self.name = f"lerobot-{cfg.type}:{_run_name(Path(run))}"
         self.state_key = "observation.state"
         if self.state_key not in cfg.input_features or cfg.input_features[self.state_key].shape != (56,):
             raise ValueError(f"{self.model_dir}: the policy has no 56-D observation.state input")

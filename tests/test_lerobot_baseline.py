@@ -1,9 +1,9 @@
 """The LeRobot ACT baseline: recorded episodes -> LeRobotDataset -> LeRobot's own trainer -> our evaluator.
 
-ACT is shrunk (transformer dims, one layer each) and trained for two steps so the whole chain runs in
+ACT is shrunk (transformer dims, one layer each) and trained for one step so the whole chain runs in
 well under a minute on a small CPU machine; the checks are about the plumbing (the command LeRobot
 accepts, the saved model and processors loading back, observation conversion and de-normalization,
-the evaluator's report), not about what two steps learn.
+the evaluator's report), not about what one step learns.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ TINY_ACT = ("--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedfor
 def act_run(episodes_64, tmp_path_factory):
     out = tmp_path_factory.mktemp("lerobot_act") / "run"
     model = train_baseline_from_episodes(
-        episodes_64, out, "act", steps=2, batch_size=2, extra_args=TINY_ACT, log=lambda _: None
+        episodes_64, out, "act", steps=1, batch_size=2, extra_args=TINY_ACT, log=lambda _: None
     )
     return out, model
 
@@ -41,8 +41,9 @@ def act_run(episodes_64, tmp_path_factory):
 def test_training_writes_a_loadable_model_and_its_record(act_run):
     out, model = act_run
     assert model == pretrained_model_dir(out) and (model / "policy_preprocessor.json").is_file()
+    assert LeRobotEvalPolicy(model).name == "lerobot-act:run"  # named for the run, not its model folder
     record = json.loads((out / "baseline.json").read_text())
-    assert record["steps"] == 2 and record["update_s_per_step"] > 0
+    assert record["steps"] == 1 and record["update_s_per_step"] > 0
     assert "--policy.pretrained_backbone_weights=null" in record["command"]
     cfg = json.loads((model / "config.json").read_text())
     assert cfg["type"] == "act" and cfg["chunk_size"] == 32 and cfg["pretrained_backbone_weights"] is None
