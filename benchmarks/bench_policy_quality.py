@@ -6,10 +6,10 @@
         --train-minutes 15 --trials 20
 
 Same data for every method (the recorded demonstrations, seeds 1000+, disjoint from the evaluation
-seeds 0..trials-1), same training budget (each LiMA variant trains for the same wall-clock minutes; the
-LeRobot policy then trains for as many optimizer steps at the same batch size as full LiMA reached, so
-it sees the same number of samples), same evaluation (``lima.evaluate``: same seeds, time limit, chunk
-execution). The scripted expert, evaluated on the same seeds, is the reference the data came from.
+seeds 0..trials-1), same training budget (every method trains for the same wall-clock minutes at the
+same batch size on the same CPU; LeRobot's trainer is stopped at the deadline and its last checkpoint is
+used), same evaluation (``lima.evaluate``: same seeds, time limit, chunk execution). The scripted
+expert, evaluated on the same seeds, is the reference the data came from.
 Results: ``benchmarks/results/policy_quality.md`` / ``.json``.
 """
 
@@ -40,6 +40,7 @@ def main() -> None:
     ap.add_argument("--methods", default="scripted,lima,lima_gaussian_prior,lima_no_visual_intent,act")
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
+    ap.add_argument("--act-save-every", type=int, default=20, help="ACT checkpoint interval, steps")
     args = ap.parse_args()
 
     from benchmarks.machine import describe
@@ -56,7 +57,6 @@ def main() -> None:
         task=args.task, trials=args.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
     rows: dict[str, dict] = {}
-    lima_steps = None
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
         t_train, steps = 0.0, 0
@@ -71,29 +71,26 @@ def main() -> None:
                 t_train = time.perf_counter() - t0
             hist = json.loads((run / "history.json").read_text())
             steps = int(hist[-1]["step"])
-            if m == "lima":
-                lima_steps = steps
             make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
         elif m == "act":
             from lima.lerobot_baseline import LeRobotEvalPolicy, train_lerobot_policy
 
-            if lima_steps is None:
-                sys.exit("act needs the full LiMA run first (its step count fixes the sample budget)")
-            steps = lima_steps
             model_dir = run / "pretrained_model_path.txt"
             if not (args.reuse and model_dir.is_file()):
                 from recorder.lerobot_export import export_lerobot
 
-                t0 = time.perf_counter()
                 ds = args.out / "lerobot_dataset"
                 if not ds.is_dir():
                     export_lerobot(episodes, ds, repo_id="lima/bench_pq")
+                t0 = time.perf_counter()  # the same wall-clock budget as each LiMA variant
                 trained = train_lerobot_policy(
-                    ds, run, "act", steps=steps, batch_size=args.batch_size, num_workers=2
-                )
+                    ds, run, "act", steps=1_000_000, batch_size=args.batch_size, num_workers=2,
+                    save_freq=args.act_save_every, max_minutes=args.train_minutes,
+                )  # fmt: skip
                 model_dir.write_text(str(trained))
                 t_train = time.perf_counter() - t0
             trained_path = Path(model_dir.read_text())
+            steps = int(json.loads((run / "baseline.json").read_text())["steps"])
             make = lambda rig, _p=trained_path: LeRobotEvalPolicy(_p)  # noqa: E731
         elif m == "scripted":
             make = lambda rig: ScriptedEvalPolicy(rig, args.task)  # noqa: E731

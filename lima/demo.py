@@ -59,7 +59,7 @@ class DemoConfig:
             episodes=2,
             episode_seconds=3.0,
             image_size=64,
-            train_minutes=0.25,
+            train_minutes=2.0,
             train_steps=6,
             batch_size=2,
             eval_trials=1,

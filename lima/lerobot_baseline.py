@@ -28,6 +28,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -89,13 +90,21 @@ def train_lerobot_policy(
     num_workers: int = 0,
     save_freq: int = 0,
     log: Callable[[str], None] = print,
+    max_minutes: float | None = None,
 ) -> Path:
     """Train ``policy_type`` with LeRobot's trainer on the LeRobotDataset at ``dataset_root``.
 
     LeRobot writes its run under ``out_dir/train`` (it refuses an existing folder, so a second run needs
     a new ``out_dir``); the log goes to ``out_dir/train.log`` and the command, wall time and LeRobot's
     own per-step times to ``out_dir/baseline.json``. Returns the final ``pretrained_model`` folder.
+
+    ``max_minutes``: a wall-clock budget (LeRobot's trainer has none): at the deadline the trainer is
+    stopped and its last saved checkpoint (every ``save_freq`` steps, so set one) is the result.
     """
+    if max_minutes is not None and (max_minutes <= 0 or save_freq < 1):
+        raise ValueError(
+            f"max_minutes={max_minutes} needs max_minutes > 0 and save_freq >= 1 (got {save_freq})"
+        )
     if policy_type not in POLICY_TYPES:
         raise ValueError(f"unknown LeRobot policy type {policy_type!r}; choose one of {POLICY_TYPES}")
     root = Path(dataset_root)
@@ -116,19 +125,36 @@ def train_lerobot_policy(
     with open(out / "train.log", "w") as f:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         assert proc.stdout is not None
+        timer = None
+        if max_minutes is not None:
+            timer = threading.Timer(60.0 * max_minutes, proc.terminate)
+            timer.start()
         for line in proc.stdout:
             f.write(line)
             if m := _STEP_LOG.search(line):
                 per_step.append((int(m[1]), float(m[2]), float(m[3])))
                 log(f"[baseline] {line.strip()}")
         rc = proc.wait()
+        budget_hit = timer is not None and timer.finished.is_set() and not timer.is_alive()
+        if timer is not None:
+            timer.cancel()
     wall = time.perf_counter() - t0
+    if budget_hit:
+        log(f"[baseline] stopped at the {max_minutes:g} min budget; using the last saved checkpoint")
+        rc = 0
+        ckpts = sorted(p for p in (train_dir / "checkpoints").glob("[0-9]*") if p.is_dir())
+        if not ckpts:
+            raise RuntimeError(f"no checkpoint was saved within {max_minutes:g} min; lower save_freq")
+        steps = int(ckpts[-1].name)
+        model_override = ckpts[-1] / "pretrained_model"
+    else:
+        model_override = None
     if rc != 0:
         tail = (out / "train.log").read_text().splitlines()[-25:]
         raise RuntimeError(
             f"LeRobot training failed (exit {rc}); see {out / 'train.log'}:\n" + "\n".join(tail)
         )
-    model = pretrained_model_dir(train_dir)
+    model = model_override or pretrained_model_dir(train_dir)
     updt = [u for _, u, _ in per_step]
     data = [d for _, _, d in per_step]
     summary = {

@@ -236,7 +236,12 @@ def train(
                     pe.lerp_(pm, 1 - decay)
             step += 1
             seen += batch["action"].shape[0]
-            if rank == 0 and (step % tc.log_every == 0 or step == tc.steps):
+            if deadline is not None:
+                flag = torch.tensor([float(time.monotonic() > deadline)])
+                if distributed:  # every rank stops at the same step, or DDP would hang
+                    torch.distributed.broadcast(flag, src=0)
+                out_of_time = bool(flag.item())
+            if rank == 0 and (step % tc.log_every == 0 or step == tc.steps or out_of_time):
                 rate = seen / (time.perf_counter() - t_last)
                 t_last, seen = time.perf_counter(), 0
                 rec = {k: float(v.detach()) for k, v in losses.items()}
@@ -249,11 +254,6 @@ def train(
             bar.update(1)
             if rank == 0 and (step % tc.checkpoint_every == 0 or step == tc.steps):
                 _save_all(run, model, ema, opt, step, extra, history)
-            if deadline is not None:
-                flag = torch.tensor([float(time.monotonic() > deadline)])
-                if distributed:  # every rank stops at the same step, or DDP would hang
-                    torch.distributed.broadcast(flag, src=0)
-                out_of_time = bool(flag.item())
         epoch += 1
     bar.close()
     if rank == 0:

@@ -95,3 +95,14 @@ def test_torchrun_two_processes_on_cpu(episodes, tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((out / "checkpoints" / "last" / "state.json").read_text())["step"] == 3
+
+
+def test_a_wall_clock_budget_stops_training_and_logs_the_last_step(episodes, tmp_path):
+    tc = TrainConfig(steps=100_000, batch_size=2, warmup_steps=1, decay_steps=10, num_workers=0,
+                     log_every=1000, max_minutes=0.002)  # fmt: skip
+    run = train(episodes, tmp_path / "budget", "tiny", tc, progress=False)
+    hist = json.loads((run / "history.json").read_text())
+    state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
+    assert 1 <= state["step"] < 100_000 and hist[-1]["step"] == state["step"]
+    with pytest.raises(ValueError, match="max_minutes"):
+        TrainConfig(max_minutes=0)
