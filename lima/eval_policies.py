@@ -198,10 +198,13 @@ def choose_policy(spec: str, task: str, disturbances=None) -> PolicyChoice:
             raise ValueError(f"replay: the episodes are of task(s) {sorted(tasks)}, not {task!r}")
         return PolicyChoice(lambda rig: replay, seeds=replay.seeds)
     if spec.startswith("lerobot:"):
-        from lima.lerobot_baseline import LeRobotEvalPolicy
+        from lima.lerobot_baseline import LeRobotEvalPolicy, trained_image_size
 
         run = spec.split(":", 1)[1]
-        return PolicyChoice(lambda rig: LeRobotEvalPolicy(run))
+        return PolicyChoice(
+            lambda rig: LeRobotEvalPolicy(run, camera_names=rig.camera_names),
+            image_size=trained_image_size(run),
+        )
     run = Path(spec)
     config = run / "checkpoints" / "last" / "config.json"
     if not config.is_file():
