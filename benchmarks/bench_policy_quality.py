@@ -106,7 +106,15 @@ def main() -> None:
         _write(args, rows, describe(), len(episodes), ec)
 
 
+def _seed(path: Path) -> int:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return int(f.attrs["seed"])
+
+
 def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
+    seeds = sorted(_seed(p) for p in args.data.glob("episode_*.h5"))
     args.results.parent.mkdir(parents=True, exist_ok=True)
     cmd = "python -m benchmarks.bench_policy_quality " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     doc = {"command": cmd, "machine": machine, "episodes": n_episodes, "eval": ec.__dict__, "methods": rows}
@@ -117,9 +125,9 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         "",
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
         f"torch {machine.get('torch')}.",
-        f"Data: {n_episodes} demonstrations by the scripted expert (seeds 1000+), recorded with "
-        f"`lima-teleop record --rig sim --task {args.task} --operator scripted --episodes {n_episodes} "
-        "--seed 1000 --out runs/bench_pq/episodes --image-size 128 --auto`.",
+        f"Data: {n_episodes} demonstrations by the scripted expert, seeds {seeds[0]}..{seeds[-1]} (read from "
+        f"the files), recorded with `lima-teleop record --rig sim --task {args.task} --operator scripted "
+        "--episodes N --seed S --image-size 128 --auto` (in parallel runs over consecutive seed ranges).",
         f"Evaluation: {ec.trials} trials per method on seeds 0..{ec.trials - 1}, "
         f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk.",
         f"Command: `{cmd}`",
