@@ -8,6 +8,7 @@ objects' poses, so the replayed scene shows the robot only.
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -48,6 +49,7 @@ class EpisodeBrowser:
         self.path: Path | None = None
         self.playing = False
         self._pos = 0.0  # fractional frame while playing
+        self._lock = threading.Lock()  # advance() runs on the dashboard thread, toggles come from clients
         self.frame_shown = -1
         self.rescan.on_click(lambda _: self.scan())
         self.folder.on_update(lambda _: self.scan())
@@ -119,16 +121,18 @@ class EpisodeBrowser:
         self.frame_shown = i
 
     def _toggle(self) -> None:
-        self.playing = not self.playing and self.episode is not None
-        self._pos = float(self.slider.value)
+        with self._lock:
+            self.playing = not self.playing and self.episode is not None
+            self._pos = float(self.slider.value)
 
     def advance(self, dt: float) -> None:
-        """Called by the dashboard thread: move the scrubber on while playing."""
-        if not self.playing or self.episode is None:
-            return
-        fps = float(self.episode["attrs"].get("fps", 30.0))
-        self._pos += dt * fps * float(self.speed.value.rstrip("x"))
-        last = len(self.episode["t_ns"]) - 1
-        if self._pos >= last:
-            self._pos, self.playing = float(last), False
-        self.slider.value = int(self._pos)
+        """Move the scrubber on while playing (the dashboard thread calls it; so may a test)."""
+        with self._lock:  # a stale position must never overwrite a newer one
+            if not self.playing or self.episode is None:
+                return
+            fps = float(self.episode["attrs"].get("fps", 30.0))
+            self._pos += dt * fps * float(self.speed.value.rstrip("x"))
+            last = len(self.episode["t_ns"]) - 1
+            if self._pos >= last:
+                self._pos, self.playing = float(last), False
+            self.slider.value = int(self._pos)
