@@ -71,25 +71,30 @@ class AssemblePackageExpert(TaskExpert):
         p = self.body_pos(part)
         S.add(1.0, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
         S.add(0.8, grasp.T_base_wrist(p, back=0.08, up=0.12))
+        redo = False  # after a do-over the open hand is still at the part: no need to come in again
         for attempt in range(self.max_grasps):
-            p = self.body_pos(part)
-            S.add(0.8 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
-            S.add(1.0, grasp.T_base_wrist(p, back=0.07))
-            yield
+            if not redo:
+                p = self.body_pos(part)
+                S.add(0.8 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
+                S.add(1.0, grasp.T_base_wrist(p, back=0.07))
+                yield
             p = self.body_pos(part)  # look again before the final approach
-            S.add(0.8, grasp.T_base_wrist(p))
+            S.add(0.6 if redo else 0.8, grasp.T_base_wrist(p))
+            redo = False
             S.add(0.2)
             S.add(0.8, hand=grip)
             S.add(1.2, grasp.T_base_wrist(p, up=0.13))
             S.add(0.3)
             yield
-            if regrasp and attempt == 0:  # a human-like do-over: set it down, let go, grasp again
+            if regrasp and attempt == 0:
+                # A human-like do-over: set it down, let go, ease back a little and grasp again. Cheap (about
+                # 5 s all told) so that an episode with one still fits the 25 s budget.
                 self.notes.append(f"{side}: re-grasp (disturbance)")
-                regrasp = False
+                regrasp, redo = False, True
                 p = self.body_pos(part)
-                S.add(1.0, grasp.T_base_wrist(p, up=0.005 - p[2]))
+                S.add(0.8, grasp.T_base_wrist(p, up=0.005 - p[2]))
                 S.add(0.6, hand=OPEN_HAND)
-                S.add(0.6, grasp.T_base_wrist(self.body_pos(part), back=0.07))
+                S.add(0.4, grasp.T_base_wrist(p, back=0.03, up=0.005 - p[2]))
                 yield
                 continue
             if self._held(stage):
