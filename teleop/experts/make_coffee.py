@@ -1,14 +1,18 @@
 """The Make Coffee expert: pour from the bag (left hand), pour from the kettle (right hand), then carry the
 cup into the hand-over zone (left hand).
 
-Both containers are grasped like the Stack Cup cup (palm against the side, thumb up) while the other hand
-waits; a pour carries the container behind the cup and rolls the forearm so the container tips forward
-until its lip, computed from where the container actually sits in the hand, is over the cup's mouth.
-The bag goes back on the table before the left hand takes the cup.
+Every grasp comes from behind, like the Assemble Package expert's (fingers pointing away from the robot,
+each hand on its own side of what it holds), so the arms never reach across each other: the bag pours
+into the cup from its left, the kettle from its right, and the left hand takes the cup from behind-left
+while the kettle is still in the air on the right. A pour rolls the forearm so the container tips
+sideways, towards the cup, until its lip — computed from where the container actually sits in the hand —
+is over the cup's mouth. While one container pours the other waits beside the cup, and the bag goes back
+on the table while the kettle pours, so the plan fits the 25 s episode with a re-grasp to spare.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
@@ -23,12 +27,20 @@ from teleop.experts.side_grasp import SideGrasp, align_z, pose, wrist_for_object
 
 POUR_TILT_DEG = 100.0  # past horizontal, as one empties a bag
 LIP_ABOVE_RIM = 0.035  # the lip's height above the cup's rim while pouring, m
-POUR_HOLD_S = 1.5  # how long a pour is held (the task counts one after 1 s)
+POUR_HOLD_S = 1.4  # how long a pour is held after its correction (the task counts one after 1 s)
+# Which way each hand's container tips (towards the cup): the bag is left of it, the kettle right.
+TIP_DIRECTION: dict[Side, np.ndarray] = {
+    "left": np.array([0.0, -1.0, 0.0]),
+    "right": np.array([0.0, 1.0, 0.0]),
+}
 
 
-def rot_y(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+def tip_rotation(direction: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation that tips an upright object's top by ``angle`` towards horizontal ``direction``."""
+    k = np.cross([0.0, 0.0, 1.0], direction)
+    k /= np.linalg.norm(k)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
 @register_expert("make_coffee")
@@ -41,23 +53,31 @@ class MakeCoffeeExpert(TaskExpert):
         S = self.script[side]
         grip = self.gloves[side].shape_for_joints(closed_hand())
         hand = f"{side}_hand"
+        # Turn into the from-behind grasp out of the Stack Cup side grasp, high above the table (straight
+        # from home the arm's IK takes a branch with its wrist below the hand; see the Assemble expert).
+        p = self.body_pos(name)
+        S.add(1.0, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
+        redo = False  # after a do-over the open hand is still at the object: no need to come in again
         for attempt in range(self.max_grasps):
+            if not redo:
+                p = self.body_pos(name)
+                S.add(0.8 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
+                S.add(0.8, grasp.T_base_wrist(p, back=0.07))
+                yield
             p = self.body_pos(name)
-            S.add(1.3 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
-            S.add(0.8, grasp.T_base_wrist(p, back=0.07))
-            yield
-            p = self.body_pos(name)
-            S.add(0.7, grasp.T_base_wrist(p))
+            S.add(0.5 if redo else 0.7, grasp.T_base_wrist(p))
             S.add(0.7, hand=grip)
             S.add(1.0, grasp.T_base_wrist(p, up=0.10))
             yield
+            redo = False
             if regrasp and attempt == 0:
+                # A human-like do-over: set it down, let go, ease back a little and grasp again.
                 self.notes.append(f"{side}: re-grasp (disturbance)")
-                regrasp = False
+                regrasp, redo = False, True
                 p = self.body_pos(name)
                 S.add(0.8, grasp.T_base_wrist(p, up=0.005 - p[2]))
                 S.add(0.5, hand=OPEN_HAND)
-                S.add(0.5, grasp.T_base_wrist(self.body_pos(name), back=0.07))
+                S.add(0.4, grasp.T_base_wrist(p, back=0.03, up=0.005 - p[2]))
                 yield
                 continue
             if self._holds(name, hand):
@@ -74,32 +94,32 @@ class MakeCoffeeExpert(TaskExpert):
         pairs = task._tags.pairs(self.rig.data)  # type: ignore[union-attr]
         return (min(name, hand), max(name, hand)) in pairs and self.body_pos(name)[2] > 0.02
 
-    def pour(self, side: Side, name: str) -> Iterator[None]:
-        """Carry the held container behind the cup, tip it forward over the cup, hold, straighten."""
-        S = self.script[side]
+    def _pour_poses(self, side: Side, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(wrist beside the cup with the container upright, wrist pouring, lip goal, held T_wrist_obj)."""
         geom = self.rig.task.bag if name == BAG else self.rig.task.kettle  # type: ignore[union-attr]
         cup_geom = self.rig.task.cup  # type: ignore[union-attr]
         T_w_obj = np.linalg.inv(self.T_base_wrist(side)) @ pose(self.body_pos(name), self.body_R(name))
         R_up = align_z(self.body_R(name))
-        cup = self.body_pos(CUP)
-        lip_goal = cup + [0.0, 0.0, cup_geom.height + LIP_ABOVE_RIM]
-        th = np.deg2rad(POUR_TILT_DEG)
-        R_pour = rot_y(th) @ R_up
-        axis, down = R_pour[:, 2], np.array([np.cos(th), 0.0, -np.sin(th)])
+        lip_goal = self.body_pos(CUP) + [0.0, 0.0, cup_geom.height + LIP_ABOVE_RIM]
+        u, th = TIP_DIRECTION[side], np.deg2rad(POUR_TILT_DEG)
+        R_pour = tip_rotation(u, th) @ R_up
+        axis, down = R_pour[:, 2], np.cos(th) * u - np.sin(th) * np.array([0.0, 0.0, 1.0])
         p_pour = lip_goal - geom.height * axis - geom.top_radius * down
-        # behind the cup, upright, at the height it will pour from
-        p_pre = np.array([p_pour[0] - 0.05, p_pour[1], p_pour[2] + 0.05])
-        S.add(1.6, wrist_for_object(pose(p_pre, R_up), T_w_obj))
-        S.add(1.2, wrist_for_object(pose(p_pour, R_pour), T_w_obj))
+        p_pre = p_pour - 0.05 * u + [0.0, 0.0, 0.05]  # beside the cup, upright, a little higher
+        pre = wrist_for_object(pose(p_pre, R_up), T_w_obj)
+        return pre, wrist_for_object(pose(p_pour, R_pour), T_w_obj), lip_goal, T_w_obj
+
+    def pour(self, side: Side, name: str, pre: np.ndarray, tip: np.ndarray, lip_goal: np.ndarray):
+        """From ``pre`` (beside the cup), tip the container over the cup, correct, hold, straighten."""
+        S = self.script[side]
+        S.add(1.0, tip)
         yield
-        # look: correct the lip onto the cup's axis once
         lip = self.rig.task.lip(self.rig.data, name)  # type: ignore[union-attr]
-        err = lip_goal - lip
         T, _ = S.last
-        T[:3, 3] += err
-        S.add(0.4, T)
+        T[:3, 3] += lip_goal - lip  # look: put the lip onto the cup's axis once
+        S.add(0.3, T)
         S.add(POUR_HOLD_S)
-        S.add(1.0, wrist_for_object(pose(p_pre, R_up), T_w_obj))
+        S.add(0.8, pre)
         yield
 
     def put_back(self, side: Side, name: str, grasp: SideGrasp, home_xy: np.ndarray) -> Iterator[None]:
@@ -109,15 +129,17 @@ class MakeCoffeeExpert(TaskExpert):
         spot = np.array([home_xy[0], home_xy[1], 0.06])
         S.add(1.2, wrist_for_object(pose(spot, R_up), T_w_obj))
         S.add(0.6, wrist_for_object(pose(spot - [0, 0, 0.055], R_up), T_w_obj))
-        S.add(0.6, hand=OPEN_HAND)
+        S.add(0.5, hand=OPEN_HAND)
         T, _ = S.last
         T[:3, 3] -= 0.06 * grasp.approach
-        S.add(0.6, T)
+        S.add(0.5, T)
+        T[2, 3] += 0.08  # up before moving on: the open fingers still reach past the bag
+        S.add(0.4, T)
         yield
 
     def plan(self) -> Iterator[None]:
         self.holding: dict[Side, bool] = {"left": False, "right": False}
-        grasps = {s: SideGrasp(s) for s in ("left", "right")}
+        grasps = {"left": SideGrasp("left", -np.pi / 2), "right": SideGrasp("right", np.pi / 2)}
         bag_xy = self.body_pos(BAG)[:2]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
         regrasp_side = self.rng.choice(["left", "right"]) if regrasp else None
@@ -127,20 +149,34 @@ class MakeCoffeeExpert(TaskExpert):
         )
         if not all(self.holding.values()):
             return
-        yield from self.pour("left", BAG)
-        yield from parallel(self.put_back("left", BAG, grasps["left"], bag_xy), self.pour("right", KETTLE))
-        # the right hand takes the kettle back up out of the way; the left hand takes the cup over
-        R = self.script["right"]
+        L, R = self.script["left"], self.script["right"]
+        # both containers beside the cup, upright; the bag pours while the kettle waits
+        bag_pre, bag_tip, bag_lip, _ = self._pour_poses("left", BAG)
+        kettle_pre, kettle_tip, kettle_lip, _ = self._pour_poses("right", KETTLE)
+        L.add(1.4, bag_pre)
+        R.add(1.4, kettle_pre)
+        yield
+        yield from self.pour("left", BAG, bag_pre, bag_tip, bag_lip)
+        # the kettle pours while the bag goes back and the left hand comes to behind the cup
+        cup_grasp = grasps["left"]
+        behind = cup_grasp.T_base_wrist(self.body_pos(CUP), back=0.10, up=0.10)
+        behind[1, 3] += 0.04  # well clear of the kettle's hand
+        yield from parallel(
+            self.put_back("left", BAG, grasps["left"], bag_xy),
+            self.pour("right", KETTLE, kettle_pre, kettle_tip, kettle_lip),
+        )
+        L.add(0.8, behind)
+        yield
+        # the left hand takes the cup; the right hand takes the kettle out of the way
         T, _ = R.last
-        T[:3, 3] += [-0.08, -0.12, 0.05]
-        R.add(1.2, T)
-        L = self.script["left"]
-        cup_grasp = SideGrasp("left")
+        T[:3, 3] += [0.0, -0.06, 0.0]
+        R.add(1.0, T)
+        grip = self.gloves["left"].shape_for_joints(closed_hand())
         for _ in range(2):
             p = self.body_pos(CUP)
-            L.add(1.0, cup_grasp.T_base_wrist(p, back=0.07, up=0.02), OPEN_HAND)
-            L.add(0.7, cup_grasp.T_base_wrist(p))
-            L.add(0.7, hand=self.gloves["left"].shape_for_joints(closed_hand()))
+            L.add(0.7, cup_grasp.T_base_wrist(p, back=0.07), OPEN_HAND)
+            L.add(0.6, cup_grasp.T_base_wrist(p))
+            L.add(0.6, hand=grip)
             L.add(0.8, cup_grasp.T_base_wrist(p, up=0.10))
             yield
             if self._holds(CUP, "left_hand"):
@@ -150,6 +186,6 @@ class MakeCoffeeExpert(TaskExpert):
         (x0, x1), (y0, y1), (z0, z1) = self.rig.task.target_zone  # type: ignore[union-attr]
         goal = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
         T_w_cup = np.linalg.inv(self.T_base_wrist("left")) @ pose(self.body_pos(CUP), self.body_R(CUP))
-        L.add(1.6, wrist_for_object(pose(goal, align_z(self.body_R(CUP))), T_w_cup))
-        L.add(0.6)
+        L.add(1.3, wrist_for_object(pose(goal, align_z(self.body_R(CUP))), T_w_cup))
+        L.add(0.5)
         yield
