@@ -43,7 +43,7 @@ class MakeCoffee(Task):
     stages = ("pour_coffee", "pour_water", "hand_over")
 
     # Initial-condition randomization (rig base frame, m): (x range, y range) per object.
-    bag_region = ((0.38, 0.46), (0.20, 0.30))
+    bag_region = ((0.40, 0.46), (0.20, 0.30))  # nearer, a left hand from behind can't reach it
     kettle_region = ((0.38, 0.46), (-0.30, -0.20))
     cup_region = ((0.50, 0.56), (-0.04, 0.04))
     # The hand-over zone: where the cup's bottom centre must be (x, y, z ranges).

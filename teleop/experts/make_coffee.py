@@ -27,7 +27,7 @@ from teleop.experts.side_grasp import SideGrasp, align_z, pose, wrist_for_object
 
 POUR_TILT_DEG = 100.0  # past horizontal, as one empties a bag
 LIP_ABOVE_RIM = 0.035  # the lip's height above the cup's rim while pouring, m
-POUR_HOLD_S = 1.4  # how long a pour is held after its correction (the task counts one after 1 s)
+POUR_HOLD_S = 1.2  # how long a pour is held after its correction (the task counts one after 1 s)
 # Which way each hand's container tips (towards the cup): the bag is left of it, the kettle right.
 TIP_DIRECTION: dict[Side, np.ndarray] = {
     "left": np.array([0.0, -1.0, 0.0]),
@@ -153,8 +153,8 @@ class MakeCoffeeExpert(TaskExpert):
         # both containers beside the cup, upright; the bag pours while the kettle waits
         bag_pre, bag_tip, bag_lip, _ = self._pour_poses("left", BAG)
         kettle_pre, kettle_tip, kettle_lip, _ = self._pour_poses("right", KETTLE)
-        L.add(1.4, bag_pre)
-        R.add(1.4, kettle_pre)
+        L.add(1.2, bag_pre)
+        R.add(1.2, kettle_pre)
         yield
         yield from self.pour("left", BAG, bag_pre, bag_tip, bag_lip)
         # the kettle pours while the bag goes back and the left hand comes to behind the cup
