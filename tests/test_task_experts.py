@@ -16,6 +16,7 @@ CASES = [
     ("assemble_package", 0, False),
     ("assemble_package", 1, True),
     ("make_coffee", 0, False),
+    ("make_coffee", 3, True),  # with a do-over re-grasp of the bag
 ]
 
 
