@@ -2,14 +2,16 @@
 
     .venv/bin/lima-teleop record --rig sim --task stack_cup --operator scripted --episodes 100 \\
         --seed 1000 --out runs/bench_pq/episodes --image-size 128 --auto
-    .venv/bin/python -m benchmarks.bench_policy_quality --data runs/bench_pq/episodes --out runs/bench_pq \\
-        --train-minutes 15 --trials 20
+    .venv/bin/python -m benchmarks.bench_policy_quality --data runs/bench_pq/demos --out runs/bench_pq \\
+        --train-steps 500 --trials 20
 
 Same data for every method (the recorded demonstrations, seeds 1000+, disjoint from the evaluation
-seeds 0..trials-1), same training budget (every method trains for the same wall-clock minutes at the
-same batch size on the same CPU; LeRobot's trainer is stopped at the deadline and its last checkpoint is
-used), same evaluation (``lima.evaluate``: same seeds, time limit, chunk execution). The scripted
-expert, evaluated on the same seeds, is the reference the data came from.
+seeds 0..trials-1), same training budget (the same number of optimizer steps at the same batch size, so
+every method sees the same samples; a step budget, not a wall-clock one, because on a shared 2-core
+machine the wall clock measures the neighbours as much as the method), same evaluation
+(``lima.evaluate``: same seeds, time limit, chunk execution). ACT is LeRobot's, trained by LeRobot's
+trainer, sized down like LiMA tiny (ACT_OPTIONS) so that it trains in the same hours on a CPU. The
+scripted expert, evaluated on the same seeds, is the reference the data came from.
 Results: ``benchmarks/results/policy_quality.md`` / ``.json``.
 """
 
@@ -22,6 +24,12 @@ import sys
 import time
 from pathlib import Path
 
+# LeRobot ACT at a size comparable to LiMA tiny (defaults: dim_model 512, 8 heads, feed-forward 3200,
+# 4 encoder layers, 4 VAE encoder layers); the ResNet-18 backbone and everything else stay LeRobot's.
+ACT_OPTIONS = (
+    "--policy.dim_model=256", "--policy.n_heads=4", "--policy.dim_feedforward=1024",
+    "--policy.n_encoder_layers=2", "--policy.n_vae_encoder_layers=2",
+)  # fmt: skip
 VARIANTS = {
     "lima": {},  # the full method
     "lima_gaussian_prior": {"refiner_prior": "gaussian_crossattn"},  # w/o the latent Schroedinger bridge
@@ -34,13 +42,12 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True, help="recorded demonstrations")
     ap.add_argument("--out", type=Path, required=True, help="runs and evaluation reports")
     ap.add_argument("--task", default="stack_cup")
-    ap.add_argument("--train-minutes", type=float, default=15.0)
+    ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--methods", default="scripted,lima,lima_gaussian_prior,lima_no_visual_intent,act")
+    ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
-    ap.add_argument("--act-save-every", type=int, default=20, help="ACT checkpoint interval, steps")
     args = ap.parse_args()
 
     from benchmarks.machine import describe
@@ -63,9 +70,10 @@ def main() -> None:
         if m in VARIANTS:
             if not (args.reuse and (run / "history.json").is_file()):
                 t0 = time.perf_counter()
+                n = args.train_steps
                 tc = TrainConfig(
-                    steps=1_000_000, batch_size=args.batch_size, warmup_steps=200, decay_steps=4000,
-                    max_minutes=args.train_minutes, checkpoint_every=500,
+                    steps=n, batch_size=args.batch_size, warmup_steps=min(100, n), decay_steps=n,
+                    checkpoint_every=n,
                 )  # fmt: skip
                 train(args.data, run, preset("tiny", **VARIANTS[m]), tc)
                 t_train = time.perf_counter() - t0
@@ -82,10 +90,10 @@ def main() -> None:
                 ds = args.out / "lerobot_dataset"
                 if not ds.is_dir():
                     export_lerobot(episodes, ds, repo_id="lima/bench_pq")
-                t0 = time.perf_counter()  # the same wall-clock budget as each LiMA variant
+                t0 = time.perf_counter()
                 trained = train_lerobot_policy(
-                    ds, run, "act", steps=1_000_000, batch_size=args.batch_size, num_workers=2,
-                    save_freq=args.act_save_every, max_minutes=args.train_minutes,
+                    ds, run, "act", steps=args.train_steps, batch_size=args.batch_size, num_workers=2,
+                    extra_args=ACT_OPTIONS,
                 )  # fmt: skip
                 model_dir.write_text(str(trained))
                 t_train = time.perf_counter() - t0
