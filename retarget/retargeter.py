@@ -101,6 +101,7 @@ class Retargeter:
         self._fuse_hands()
         self._R_identity = bool(np.array_equal(self.profile.R_rig_tracking, np.eye(3)))
         self.command = np.zeros(DIM)
+        self._t_origin_ns = None
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
 
     def _fuse_hands(self) -> None:
@@ -123,6 +124,7 @@ class Retargeter:
             self.glove_guard[s].reset()
         self.wrist_filter.reset()
         self.glove_filter.reset()
+        self._t_origin_ns: int | None = None  # filters run on time since the first frame: exact dt
 
     def set_profile(self, profile: CalibrationProfile) -> None:
         self.profile = profile
@@ -156,7 +158,11 @@ class Retargeter:
             self.counts["hand_holds"] += 2
             return RetargetResult(self.command.copy(), diags, 0.0, time.perf_counter() - t0)
         target = self.command.copy()
-        t_s = now_ns * 1e-9
+        if self._t_origin_ns is None:
+            self._t_origin_ns = now_ns
+        # seconds since the first frame: absolute monotonic seconds (1e4 s and more) would round each dt
+        # differently run to run, and the same operator input would not give the same commands
+        t_s = (now_ns - self._t_origin_ns) * 1e-9
         # --- wrists: guard each side, filter both at once, then clutch mapping and IK per side ---
         wrist_in = np.full(14, np.nan)
         accepted = []

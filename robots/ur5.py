@@ -58,7 +58,10 @@ def ur5_arm(prefix: str = "") -> KinematicTree:
         keep.add(j.name)
         link = j.parent
     joints = [j for j in raw.joints if j.name in keep]
-    links = {n: raw.links[n] for n in {BASE_LINK} | {j.child for j in joints}}
+    wanted = {BASE_LINK} | {j.child for j in joints}
+    # in the URDF's order, not a set's: a set's order changes with the process's hash seed, and so would
+    # the compiled model's body order and with it the simulation's floating-point results
+    links = {n: link for n, link in raw.links.items() if n in wanted}
     sub = KinematicTree("ur5", links, joints)
     joint_map = {j.name: f"{prefix}{j.name}" for j in joints}  # fixed joints too: names must be unique
     joint_map.update({f"{n}_joint": f"{prefix}{n}" for n in ARM_JOINTS})

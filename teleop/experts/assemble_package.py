@@ -9,15 +9,14 @@ lowering the left hand corrects its aim by the measured offset between the two p
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
 
 from robots.sharpa_wave import Side
 from robots.tasks.assemble_package import BLACK, CLEAR
-from robots.tasks.stack_cup_script import closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
+from teleop.experts.pick import PickTiming, parallel, pick
 from teleop.experts.registry import register_expert
 from teleop.experts.side_grasp import SideGrasp, align_z, pose, wrist_for_object
 
@@ -28,23 +27,12 @@ CLEAR_GRASP_HEIGHT = 0.125  # wrist above the transparent part's bottom: fingers
 HOVER = 0.06  # the transparent part's bottom above its seat before lowering, m
 
 
-def parallel(*plans: Iterator[None]) -> Iterator[None]:
-    """Run per-side plans side by side: each queues on its own side, all play, each looks again."""
-    active = list(plans)
-    while active:
-        for p in list(active):
-            try:
-                next(p)
-            except StopIteration:
-                active.remove(p)
-        if active:
-            yield
+PICK_TIMING = PickTiming(hover=0.8, settle=0.2, hold=0.3)
 
 
 @register_expert("assemble_package")
 class AssemblePackageExpert(TaskExpert):
     task = "assemble_package"
-    max_grasps = 3  # attempts per part before giving up
     max_corrections = 2  # aim corrections above the black part
 
     def _grasps(self) -> dict[Side, SideGrasp]:
@@ -64,47 +52,7 @@ class AssemblePackageExpert(TaskExpert):
 
     def pick(self, side: Side, part: str, stage: str, grasp: SideGrasp, regrasp: bool) -> Iterator[None]:
         """Grasp ``part`` with ``side``'s hand and lift it; sets ``self.holding[side]``."""
-        S = self.script[side]
-        grip = self.gloves[side].shape_for_joints(closed_hand())
-        # Turn into the grasp from the Stack Cup side grasp, high above the table: straight from home the
-        # arm's IK takes the branch with its wrist below the hand, which then runs into the table.
-        p = self.body_pos(part)
-        S.add(1.0, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
-        S.add(0.8, grasp.T_base_wrist(p, back=0.08, up=0.12))
-        redo = False  # after a do-over the open hand is still at the part: no need to come in again
-        for attempt in range(self.max_grasps):
-            if not redo:
-                p = self.body_pos(part)
-                S.add(0.8 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
-                S.add(1.0, grasp.T_base_wrist(p, back=0.07))
-                yield
-            p = self.body_pos(part)  # look again before the final approach
-            S.add(0.6 if redo else 0.8, grasp.T_base_wrist(p))
-            redo = False
-            S.add(0.2)
-            S.add(0.8, hand=grip)
-            S.add(1.2, grasp.T_base_wrist(p, up=0.13))
-            S.add(0.3)
-            yield
-            if regrasp and attempt == 0:
-                # A human-like do-over: set it down, let go, ease back a little and grasp again. Cheap (about
-                # 5 s all told) so that an episode with one still fits the 25 s budget.
-                self.notes.append(f"{side}: re-grasp (disturbance)")
-                regrasp, redo = False, True
-                p = self.body_pos(part)
-                S.add(0.8, grasp.T_base_wrist(p, up=0.005 - p[2]))
-                S.add(0.6, hand=OPEN_HAND)
-                S.add(0.4, grasp.T_base_wrist(p, back=0.03, up=0.005 - p[2]))
-                yield
-                continue
-            if self._held(stage):
-                self.holding[side] = True
-                return
-            self.notes.append(f"{side}: grasp {attempt + 1} missed, re-grasping")
-            S.add(0.6, hand=OPEN_HAND)
-            S.add(0.8, grasp.T_base_wrist(self.body_pos(part), back=0.08, up=0.10))
-            yield
-        self.notes.append(f"{side}: gave up, the part is not in the hand")
+        return pick(self, side, part, grasp, lambda: self._held(stage), regrasp, PICK_TIMING)
 
     def plan(self) -> Iterator[None]:
         L, R = self.script["left"], self.script["right"]

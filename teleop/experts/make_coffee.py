@@ -12,7 +12,6 @@ on the table while the kettle pours, so the plan fits the 25 s episode with a re
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
@@ -20,8 +19,8 @@ import numpy as np
 from robots.sharpa_wave import Side
 from robots.tasks.make_coffee import BAG, CUP, KETTLE
 from robots.tasks.stack_cup_script import closed_hand
-from teleop.experts.assemble_package import parallel
 from teleop.experts.expert import OPEN_HAND, TaskExpert
+from teleop.experts.pick import PickTiming, parallel, pick
 from teleop.experts.registry import register_expert
 from teleop.experts.side_grasp import SideGrasp, align_z, pose, wrist_for_object
 
@@ -43,51 +42,17 @@ def tip_rotation(direction: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
+PICK_TIMING = PickTiming(pre=0.8, final=0.7, final_redo=0.5, close=0.7, lift=1.0, lift_height=0.10,
+                         release=0.5, miss_open=0.5, miss_back=0.7)  # fmt: skip
+
+
 @register_expert("make_coffee")
 class MakeCoffeeExpert(TaskExpert):
     task = "make_coffee"
-    max_grasps = 3
 
     def pick(self, side: Side, name: str, grasp: SideGrasp, regrasp: bool) -> Iterator[None]:
         """Grasp ``name`` with ``side``'s hand and lift it 10 cm; sets ``self.holding[side]``."""
-        S = self.script[side]
-        grip = self.gloves[side].shape_for_joints(closed_hand())
-        hand = f"{side}_hand"
-        # Turn into the from-behind grasp out of the Stack Cup side grasp, high above the table (straight
-        # from home the arm's IK takes a branch with its wrist below the hand; see the Assemble expert).
-        p = self.body_pos(name)
-        S.add(1.0, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
-        redo = False  # after a do-over the open hand is still at the object: no need to come in again
-        for attempt in range(self.max_grasps):
-            if not redo:
-                p = self.body_pos(name)
-                S.add(0.8 if attempt == 0 else 1.0, grasp.T_base_wrist(p, back=0.08, up=0.10), OPEN_HAND)
-                S.add(0.8, grasp.T_base_wrist(p, back=0.07))
-                yield
-            p = self.body_pos(name)
-            S.add(0.5 if redo else 0.7, grasp.T_base_wrist(p))
-            S.add(0.7, hand=grip)
-            S.add(1.0, grasp.T_base_wrist(p, up=0.10))
-            yield
-            redo = False
-            if regrasp and attempt == 0:
-                # A human-like do-over: set it down, let go, ease back a little and grasp again.
-                self.notes.append(f"{side}: re-grasp (disturbance)")
-                regrasp, redo = False, True
-                p = self.body_pos(name)
-                S.add(0.8, grasp.T_base_wrist(p, up=0.005 - p[2]))
-                S.add(0.5, hand=OPEN_HAND)
-                S.add(0.4, grasp.T_base_wrist(p, back=0.03, up=0.005 - p[2]))
-                yield
-                continue
-            if self._holds(name, hand):
-                self.holding[side] = True
-                return
-            self.notes.append(f"{side}: grasp {attempt + 1} missed, re-grasping")
-            S.add(0.5, hand=OPEN_HAND)
-            S.add(0.7, grasp.T_base_wrist(self.body_pos(name), back=0.08, up=0.10))
-            yield
-        self.notes.append(f"{side}: gave up on the {name}")
+        return pick(self, side, name, grasp, lambda: self._holds(name, f"{side}_hand"), regrasp, PICK_TIMING)
 
     def _holds(self, name: str, hand: str) -> bool:
         task = self.rig.task
