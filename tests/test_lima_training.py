@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -50,7 +51,11 @@ def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(epis
         episodes_64, WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=64)
     )
     model = LimaModel(cfg, LimaProcessor(cfg, ds.action_stats.mean, ds.action_stats.std))
-    batch = collate([ds[5], ds[50]], ds)
+    # the two windows whose actions lie farthest from the mean: the hardest to fit
+    mean, std = ds.action_stats.mean, ds.action_stats.std
+    spread = [float(np.abs((np.asarray(ds[i]["action"]) - mean) / std).mean()) for i in range(0, len(ds), 3)]
+    far = [3 * int(i) for i in np.argsort(spread)[-2:]]
+    batch = collate([ds[far[0]], ds[far[1]]], ds)
     opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
     g = torch.Generator().manual_seed(0)
 
@@ -75,7 +80,7 @@ def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(epis
     assert last < first / 10, (first, last)
     # the sampled chunk (Dreamer intent -> bridge) returns the recorded actions: mean error in units of
     # the actions' standard deviation
-    assert after < 0.1 and before > 0.4, (before, after)
+    assert after < 0.1 and after < before / 5, (before, after)
     chunk = model.processor.unnormalize(model.processor.read_chunk(model.refine(
         model.dream(model.encode(batch["images"]), *model.text(batch["instruction"])),
         model.encode(batch["images"]), batch["state"])))  # fmt: skip
