@@ -80,7 +80,10 @@ def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(epis
     assert last < first / 10, (first, last)
     # the sampled chunk (Dreamer intent -> bridge) returns the recorded actions: mean error in units of
     # the actions' standard deviation
-    assert after < 0.1 and after < before / 5, (before, after)
+    # ... and far better than knowing only the mean action (0 in normalized units), which an untrained model
+    # with these near-mean demonstrations already comes close to
+    mean_only = float(batch["action"].abs().mean())
+    assert after < 0.1 and after < before / 5 and after < mean_only / 5, (before, after, mean_only)
     chunk = model.processor.unnormalize(model.processor.read_chunk(model.refine(
         model.dream(model.encode(batch["images"]), *model.text(batch["instruction"])),
         model.encode(batch["images"]), batch["state"])))  # fmt: skip
