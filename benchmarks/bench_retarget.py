@@ -2,11 +2,12 @@
 
     .venv/bin/pip install -e '.[bench]' && .venv/bin/python -m benchmarks.bench_retarget
 
-- ours: the full 56-DoF ``Retargeter`` per frame (guards, One-Euro filters, clutch mapping, two PlaCo
-  arm solves, two glove maps, pinch refinement), median and p99;
+- ours: the full 56-DoF ``Retargeter`` per frame (guards, One-Euro filters, clutch mapping, two arm
+  IK steps, two glove maps, pinch refinement; one compiled call), median and p99;
 - hands, peer: dex-retargeting 0.5.0's vector optimizer on the vendor's SharpaWave URDF, fed the
   wrist-to-fingertip vectors of the same frames (its native input, as a hand tracker would give);
-- arms, peer: one Pinocchio damped-least-squares iteration per frame toward the same wrist targets;
+- arms: ours (compiled box-constrained DLS) against PlaCo's QP (the reference solver, same tasks and
+  limits) and, as the peer, one Pinocchio damped-least-squares iteration per frame, same targets;
 - pinch refinement on vs off: robot thumb-to-fingertip gap on the frames where the operator pinches;
 - the One-Euro wrist filter: measured lag and jitter reduction against the raw stream;
 - in-process latency of the live path: newest sample in -> command out, with a real-time loop.
@@ -44,6 +45,7 @@ def main() -> None:
     from benchmarks.machine import describe
     from retarget.pinch import PinchConfig
     from retarget.retargeter import RetargetConfig, Retargeter
+    from retarget.wrist_ik import WristIK, WristIKConfig
     from robots.layout import ARM_SLICES, HAND_SLICES
     from robots.rig_description import RigDescription, home_configuration
     from robots.sharpa_wave import HAND_JOINTS, fingertip_links
@@ -61,14 +63,9 @@ def main() -> None:
     # --- ours: the whole retarget -------------------------------------------------------------
     rt = Retargeter(profile, RetargetConfig(fps=30))
     targets: dict[str, list[np.ndarray]] = {"left": [], "right": []}
-    for side in ("left", "right"):
-        orig = rt.ik[side].solve
-
-        def recording_solve(T, q, _orig=orig, _side=side):
-            targets[_side].append(T.copy())
-            return _orig(T, q)
-
-        rt.ik[side].solve = recording_solve  # type: ignore[method-assign]
+    rt.reset(home_configuration())
+    for f in frames[:60]:  # warm-up: compiled code loaded, caches hot
+        rt.step(f, now_ns=f.t_ns)
     rt.reset(home_configuration())
     times, commands, pinching = [], [], []
     for f in frames:
@@ -76,6 +73,9 @@ def main() -> None:
         times.append(r.compute_s)
         commands.append(r.command)
         pinching.append(any(d.pinch_finger for d in r.sides.values()))
+        for s_, d_ in r.sides.items():
+            if d_.T_base_target is not None:
+                targets[s_].append(d_.T_base_target)
     pinching = np.array(pinching)
     results["ours_full_56dof"] = _stats(times)
     # the same frames, but one every 33 ms as a 30 fps loop runs them (the CPU idles in between)
@@ -92,18 +92,20 @@ def main() -> None:
     )
     results["ours_full_56dof_pinch_frames"] = _stats([t for t, p in zip(times, pinching, strict=True) if p])
 
-    # arms alone: PlaCo (ours) vs one Pinocchio DLS iteration, same targets
+    # arms alone: ours (compiled DLS, called from Python) and PlaCo vs one Pinocchio DLS iteration
     desc = RigDescription()
     side = "right"
-    ik = rt.ik[side]
-    ik.solve = type(ik).solve.__get__(ik)  # type: ignore[method-assign]
-    q = home_configuration()[ARM_SLICES[side]]
-    t_placo, e_placo = [], []
-    for T in targets[side]:
-        t0 = time.perf_counter()
-        q, pe, _ = ik.solve(T, q)
-        t_placo.append(time.perf_counter() - t0)
-        e_placo.append(pe)
+    arm: dict[str, tuple[list[float], list[float]]] = {}
+    for solver in ("dls", "placo"):
+        ik = WristIK(side, desc, WristIKConfig(dt=1 / 30, solver=solver))
+        q = home_configuration()[ARM_SLICES[side]]
+        ts_, es_ = [], []
+        for T in targets[side]:
+            t0 = time.perf_counter()
+            q, pe, _ = ik.solve(T, q)
+            ts_.append(time.perf_counter() - t0)
+            es_.append(pe)
+        arm[solver] = (ts_, es_)
     model = pin.buildModelFromXML(urdf_string(desc.arm_wrist_tree(side)))
     data = model.createData()
     fid = model.getFrameId(f"{side}_hand_flange")
@@ -121,7 +123,8 @@ def main() -> None:
         t_dls.append(time.perf_counter() - t0)
         pin.framesForwardKinematics(model, data, qd)
         e_dls.append(float(np.linalg.norm(data.oMf[fid].translation - target.translation)))
-    results["arm_placo"] = {**_stats(t_placo), "mean_residual_mm": 1e3 * float(np.mean(e_placo))}
+    for solver, (ts_, es_) in arm.items():
+        results[f"arm_{solver}"] = {**_stats(ts_), "mean_residual_mm": 1e3 * float(np.mean(es_))}
     results["arm_pinocchio_dls_1iter"] = {**_stats(t_dls), "mean_residual_mm": 1e3 * float(np.mean(e_dls))}
 
     # hands alone: ours (glove map + pinch) vs dex-retargeting vector optimizer
@@ -276,9 +279,10 @@ def _row(label: str, st: dict) -> str:
 def _write(path: Path, r: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
-    m, dex, a, d = (
+    m, dex, a, pl, d = (
         r["machine"],
         r["hand_dex_retargeting_vector"],
+        r["arm_dls"],
         r["arm_placo"],
         r["arm_pinocchio_dls_1iter"],
     )
@@ -301,14 +305,18 @@ def _write(path: Path, r: dict) -> None:
             "ours, one frame every 33 ms (idle CPU between frames, as in a 30 fps loop)",
             r["ours_full_56dof_paced_30hz"],
         ),
-        _row("one arm, ours (PlaCo QP, limits)", a),
-        _row("one arm, peer: Pinocchio DLS, 1 iteration", d),
+        _row("one arm, ours (compiled DLS, box limits, 2 iterations; called from Python)", a),
+        _row("one arm, PlaCo QP (reference solver, same tasks and limits)", pl),
+        _row("one arm, peer: Pinocchio DLS, 1 iteration, clipped", d),
         _row("one hand, ours (glove map + pinch refinement)", hand),
     ]
     if "median_ms" in dex:
         lines.append(_row("one hand, peer: dex-retargeting vector optimizer", dex))
-    ratio = f"Ratios: arm, DLS / PlaCo time {d['median_ms'] / a['median_ms']:.2f}x (mean wrist residual: "
-    ratio += f"PlaCo {a['mean_residual_mm']:.2f} mm, DLS {d['mean_residual_mm']:.2f} mm)."
+    ratio = f"Ratios: arm, Pinocchio DLS / ours time {d['median_ms'] / a['median_ms']:.2f}x, PlaCo / ours "
+    ratio += (
+        f"{pl['median_ms'] / a['median_ms']:.2f}x (mean wrist residual: ours {a['mean_residual_mm']:.3f} mm, "
+    )
+    ratio += f"PlaCo {pl['mean_residual_mm']:.3f} mm, Pinocchio DLS {d['mean_residual_mm']:.3f} mm)."
     if "median_ms" in dex:
         ratio += f" Hand, dex-retargeting / ours time {dex['median_ms'] / hand['median_ms']:.1f}x "
         ratio += f"(its mean fingertip error against its reference: {dex['mean_fingertip_error_mm']:.2f} mm)."

@@ -4,6 +4,9 @@ A sample that is missing, flagged invalid by its device, non-finite, older than 
 than the last accepted one (out of order), or that jumps further than a human could move in one
 sample, is refused: that side holds its last command and the reason is flagged. The next good sample
 after a refusal re-anchors the mapping (see ``Retargeter``), so resuming never jumps.
+
+The checks are compiled (``check_sample``) so the retargeter's frame kernel runs the same code;
+:class:`SampleGuard` is the Python face of one stream's guard.
 """
 
 from __future__ import annotations
@@ -11,7 +14,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+
+# refusal reasons, by the code the compiled check returns (0 = accepted)
+REASONS = ("", "missing", "invalid", "nonfinite", "stale", "out_of_order", "jump")
 
 
 @dataclass(frozen=True)
@@ -26,6 +33,12 @@ class GuardConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
+    def as_array(self) -> np.ndarray:
+        """The limits in the order ``check_sample`` reads them."""
+        return np.array(
+            [self.max_age_s * 1e9, self.max_wrist_jump_m, self.max_wrist_jump_rad, self.max_glove_jump_rad]
+        )
+
 
 class SampleGuard:
     """Stateful guard for one stream (one side's wrist, or one side's glove)."""
@@ -34,70 +47,80 @@ class SampleGuard:
         if kind not in ("wrist", "glove"):
             raise ValueError(f"kind must be 'wrist' or 'glove', got {kind!r}")
         self.kind, self.config = kind, config
-        self.last_value: np.ndarray | None = None
-        self.last_t_ns = -1
-        self.counts = {"missing": 0, "invalid": 0, "nonfinite": 0, "stale": 0, "out_of_order": 0, "jump": 0}
+        self.params = config.as_array()
+        self._last = np.zeros(7 if kind == "wrist" else 20)
+        self._last_t = np.array([-1, 0], dtype=np.int64)  # time of the last accepted sample, has one (0/1)
+        self.counts = {r: 0 for r in REASONS[1:]}
+
+    @property
+    def last_value(self) -> np.ndarray | None:
+        return self._last.copy() if self._last_t[1] else None
 
     def reset(self) -> None:
-        self.last_value, self.last_t_ns = None, -1
+        self._last_t[:] = (-1, 0)
 
     def check(
         self, value: np.ndarray | None, valid: bool, t_ns: int, now_ns: int
     ) -> tuple[np.ndarray | None, str]:
         """(accepted value or None, reason). A repeated sample (same time stamp) is accepted as-is."""
-        reason, v = self._reason(value, valid, t_ns, now_ns)
-        if reason:
-            self.counts[reason] += 1
-            if reason == "jump":
-                self.reset()  # the next good sample starts a fresh segment (and re-anchors)
-            return None, reason
-        self.last_value, self.last_t_ns = v, t_ns
+        if value is None:
+            self.counts["missing"] += 1
+            return None, "missing"
+        v = np.array(value, dtype=float).reshape(-1)
+        if v.shape != self._last.shape:
+            self.counts["nonfinite"] += 1
+            return None, "nonfinite"
+        code = check_sample(
+            v, True, valid, t_ns, now_ns, self._last, self._last_t, self.params, self.kind == "wrist"
+        )
+        if code:
+            self.counts[REASONS[code]] += 1
+            return None, REASONS[code]
         return v, ""
 
-    def _reason(self, value, valid: bool, t_ns: int, now_ns: int) -> tuple[str, np.ndarray | None]:
-        if value is None:
-            return "missing", None
-        if not valid:
-            return "invalid", None
-        if self.kind == "wrist":
-            return self._wrist_reason(value, t_ns, now_ns)
-        v = np.array(value, dtype=float)
-        if not math.isfinite(float(v.sum())):  # any NaN or inf makes the sum non-finite
-            return "nonfinite", None
-        if now_ns - t_ns > self.config.max_age_s * 1e9:
-            return "stale", None
-        if t_ns < self.last_t_ns:
-            return "out_of_order", None
-        if self.last_value is not None:
-            d = v - self.last_value
-            if max(float(d.max()), -float(d.min())) > self.config.max_glove_jump_rad:
-                return "jump", None
-        return "", v
 
-    def _wrist_reason(self, value, t_ns: int, now_ns: int) -> tuple[str, np.ndarray | None]:
-        vals = value.tolist() if isinstance(value, np.ndarray) else [float(a) for a in value]
-        if len(vals) != 7:
-            return "nonfinite", None
-        x, y, z, qw, qx, qy, qz = vals
-        n2 = qw * qw + qx * qx + qy * qy + qz * qz
-        if not math.isfinite(x + y + z + n2):
-            return "nonfinite", None
+@numba.njit(cache=True)
+def check_sample(v, present, valid, t_ns, now_ns, last, last_t, params, wrist) -> int:
+    """0 if ``v`` is accepted (a wrist quaternion is normalized in place), else the reason's code.
+
+    ``last`` / ``last_t`` (time, has-one) hold the last accepted sample and are updated; a jump resets
+    them, so the next good sample starts a fresh segment (and re-anchors).
+    """
+    if not present:
+        return 1
+    if not valid:
+        return 2
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += v[i]
+    if not math.isfinite(s):  # any NaN or inf makes the sum non-finite
+        return 3
+    if wrist:
+        n2 = v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]
         if not 0.25 < n2 < 2.25:
-            return "nonfinite", None  # not a rotation: treat like garbage
-        if now_ns - t_ns > self.config.max_age_s * 1e9:
-            return "stale", None
-        if t_ns < self.last_t_ns:
-            return "out_of_order", None
+            return 3  # not a rotation: treat like garbage
+    if now_ns - t_ns > params[0]:
+        return 4
+    if t_ns < last_t[0]:
+        return 5
+    if wrist:
         n = math.sqrt(n2)
-        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
-        last = self.last_value
-        if last is not None:
-            lx, ly, lz, lw, lqx, lqy, lqz = last.tolist()
-            d2 = (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2
-            c = abs(lw * qw + lqx * qx + lqy * qy + lqz * qz)
-            if (
-                d2 > self.config.max_wrist_jump_m**2
-                or 2.0 * math.acos(min(1.0, c)) > self.config.max_wrist_jump_rad
-            ):
-                return "jump", None
-        return "", np.array((x, y, z, qw, qx, qy, qz))
+        for i in range(3, 7):
+            v[i] /= n
+    if last_t[1]:
+        if wrist:
+            d2 = (v[0] - last[0]) ** 2 + (v[1] - last[1]) ** 2 + (v[2] - last[2]) ** 2
+            c = abs(last[3] * v[3] + last[4] * v[4] + last[5] * v[5] + last[6] * v[6])
+            jump = d2 > params[1] ** 2 or 2.0 * math.acos(min(1.0, c)) > params[2]
+        else:
+            jump = False
+            for i in range(v.shape[0]):
+                if abs(v[i] - last[i]) > params[3]:
+                    jump = True
+        if jump:
+            last_t[0], last_t[1] = -1, 0
+            return 6
+    for i in range(v.shape[0]):
+        last[i] = v[i]
+    last_t[0], last_t[1] = t_ns, 1
+    return 0

@@ -7,6 +7,8 @@ sample (a channel at rest has no lag to speak of), so the added latency is visib
 
 A NaN channel in the input means "no sample for this channel now": the channel restarts and is taken
 as-is on its next sample. So one filter can serve several independent streams (both hands) at once.
+
+The update is compiled (``one_euro_update``) so the retargeter's frame kernel runs the same code.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -31,45 +34,68 @@ class OneEuroConfig:
         if self.beta < 0:
             raise ValueError(f"beta must be >= 0, got {self.beta}")
 
+    def as_array(self) -> np.ndarray:
+        """(enabled, min_cutoff, beta, d_cutoff), as ``one_euro_update`` reads them."""
+        return np.array([float(self.enabled), self.min_cutoff, self.beta, self.d_cutoff])
+
 
 class OneEuroFilter:
     """Filters a vector signal sample by sample; time stamps in seconds."""
 
     def __init__(self, config: OneEuroConfig | None = None):
         self.config = config or OneEuroConfig()
-        self.reset()
+        self.params = self.config.as_array()
+        self.meta = np.zeros(3)  # started (0/1), time of the last sample (s), lag of the last sample (s)
+        self._x = self._dx = np.zeros(0)
 
     def reset(self) -> None:
-        self._x: np.ndarray | None = None
-        self._dx: np.ndarray | None = None
-        self._t: float | None = None
-        self.lag_s = 0.0
+        self.meta[:] = 0.0
+
+    @property
+    def lag_s(self) -> float:
+        return float(self.meta[2])
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
         x = np.asarray(x, dtype=float).reshape(-1)
-        if not self.config.enabled:
-            return x.copy()
-        if self._x is None or self._t is None or t <= self._t:
-            # first sample, or a repeated/out-of-order time stamp: restart from it (never divide by dt <= 0)
-            self._x, self._dx, self._t = x.copy(), np.zeros_like(x), t
-            self.lag_s = 0.0
-            return x.copy()
-        cfg = self.config
-        dt = t - self._t
-        a_d = 1.0 / (1.0 + 1.0 / (2 * math.pi * cfg.d_cutoff * dt))
-        delta = x - self._x
-        fresh = np.isnan(delta)
-        if fresh.any():  # channels (re)starting, or absent this sample
-            self._x[fresh] = x[fresh]
-            self._dx[fresh] = 0.0
-            delta[fresh] = 0.0
-        self._dx += a_d * (delta / dt - self._dx)
-        speed = np.abs(self._dx)
+        if self._x.shape != x.shape:
+            self._x, self._dx = np.zeros_like(x), np.zeros_like(x)
+            self.meta[0] = 0.0
+        out = np.empty_like(x)
+        one_euro_update(x, t, self._x, self._dx, self.meta, self.params, out)
+        return out
+
+
+@numba.njit(cache=True)
+def one_euro_update(x, t, state_x, state_dx, meta, params, out) -> None:
+    """out = filtered x at time t (s); state_x, state_dx, meta (started, t, lag) are updated in place."""
+    n = x.shape[0]
+    if params[0] == 0.0:  # disabled: pass through
+        for i in range(n):
+            out[i] = x[i]
+        return
+    if meta[0] == 0.0 or t <= meta[1]:
+        # first sample, or a repeated/out-of-order time stamp: restart from it (never divide by dt <= 0)
+        for i in range(n):
+            state_x[i], state_dx[i], out[i] = x[i], 0.0, x[i]
+        meta[0], meta[1], meta[2] = 1.0, t, 0.0
+        return
+    min_cutoff, beta, d_cutoff = params[1], params[2], params[3]
+    dt = t - meta[1]
+    a_d = 1.0 / (1.0 + 1.0 / (2.0 * math.pi * d_cutoff * dt))
+    k = 1.0 / (2.0 * math.pi * dt)
+    top = -1.0
+    for i in range(n):
+        delta = x[i] - state_x[i]
+        if delta != delta:  # NaN: this channel (re)starts, or has no sample now
+            state_x[i], state_dx[i] = x[i], 0.0
+            delta = 0.0
+        state_dx[i] += a_d * (delta / dt - state_dx[i])
+        speed = abs(state_dx[i])
         # alpha = 1 / (1 + tau/dt) with tau = 1 / (2 pi cutoff)  ->  cutoff / (cutoff + 1 / (2 pi dt))
-        cutoff = speed * cfg.beta + cfg.min_cutoff
-        a = cutoff / (cutoff + 1.0 / (2 * math.pi * dt))
-        self._x += a * delta
-        self._t = t
-        top = float(np.fmax.reduce(speed))  # ignores absent (NaN) channels
-        self.lag_s = 1.0 / (2 * math.pi * (cfg.min_cutoff + cfg.beta * (top if top == top else 0.0)))
-        return self._x.copy()
+        cutoff = speed * beta + min_cutoff
+        state_x[i] += cutoff / (cutoff + k) * delta
+        out[i] = state_x[i]
+        if speed > top:  # NaN speeds (absent channels) never compare greater
+            top = speed
+    meta[1] = t
+    meta[2] = 1.0 / (2.0 * math.pi * (min_cutoff + beta * (top if top >= 0.0 else 0.0)))

@@ -1,14 +1,18 @@
 """``Retargeter``: one OperatorFrame in, one full 56-vector command plus diagnostics out.
 
 Per side, every frame:
-1. the wrist and glove samples pass :class:`~retarget.input_guard.SampleGuard` (else that part holds);
+1. the wrist and glove samples pass the sample guard (:mod:`retarget.input_guard`; else that part holds);
 2. they are smoothed by One-Euro filters (their added lag is reported);
 3. the wrist maps through the clutch: while engaged, the tracker's motion since the moment of
    engagement, turned into the rig frame by the calibration profile and scaled, moves the robot's wrist
    from where it was at that moment; released, or after any hold, the next engagement re-anchors;
-4. PlaCo solves the arm (joint and velocity limits, posture), warm-started from the last command;
+4. the arm's IK step (joint and velocity limits, posture; :mod:`retarget.wrist_ik`), warm-started from
+   the last command;
 5. the glove maps to the 22 hand joints, then fingertip refinement closes intended pinches;
 6. every joint is clamped to its limits and to the per-step change limit.
+
+The steps run as one compiled call (:mod:`retarget.frame_kernel`); this class owns the state and the
+configuration that call works on, and turns its codes into readable diagnostics.
 """
 
 from __future__ import annotations
@@ -18,16 +22,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from retarget.frame_kernel import N_DIAG, retarget_frame
 from retarget.hand_map import HandRetargeter
-from retarget.input_guard import GuardConfig, SampleGuard
+from retarget.input_guard import REASONS, GuardConfig, SampleGuard
 from retarget.one_euro import OneEuroConfig, OneEuroFilter
 from retarget.operator_frame import SIDES, OperatorFrame, OperatorFrameError
-from retarget.pinch import PinchConfig, PinchRefiner
+from retarget.pinch import FINGERS, PinchConfig, PinchRefiner
 from retarget.profile import CalibrationProfile
 from retarget.wrist_ik import WristIK, WristIKConfig
-from robots.layout import ARM_SLICES, DIM, HAND_SLICES, as_vector, joint_limits
+from robots.layout import DIM, as_vector, joint_limits
 from robots.rig_description import RigDescription
-from robots.rotations import quat_to_matrix
+
+_ARM_REASONS = (*REASONS, "disengaged")  # by the kernel's arm code (DISENGAGED is the last)
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,7 @@ class SideDiagnostics:
     rate_limited: int = 0  # joints held back by the per-step change limit this frame
     pinch_finger: str | None = None  # finger refined toward the thumb this frame
     pinch_gap: tuple[float, float] = (float("nan"), float("nan"))  # tip distance before, after (m)
+    T_base_target: np.ndarray | None = None  # (4, 4) wrist target given to the IK, if the arm moved
 
 
 @dataclass
@@ -84,10 +91,14 @@ class Retargeter:
         self.profile = profile or CalibrationProfile.default()
         self.period = 1.0 / self.config.fps
         ik_cfg = self.config.ik or WristIKConfig(dt=self.period)
+        if ik_cfg.solver != "dls":
+            raise ValueError(
+                f"the retargeter's per-frame path runs the compiled 'dls' IK, got solver={ik_cfg.solver!r} "
+                "(PlaCo is available through retarget.wrist_ik.WristIK)"
+            )
         self.ik = {s: WristIK(s, description, ik_cfg) for s in SIDES}
         self.hands = {s: HandRetargeter(s, self.profile.hands[s]) for s in SIDES}
         self.pinch = {s: PinchRefiner(s, self.config.pinch) for s in SIDES}
-        self._set_pinch_poses(self.profile)
         self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
         self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
         # one filter per kind over both sides (a NaN channel = that side has no sample: it restarts)
@@ -96,159 +107,140 @@ class Retargeter:
         lim = joint_limits()
         self.lower, self.upper = lim.lower, lim.upper
         self.max_step = lim.velocity * self.config.velocity_scale * self.period
-        self._anchor: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(SIDES)
-        self._side_idx = {s: np.r_[ARM_SLICES[s], HAND_SLICES[s]] for s in SIDES}
-        self._fuse_hands()
-        self._R_identity = bool(np.array_equal(self.profile.R_rig_tracking, np.eye(3)))
         self.command = np.zeros(DIM)
-        self._t_origin_ns = None
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
+        # kernel state: guards' last samples, filters, clutch anchors, pinch carry-over
+        self._wg_last, self._wg_t = np.zeros((2, 7)), np.zeros((2, 2), dtype=np.int64)
+        self._gg_last, self._gg_t = np.zeros((2, 20)), np.zeros((2, 2), dtype=np.int64)
+        self.wrist_filter._x, self.wrist_filter._dx = np.zeros(14), np.zeros(14)
+        self.glove_filter._x, self.glove_filter._dx = np.zeros(40), np.zeros(40)
+        self._anchors, self._anchored = np.zeros((2, 2, 4, 4)), np.zeros(2, dtype=np.int64)
+        self._pinch_state = np.zeros((2, 23))
+        for i, s in enumerate(SIDES):  # the components see the kernel's state as their own
+            self.wrist_guard[s]._last, self.wrist_guard[s]._last_t = self._wg_last[i], self._wg_t[i]
+            self.glove_guard[s]._last, self.glove_guard[s]._last_t = self._gg_last[i], self._gg_t[i]
+            self.pinch[s].state = self._pinch_state[i]
+        self._x_in, self._i_in = np.zeros(54), np.zeros(14, dtype=np.int64)
+        self._diag, self._meta, self._targets = np.zeros((2, N_DIAG)), np.zeros(1), np.zeros((2, 4, 4))
+        self._build_static()
+        self._t_origin_ns: int | None = None
 
-    def _fuse_hands(self) -> None:
-        """Both hands' glove maps as one block-diagonal map (one matrix product per frame)."""
+    def _build_static(self) -> None:
+        """The configuration arrays the kernel reads (rebuilt when the profile changes)."""
+        ik = [self.ik[s] for s in SIDES]
         h = [self.hands[s] for s in SIDES]
-        self._M = np.zeros((44, 40))
-        self._M[:22, :20], self._M[22:, 20:] = h[0].M, h[1].M
-        self._base = np.concatenate([h[0].base, h[1].base])
-        self._open = np.concatenate([h[0].open, h[1].open])
-        self._span = np.concatenate([h[0].span, h[1].span])
-        self._nlo = np.concatenate([h[0]._lo, h[1]._lo])
-        self._hlo, self._hhi = self.lower[12:], self.upper[12:]
-
-    def reset(self, q_current: np.ndarray) -> None:
-        """Start from the robot's current joints (the first command equals them)."""
-        self.command = np.clip(as_vector(q_current, "current joints"), self.lower, self.upper)
-        for s in SIDES:
-            self._anchor[s] = None
-            self.wrist_guard[s].reset()
-            self.glove_guard[s].reset()
-        self.wrist_filter.reset()
-        self.glove_filter.reset()
-        self._t_origin_ns: int | None = None  # filters run on time since the first frame: exact dt
-
-    def set_profile(self, profile: CalibrationProfile) -> None:
-        self.profile = profile
-        self._R_identity = bool(np.array_equal(profile.R_rig_tracking, np.eye(3)))
-        for s in SIDES:
-            self.hands[s].set_calibration(profile.hands[s])
-            self._anchor[s] = None
-        self._fuse_hands()
-        self._set_pinch_poses(profile)
-
-    def _set_pinch_poses(self, profile: CalibrationProfile) -> None:
-        """Calibrated pinch poses, normalized with each hand's own ranges."""
-        for s in SIDES:
-            poses = profile.pinch_poses
+        p = [self.pinch[s] for s in SIDES]
+        for s in SIDES:  # calibrated pinch poses, normalized with each hand's own ranges
+            poses = self.profile.pinch_poses
             self.pinch[s].pinch_poses = (
                 None if not poses else {f: self.hands[s].normalize(v) for f, v in poses.items()}
             )
+        M = np.zeros((44, 40))  # both glove maps as one block-diagonal map
+        M[:22, :20], M[22:, 20:] = h[0].M, h[1].M
+        tips = [r.tips for r in p]
+        self._static = (
+            self.config.guard.as_array(), self.wrist_filter.params, self.glove_filter.params,
+            np.ascontiguousarray(self.profile.R_rig_tracking, dtype=float), float(self.profile.motion_scale),
+            np.stack([k.chain.placements for k in ik]), np.stack([k.chain.axes for k in ik]),
+            np.stack([k.chain.q_index for k in ik]), np.stack([k.chain.T_joint_frame for k in ik]),
+            np.stack([k.T_base_armbase for k in ik]), np.stack([k.T_armbase_base for k in ik]),
+            np.stack([k.home for k in ik]), np.stack([k.lower for k in ik]), np.stack([k.upper for k in ik]),
+            np.stack([k.step_max for k in ik]), ik[0].weights, ik[0].config.iterations,
+            M, np.concatenate([x.base for x in h]), np.concatenate([x.open for x in h]),
+            np.concatenate([x.span for x in h]), np.concatenate([x._lo for x in h]),
+            np.stack([t.placements for t in tips]), np.stack([t.axes for t in tips]),
+            np.stack([t.q_index for t in tips]), np.stack([t.n_joints for t in tips]),
+            np.stack([t.T_joint_tip for t in tips]), p[0].cols, p[0].n_cols, p[0].params,
+            np.stack([r.pose_matrix for r in p]), np.stack([r.pose_mask for r in p]),
+            np.array([int(bool(r.pinch_poses)) for r in p], dtype=np.int64),
+            self.lower, self.upper, self.max_step,
+        )  # fmt: skip
+        self._state = (
+            self.command, self._wg_last, self._wg_t, self._gg_last, self._gg_t,
+            self.wrist_filter._x, self.wrist_filter._dx, self.wrist_filter.meta,
+            self.glove_filter._x, self.glove_filter._dx, self.glove_filter.meta,
+            self._anchors, self._anchored, self._pinch_state,
+        )  # fmt: skip
 
-    def step(self, frame: OperatorFrame, now_ns: int | None = None) -> RetargetResult:
+    def reset(self, q_current: np.ndarray) -> None:
+        """Start from the robot's current joints (the first command equals them)."""
+        self.command[:] = np.clip(as_vector(q_current, "current joints"), self.lower, self.upper)
+        self._anchored[:] = 0
+        self._wg_t[:] = (-1, 0)
+        self._gg_t[:] = (-1, 0)
+        self._pinch_state[:] = 0.0
+        self.wrist_filter.reset()
+        self.glove_filter.reset()
+        self._t_origin_ns = None  # filters run on time since the first frame: exact dt
+
+    def set_profile(self, profile: CalibrationProfile) -> None:
+        self.profile = profile
+        for s in SIDES:
+            self.hands[s].set_calibration(profile.hands[s])
+        self._anchored[:] = 0
+        self._build_static()
+
+    def step(
+        self, frame: OperatorFrame, now_ns: int | None = None, dt_s: float | None = None
+    ) -> RetargetResult:
+        """One frame. ``dt_s``: time since the previous command when frames come faster than ``fps``
+        (sample-driven retargeting); the per-step change limits shrink in proportion, so the joints'
+        speed limits hold however often this is called. None: one nominal period."""
         t0 = time.perf_counter()
         now_ns = time.monotonic_ns() if now_ns is None else now_ns
         self.counts["frames"] += 1
-        diags = {s: SideDiagnostics() for s in SIDES}
         try:
             frame.validate()
         except OperatorFrameError as exc:
             self.counts["malformed"] += 1
-            for d in diags.values():
-                d.arm_hold = d.hand_hold = f"malformed: {exc}"
+            diags = {
+                s: SideDiagnostics(arm_hold=f"malformed: {exc}", hand_hold=f"malformed: {exc}") for s in SIDES
+            }
             self.counts["arm_holds"] += 2
             self.counts["hand_holds"] += 2
             return RetargetResult(self.command.copy(), diags, 0.0, time.perf_counter() - t0)
-        target = self.command.copy()
         if self._t_origin_ns is None:
             self._t_origin_ns = now_ns
         # seconds since the first frame: absolute monotonic seconds (1e4 s and more) would round each dt
         # differently run to run, and the same operator input would not give the same commands
         t_s = (now_ns - self._t_origin_ns) * 1e-9
-        # --- wrists: guard each side, filter both at once, then clutch mapping and IK per side ---
-        wrist_in = np.full(14, np.nan)
-        accepted = []
+        x_in, i_in = self._x_in, self._i_in
+        x_in[:] = np.nan
         for i, s in enumerate(SIDES):
-            pose, why = self.wrist_guard[s].check(
-                frame.wrist_pose[s], frame.wrist_valid[s], frame.wrist_t_ns[s], now_ns
-            )
-            if pose is not None and not frame.engaged:
-                pose, why = None, "disengaged"
-            if pose is None:
-                diags[s].arm_hold = why
-                self._anchor[s] = None  # re-anchor on the next good, engaged sample
-                self.counts["arm_holds"] += 1
-                continue
-            last = self.wrist_filter._x
-            if last is not None and last[7 * i + 3] == last[7 * i + 3]:  # keep the quaternion sign continuous
-                if float(last[7 * i + 3 : 7 * i + 7] @ pose[3:]) < 0:
-                    pose[3:] = -pose[3:]
-            wrist_in[7 * i : 7 * i + 7] = pose
-            accepted.append((i, s))
-        if accepted:
-            wrist = self.wrist_filter(wrist_in, t_s)
-            for i, s in accepted:
-                d, arm = diags[s], ARM_SLICES[s]
-                pose = wrist[7 * i : 7 * i + 7]
-                T_rig_op = self._aligned(pose)
-                if self._anchor[s] is None:
-                    self._anchor[s] = (T_rig_op, self.ik[s].fk(self.command[arm]))
-                T_rig_op0, T_base_wrist0 = self._anchor[s]  # type: ignore[misc]
-                T_target = np.empty((4, 4))
-                T_target[3] = (0.0, 0.0, 0.0, 1.0)
-                T_target[:3, 3] = T_base_wrist0[:3, 3] + self.profile.motion_scale * (
-                    T_rig_op[:3, 3] - T_rig_op0[:3, 3]
-                )
-                T_target[:3, :3] = T_rig_op[:3, :3] @ (T_rig_op0[:3, :3].T @ T_base_wrist0[:3, :3])
-                target[arm], d.ik_position_error, d.ik_rotation_error = self.ik[s].solve(
-                    T_target, self.command[arm]
-                )
-        else:
-            self.wrist_filter.reset()
-        # --- hands: guard each side, filter and map both at once, then pinch refinement per side ---
-        glove_in = np.full(40, np.nan)
-        have = []
-        for i, s in enumerate(SIDES):
-            angles, why = self.glove_guard[s].check(
-                frame.glove[s], frame.glove_valid[s], frame.glove_t_ns[s], now_ns
-            )
-            if angles is None:
-                diags[s].hand_hold = why
-                self.counts["hand_holds"] += 1
-            else:
-                glove_in[20 * i : 20 * i + 20] = angles
-                have.append((i, s))
-        if have:
-            angles = self.glove_filter(glove_in, t_s)
-            normalized = ((angles - self._open) / self._span).clip(self._nlo, 1.0)
-            both = normalized if len(have) == 2 else np.nan_to_num(normalized)  # a held side maps nothing
-            q_hands = (self._base + self._M @ both).clip(self._hlo, self._hhi)
-            for i, s in have:
-                n = normalized[20 * i : 20 * i + 20]
-                q = self.pinch[s](q_hands[22 * i : 22 * i + 22], n)
-                diags[s].pinch_finger, diags[s].pinch_gap = self.pinch[s].last_finger, self.pinch[s].last_gap
-                target[HAND_SLICES[s]] = q
-        else:
-            self.glove_filter.reset()
-        lag = max(self.wrist_filter.lag_s if accepted else 0.0, self.glove_filter.lag_s if have else 0.0)
-        # --- limits and per-step change limit on everything ---
-        clipped = target.clip(self.lower, self.upper)
-        step = (clipped - self.command).clip(-self.max_step, self.max_step)
-        out = self.command + step
-        was_clamped, was_limited = clipped != target, out != clipped
-        for flags, attr in ((was_clamped, "clamped"), (was_limited, "rate_limited")):
-            if flags.any():  # usually nothing is: count per side only then
-                for s in SIDES:
-                    setattr(diags[s], attr, int(flags[ARM_SLICES[s]].sum() + flags[HAND_SLICES[s]].sum()))
-        self.command = out
-        return RetargetResult(out.copy(), diags, lag, time.perf_counter() - t0)
+            pose, glove = frame.wrist_pose.get(s), frame.glove.get(s)
+            i_in[i], i_in[2 + i] = frame.wrist_t_ns.get(s, 0), frame.glove_t_ns.get(s, 0)
+            i_in[4 + i], i_in[6 + i] = pose is not None, bool(frame.wrist_valid.get(s, False))
+            i_in[8 + i], i_in[10 + i] = glove is not None, bool(frame.glove_valid.get(s, False))
+            if pose is not None:
+                x_in[7 * i : 7 * i + 7] = pose
+            if glove is not None:
+                x_in[14 + 20 * i : 34 + 20 * i] = glove
+        i_in[12], i_in[13] = bool(frame.engaged), now_ns
+        out, diag = np.empty(DIM), self._diag
+        rate_scale = 1.0 if dt_s is None else min(1.0, max(0.0, dt_s / self.period))
+        retarget_frame(
+            x_in, i_in, t_s, rate_scale, *self._state, *self._static, out, diag, self._meta, self._targets
+        )
+        return RetargetResult(out, self._diagnostics(diag), float(self._meta[0]), time.perf_counter() - t0)
 
-    def _aligned(self, pose: np.ndarray) -> np.ndarray:
-        """The operator's wrist pose turned into the rig frame (4x4)."""
-        T = np.empty((4, 4))
-        T[:3, :3] = quat_to_matrix(pose[3:])
-        T[:3, 3] = pose[:3]
-        T[3] = (0.0, 0.0, 0.0, 1.0)
-        if self._R_identity:
-            return T
-        R = self.profile.R_rig_tracking
-        T[:3] = R @ T[:3]
-        return T
+    def _diagnostics(self, diag: np.ndarray) -> dict[str, SideDiagnostics]:
+        sides = {}
+        for i, s in enumerate(SIDES):
+            arm, hand, pos, rot, clamped, limited, finger, before, after = diag[i].tolist()
+            d = SideDiagnostics(ik_position_error=pos, ik_rotation_error=rot, clamped=int(clamped),
+                                rate_limited=int(limited))  # fmt: skip
+            if arm:
+                d.arm_hold = _ARM_REASONS[int(arm)]
+                self.counts["arm_holds"] += 1
+                if d.arm_hold != "disengaged":
+                    self.wrist_guard[s].counts[d.arm_hold] += 1
+            else:
+                d.T_base_target = self._targets[i].copy()
+            if hand:
+                d.hand_hold = REASONS[int(hand)]
+                self.counts["hand_holds"] += 1
+                self.glove_guard[s].counts[d.hand_hold] += 1
+            if finger:
+                d.pinch_finger, d.pinch_gap = FINGERS[int(finger)], (before, after)
+            sides[s] = d
+        return sides

@@ -4,6 +4,11 @@
 runs on a virtual clock that advances one period per tick; clocked sources (scripted, replay) are
 advanced on the same clock, so simulation and operator stay in step however fast the simulation runs.
 Either way the loop only reads the latest operator sample: it never waits on a device.
+
+``retarget_on="sample"`` (real time only) moves retargeting off the tick: every operator sample is
+retargeted and commanded as it arrives (:mod:`teleop.sample_driven`), and the tick only steps the rig,
+observes and reports the latest command. That takes the wait for the next tick (up to a period) out
+of the operator-to-robot latency.
 """
 
 from __future__ import annotations
@@ -16,7 +21,10 @@ import numpy as np
 
 from retarget.retargeter import Retargeter, RetargetResult
 from robots.rig import Observation, Rig
+from teleop.sample_driven import SampleDrivenRetargeting
 from teleop.sources import OperatorSource, _Clocked
+
+RETARGET_ON = ("tick", "sample")
 
 
 @dataclass
@@ -25,7 +33,8 @@ class LoopStats:
     late_ticks: int = 0  # ticks that started more than half a period late (realtime only)
     arm_hold_ticks: int = 0
     hand_hold_ticks: int = 0
-    latency_ns: list[int] = field(default_factory=list)  # newest sample receipt -> command sent, per tick
+    latency_ns: list[int] = field(default_factory=list)  # newest sample receipt -> command sent, per command
+    retargeted_frames: int = 0  # retargeter calls (one per tick, or one per sample burst)
     wall_s: float = 0.0
 
     @property
@@ -37,8 +46,23 @@ StepCallback = Callable[[int, Observation, RetargetResult], None]
 
 
 class TeleopLoop:
-    def __init__(self, rig: Rig, source: OperatorSource, retargeter: Retargeter, *, realtime: bool = True):
+    def __init__(
+        self,
+        rig: Rig,
+        source: OperatorSource,
+        retargeter: Retargeter,
+        *,
+        realtime: bool = True,
+        retarget_on: str = "tick",
+    ):
+        if retarget_on not in RETARGET_ON:
+            raise ValueError(f"retarget_on must be one of {RETARGET_ON}, got {retarget_on!r}")
+        if retarget_on == "sample" and not realtime:
+            raise ValueError(
+                "retarget_on='sample' needs realtime=True (a virtual clock has no sample arrivals)"
+            )
         self.rig, self.source, self.retargeter, self.realtime = rig, source, retargeter, realtime
+        self.retarget_on = retarget_on
         self.stats = LoopStats()
         self._t0_ns = 0
 
@@ -51,6 +75,20 @@ class TeleopLoop:
         self.retargeter.reset(obs.target if obs.target is not None else obs.q)
         self._t0_ns = time.monotonic_ns()
         wall0 = time.perf_counter()
+        worker = None
+        if self.retarget_on == "sample":
+            worker = SampleDrivenRetargeting(self.rig, self.source.state, self.retargeter).start()
+        try:
+            self._ticks(ticks, period_ns, on_step, stop, worker)
+        finally:
+            if worker is not None:
+                worker.stop()
+                self.stats.latency_ns = list(worker.latency_ns)
+                self.stats.retargeted_frames = worker.frames
+        self.stats.wall_s = time.perf_counter() - wall0
+        return self.stats
+
+    def _ticks(self, ticks, period_ns, on_step, stop, worker: SampleDrivenRetargeting | None) -> None:
         for k in range(ticks):
             if stop is not None and stop():
                 break
@@ -65,13 +103,19 @@ class TeleopLoop:
                 now = due
                 if isinstance(self.source, _Clocked):
                     self.source.advance_to(now, self._t0_ns)
-            frame = self.source.latest(now)
-            result = self.retargeter.step(frame, now_ns=now)
-            self.rig.command(result.command)
-            sent = time.monotonic_ns() if self.realtime else now + int(result.compute_s * 1e9)
-            newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
-            if newest > 0:
-                self.stats.latency_ns.append(sent - newest)
+            if worker is None:
+                frame = self.source.latest(now)
+                result = self.retargeter.step(frame, now_ns=now)
+                self.rig.command(result.command)
+                sent = time.monotonic_ns() if self.realtime else now + int(result.compute_s * 1e9)
+                newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
+                if newest > 0:
+                    self.stats.latency_ns.append(sent - newest)
+                self.stats.retargeted_frames += 1
+            else:
+                if worker.error is not None:
+                    raise RuntimeError("sample-driven retargeting failed") from worker.error
+                result = worker.latest()
             self.rig.step()
             obs = self.rig.observe()
             self.stats.ticks += 1
@@ -79,8 +123,6 @@ class TeleopLoop:
             self.stats.hand_hold_ticks += int(any(d.hand_hold for d in result.sides.values()))
             if on_step is not None:
                 on_step(k, obs, result)
-        self.stats.wall_s = time.perf_counter() - wall0
-        return self.stats
 
     def latency_summary(self) -> dict[str, float]:
         lat = np.array(self.stats.latency_ns, dtype=float) * 1e-6

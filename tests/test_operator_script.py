@@ -43,13 +43,10 @@ def test_clutch_map_inverts_the_retargeters_clutch_with_alignment_and_scale():
         T[:3, :3], T[:3, 3] = rpy_to_matrix([0.3, 0.1, -0.4]), p
         tracker0[s] = T
     clutch = ClutchMap(profile, W0, tracker0)
-    seen: dict = {}
-    for s in ("left", "right"):
-        solve = rt.ik[s].solve
-        rt.ik[s].solve = lambda T, q, _s=s, _f=solve: (seen.__setitem__(_s, T.copy()), _f(T, q))[1]
     gloves = {s: np.zeros(20) for s in ("left", "right")}
     pose0 = {s: np.r_[T[:3, 3], matrix_to_quat(T[:3, :3])] for s, T in tracker0.items()}
-    rt.step(_frame(1_000_000, pose0, gloves), now_ns=1_000_000)
+    res = rt.step(_frame(1_000_000, pose0, gloves), now_ns=1_000_000)
+    seen = {s: d.T_base_target for s, d in res.sides.items()}  # the wrist targets the IK was given
     for s in ("left", "right"):  # at engagement the target is where the wrist already is
         np.testing.assert_allclose(seen[s], W0[s], atol=1e-9)
     wanted = {}
@@ -59,9 +56,9 @@ def test_clutch_map_inverts_the_retargeters_clutch_with_alignment_and_scale():
         T[:3, :3] = rpy_to_matrix([0.2, -0.1, 0.3]) @ T[:3, :3]
         wanted[s] = T
     poses = {s: clutch.tracker_pose(s, wanted[s]) for s in ("left", "right")}
-    rt.step(_frame(34_000_000, poses, gloves), now_ns=34_000_000)
+    res = rt.step(_frame(34_000_000, poses, gloves), now_ns=34_000_000)
     for s in ("left", "right"):
-        np.testing.assert_allclose(seen[s], wanted[s], atol=1e-9)
+        np.testing.assert_allclose(res.sides[s].T_base_target, wanted[s], atol=1e-9)
 
 
 def test_glove_map_round_trips_through_the_retargeters_normalization():

@@ -91,3 +91,43 @@ def test_realtime_loop_never_waits_on_a_silent_device():
             op.stop()
         np.testing.assert_allclose(rig.observe().q, q0, atol=2e-3)
     assert stats.arm_hold_ticks == 15 and stats.achieved_fps == pytest.approx(30, rel=0.15)
+
+
+def test_sample_driven_retargeting_commands_every_sample_within_speed_limits(tmp_path):
+    """retarget_on='sample': a command per sample burst, not per tick, and the joints' speed limits hold."""
+    path = write_session(tmp_path / "live.jsonl", seconds=3.0, tracker_hz=250, glove_hz=120)
+    rt = Retargeter()
+    calls: list[tuple[float | None, np.ndarray]] = []
+    step = rt.step
+
+    def recording_step(frame, now_ns=None, dt_s=None):
+        res = step(frame, now_ns=now_ns, dt_s=dt_s)
+        calls.append((dt_s, res.command))
+        return res
+
+    rt.step = recording_step  # type: ignore[method-assign]
+    with SimRig(render=False, task=None) as rig:
+        q0 = rig.observe().q
+        op = ReplayOperator(path).start()
+        try:
+            loop = TeleopLoop(rig, op, rt, realtime=True, retarget_on="sample")
+            stats = loop.run(60)
+        finally:
+            op.stop()
+        q1 = rig.observe().q
+    assert stats.ticks == 60 and stats.retargeted_frames == len(calls) > 2 * stats.ticks
+    assert len(stats.latency_ns) > 2 * stats.ticks  # one latency per frame that carried a new sample
+    assert np.abs(q1 - q0).max() > 0.02  # the rig followed the operator
+    for (dt, cmd), (_, prev) in zip(calls[1:], calls[:-1], strict=True):
+        limit = rt.max_step * (1.0 if dt is None else min(1.0, dt / rt.period))
+        assert np.all(np.abs(cmd - prev) <= limit + 1e-9)
+
+
+def test_sample_driven_retargeting_needs_a_real_time_loop():
+    with SimRig(render=False, task=None) as rig:
+        with pytest.raises(ValueError, match="realtime"):
+            TeleopLoop(
+                rig, ScriptedOperator(_wrist, _glove), Retargeter(), realtime=False, retarget_on="sample"
+            )
+        with pytest.raises(ValueError, match="retarget_on"):
+            TeleopLoop(rig, ScriptedOperator(_wrist, _glove), Retargeter(), retarget_on="sometimes")

@@ -1,4 +1,5 @@
-"""PlaCo wrist IK: reachable targets are reached; unreachable and singular ones never make a jump."""
+"""Wrist IK, both solvers (compiled DLS, PlaCo): reachable targets are reached; unreachable and
+singular ones never make a jump; on the same target stream the two agree."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ from robots.rig_description import home_configuration
 from robots.rotations import rpy_to_matrix
 
 
-@pytest.fixture(scope="module", params=["left", "right"])
+@pytest.fixture(scope="module", params=[(s, k) for s in ("left", "right") for k in ("dls", "placo")], ids=str)
 def ik(request):
-    return WristIK(request.param, config=WristIKConfig(dt=1 / 30))
+    side, solver = request.param
+    return WristIK(side, config=WristIKConfig(dt=1 / 30, solver=solver))
 
 
 def test_reachable_target_is_reached(ik):
@@ -58,3 +60,26 @@ def test_through_the_wrist_singularity_stays_bounded(ik):
         q_new, _, _ = ik.solve(T, q)
         assert np.all(np.abs(q_new - q) <= vmax + 1e-6)
         q = q_new
+
+
+def test_compiled_dls_and_placo_agree_on_a_target_stream():
+    solvers = {k: WristIK("right", config=WristIKConfig(dt=1 / 30, solver=k)) for k in ("dls", "placo")}
+    q0 = home_configuration()[ARM_SLICES["right"]]
+    T0 = solvers["dls"].fk(q0)
+    q = dict.fromkeys(solvers, q0)
+    for k in range(90):  # a 3 s sweep: 12 cm circle and a wrist roll
+        a = 2 * np.pi * k / 90
+        T = T0.copy()
+        T[:3, 3] += 0.06 * np.array([np.cos(a) - 1, np.sin(a), 0.5 * np.sin(2 * a)])
+        T[:3, :3] = rpy_to_matrix([0.3 * np.sin(a), 0.0, 0.2 * np.sin(a)]) @ T0[:3, :3]
+        err = {}
+        for name, ik in solvers.items():
+            q[name], err[name], _ = ik.solve(T, q[name])
+        assert err["dls"] < 1e-3 and err["placo"] < 2e-3, err
+        wrist = {name: solvers["dls"].fk(q[name])[:3, 3] for name in solvers}
+        assert np.linalg.norm(wrist["dls"] - wrist["placo"]) < 2e-3
+
+
+def test_unknown_solver_is_refused():
+    with pytest.raises(ValueError, match="solver"):
+        WristIKConfig(solver="ikfast")
