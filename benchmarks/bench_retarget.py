@@ -239,25 +239,32 @@ def main() -> None:
     # device threads that only hand samples over (as the Manus and tracker drivers do): a recorded
     # stream played back in real time at 250 Hz trackers / 120 Hz gloves
     live = write_session(tmp / "live.jsonl", seconds=8.0, tracker_hz=250, glove_hz=120)
-    with SimRig(render=False, task=None) as rig:
-        op = ReplayOperator(live).start()
-        try:
-            loop = TeleopLoop(rig, op, Retargeter(profile), realtime=True)
+    results["live_latency"] = {"tracker_hz": 250, "glove_hz": 120}
+    for mode in ("tick", "sample"):
+        with SimRig(render=False, task=None) as rig:
+            op = ReplayOperator(live).start()
+            rt_live = Retargeter(profile)
             proc: list[float] = []
+            step = rt_live.step
 
-            def on_step(k, obs, res):
-                proc.append(res.compute_s)
+            def timed_step(frame, now_ns=None, dt_s=None, _step=step, _proc=proc):
+                res = _step(frame, now_ns=now_ns, dt_s=dt_s)
+                _proc.append(res.compute_s)
+                return res
 
-            loop.run(150, on_step)
-        finally:
-            op.stop()
-        results["live_latency"] = {
-            "sample_in_to_command_out": loop.latency_summary(),
-            "processing_ms": _stats(proc),
-            "achieved_fps": loop.stats.achieved_fps,
-            "tracker_hz": 250,
-            "glove_hz": 120,
-        }
+            rt_live.step = timed_step  # type: ignore[method-assign]
+            try:
+                loop = TeleopLoop(rig, op, rt_live, realtime=True, retarget_on=mode)
+                loop.run(150)
+            finally:
+                op.stop()
+            results["live_latency"][mode] = {
+                "sample_in_to_command_out": loop.latency_summary(),
+                "processing_ms": _stats(proc),
+                "achieved_fps": loop.stats.achieved_fps,
+                "retargeted_frames": loop.stats.retargeted_frames,
+                "ticks": loop.stats.ticks,
+            }
     _write(args.out, results)
 
 
@@ -322,7 +329,6 @@ def _write(path: Path, r: dict) -> None:
         ratio += f"(its mean fingertip error against its reference: {dex['mean_fingertip_error_mm']:.2f} mm)."
     else:
         ratio += f" Hand peer: {dex.get('skipped')}"
-    lat = live["sample_in_to_command_out"]
     lines += [
         "",
         ratio,
@@ -341,13 +347,22 @@ def _write(path: Path, r: dict) -> None:
         "",
         "## Live path latency (real-time loop at 30 fps; samples replayed by threads at 250 / 120 Hz)",
         "",
-        f"Newest sample received -> command out: median {lat['median_ms']:.2f} ms, "
-        f"p99 {lat['p99_ms']:.2f} ms "
-        "(includes the sample's age when the tick takes it); processing only: "
-        f"median {live['processing_ms']['median_ms']:.3f} ms, p99 {live['processing_ms']['p99_ms']:.3f} ms; "
-        f"achieved {live['achieved_fps']:.1f} fps.",
+        "Sample in (its receipt time stamp, set by the device thread) -> command handed to the rig, for",
+        "the newest sample of each command. Tick-driven: the sample waits for the next 30 fps tick.",
+        "Sample-driven (`TeleopLoop(retarget_on='sample')`): each sample wakes the retargeting thread.",
         "",
+        "| mode | latency median, ms | latency p99, ms | retarget median, ms | retarget p99, ms "
+        "| commands / ticks | fps |",
+        "|---|---|---|---|---|---|---|",
     ]
+    for mode in ("tick", "sample"):
+        lv = live[mode]
+        lat, pr = lv["sample_in_to_command_out"], lv["processing_ms"]
+        lines.append(
+            f"| {mode}-driven | {lat['median_ms']:.3f} | {lat['p99_ms']:.3f} | {pr['median_ms']:.3f} "
+            f"| {pr['p99_ms']:.3f} | {lv['retargeted_frames']} / {lv['ticks']} | {lv['achieved_fps']:.1f} |"
+        )
+    lines.append("")
     path.write_text("\n".join(lines))
     print("\n".join(lines))
 

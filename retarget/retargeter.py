@@ -124,6 +124,12 @@ class Retargeter:
         self._diag, self._meta, self._targets = np.zeros((2, N_DIAG)), np.zeros(1), np.zeros((2, 4, 4))
         self._build_static()
         self._t_origin_ns: int | None = None
+        # load the compiled kernel now (tens of ms from numba's cache), not on the first live frame
+        self.step(OperatorFrame(t_ns=0), now_ns=0)
+        self.reset(np.zeros(DIM).clip(self.lower, self.upper))
+        self.counts = dict.fromkeys(self.counts, 0)
+        for g in (*self.wrist_guard.values(), *self.glove_guard.values()):
+            g.counts = dict.fromkeys(g.counts, 0)
 
     def _build_static(self) -> None:
         """The configuration arrays the kernel reads (rebuilt when the profile changes)."""

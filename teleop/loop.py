@@ -33,7 +33,9 @@ class LoopStats:
     late_ticks: int = 0  # ticks that started more than half a period late (realtime only)
     arm_hold_ticks: int = 0
     hand_hold_ticks: int = 0
-    latency_ns: list[int] = field(default_factory=list)  # newest sample receipt -> command sent, per command
+    latency_ns: list[int] = field(
+        default_factory=list
+    )  # newest sample's arrival -> command sent, per command
     retargeted_frames: int = 0  # retargeter calls (one per tick, or one per sample burst)
     wall_s: float = 0.0
 
@@ -104,13 +106,17 @@ class TeleopLoop:
                 if isinstance(self.source, _Clocked):
                     self.source.advance_to(now, self._t0_ns)
             if worker is None:
+                arrived = self.source.state.newest_arrival_ns  # host time the newest sample came in
                 frame = self.source.latest(now)
                 result = self.retargeter.step(frame, now_ns=now)
                 self.rig.command(result.command)
-                sent = time.monotonic_ns() if self.realtime else now + int(result.compute_s * 1e9)
-                newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
-                if newest > 0:
-                    self.stats.latency_ns.append(sent - newest)
+                if self.realtime:
+                    if arrived > 0:
+                        self.stats.latency_ns.append(time.monotonic_ns() - arrived)
+                else:  # virtual clock: samples are stamped on it
+                    newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
+                    if newest > 0:
+                        self.stats.latency_ns.append(now + int(result.compute_s * 1e9) - newest)
                 self.stats.retargeted_frames += 1
             else:
                 if worker.error is not None:

@@ -27,6 +27,7 @@ class OperatorState:
         }
         self.samples = {f"{k}_{s}": 0 for k in ("wrist", "glove") for s in SIDES}  # received per stream
         self._listeners: list[SampleListener] = []
+        self._arrival_ns = 0  # host clock when the newest sample was handed over (whatever its stamp)
 
     def add_listener(self, fn: SampleListener) -> None:
         """Call ``fn(stream, t_ns, value, valid)`` for every raw sample (e.g. a recorder); keep it quick."""
@@ -79,6 +80,7 @@ class OperatorState:
             values[side], valids[side], stamps[side] = arr, bool(valid), t
             self._device_t_ns[stream] = device_t_ns
             self.samples[stream] += 1
+            self._arrival_ns = time.monotonic_ns()
         self._emit(stream, t, value, valid)
 
     def set_engaged(self, engaged: bool, t_ns: int | None = None) -> None:
@@ -102,6 +104,15 @@ class OperatorState:
                 glove_valid=dict(f.glove_valid),
                 engaged=f.engaged,
             )
+
+    @property
+    def newest_arrival_ns(self) -> int:
+        """Host time (monotonic ns) at which the newest sample entered this state; 0 before any.
+
+        A sample's own stamp may be earlier (a replayed stream stamps its schedule); latency from
+        sample in to command out is measured from this moment."""
+        with self._lock:
+            return self._arrival_ns
 
     def device_times(self) -> dict[str, int | None]:
         with self._lock:

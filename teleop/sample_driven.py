@@ -10,10 +10,16 @@ their next cycle; in simulation it takes effect at the next physics step.
 Safety is unchanged: the retargeter is told the time since its last command, so its per-step change
 limits shrink in proportion and the joints' speed limits hold however often samples arrive. Samples
 that arrive while a frame is being retargeted are merged into the next frame (the latest state wins).
+
+While it runs, the interpreter's thread switch interval is shortened (``switch_interval_s``, 0.5 ms by
+default, from CPython's 5 ms): a woken thread otherwise waits up to 5 ms for a busy thread (the
+simulation step) to give up the interpreter lock, which sets the latency's tail. It is restored on
+:meth:`stop`.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -28,11 +34,23 @@ class SampleDrivenRetargeting:
     """A thread that retargets on every operator sample and commands the rig immediately."""
 
     def __init__(
-        self, rig: Rig, state: OperatorState, retargeter: Retargeter, *, idle_timeout_s: float = 0.05
+        self,
+        rig: Rig,
+        state: OperatorState,
+        retargeter: Retargeter,
+        *,
+        idle_timeout_s: float = 0.05,
+        switch_interval_s: float | None = 5e-4,
     ):
+        if not idle_timeout_s > 0:
+            raise ValueError(f"idle_timeout_s must be > 0, got {idle_timeout_s}")
+        if switch_interval_s is not None and not switch_interval_s > 0:
+            raise ValueError(f"switch_interval_s must be > 0 or None, got {switch_interval_s}")
         self.rig, self.state, self.retargeter = rig, state, retargeter
         self.idle_timeout_s = idle_timeout_s  # without samples, retarget anyway this often (stale -> hold)
-        self.latency_ns: list[int] = []  # sample receipt -> command sent, per retargeted frame
+        self.switch_interval_s = switch_interval_s  # None: leave the interpreter's setting alone
+        self._saved_switch: float | None = None
+        self.latency_ns: list[int] = []  # newest sample's arrival -> command sent, per retargeted frame
         self.frames = 0
         self.last_result: RetargetResult | None = None
         self._wake = threading.Event()
@@ -46,6 +64,9 @@ class SampleDrivenRetargeting:
     def start(self) -> SampleDrivenRetargeting:
         """Retarget the current state once, here (so :meth:`latest` always has a result), then follow."""
         self._retarget_now()
+        if self.switch_interval_s is not None:
+            self._saved_switch = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._saved_switch, self.switch_interval_s))
         self.state.add_listener(self._on_sample)
         self._thread = threading.Thread(target=self._run, name="lima-sample-retarget", daemon=True)
         self._thread.start()
@@ -57,6 +78,9 @@ class SampleDrivenRetargeting:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self._saved_switch is not None:
+            sys.setswitchinterval(self._saved_switch)
+            self._saved_switch = None
 
     def _on_sample(self, stream: str, t_ns: int, value, valid: bool) -> None:
         self._wake.set()  # called on the device thread: only a flag, never work
@@ -77,6 +101,7 @@ class SampleDrivenRetargeting:
             self.error = exc
 
     def _retarget_now(self) -> None:
+        arrived = self.state.newest_arrival_ns
         now = time.monotonic_ns()
         frame = self.state.snapshot(now)
         dt = None if self._last_cmd_ns is None else (now - self._last_cmd_ns) * 1e-9
@@ -84,13 +109,12 @@ class SampleDrivenRetargeting:
         self.rig.command(result.command)
         sent = time.monotonic_ns()
         self._last_cmd_ns = now
-        newest = max([*frame.wrist_t_ns.values(), *frame.glove_t_ns.values()])
         with self._lock:
             self.last_result = result
             self.frames += 1
-            if newest > self._newest_ns:  # a frame woken by the idle timeout carries no new sample
-                self.latency_ns.append(sent - newest)
-                self._newest_ns = newest
+            if arrived > self._newest_ns:  # a frame woken by the idle timeout carries no new sample
+                self.latency_ns.append(sent - arrived)
+                self._newest_ns = arrived
 
     def latency_summary(self) -> dict[str, float]:
         with self._lock:
