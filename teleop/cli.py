@@ -97,13 +97,18 @@ def _cmd_record(a: argparse.Namespace) -> int:
     interactive = not a.auto and sys.stdin.isatty()
     # live devices and the real rig run on the host clock
     realtime = interactive or a.operator in ("live", "link") or a.rig == "real"
+    retarget_on = a.retarget_on if a.retarget_on != "auto" else ("sample" if realtime else "tick")
+    if retarget_on == "sample" and not realtime:
+        raise SystemExit(
+            "--retarget-on sample needs a real-time session (live devices, the link or the real rig)"
+        )
     control = KeyboardControl() if interactive else AutoControl()
     try:
         with open_rig() as rig:
             record_episodes(
                 rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
-                realtime=realtime,
+                realtime=realtime, retarget_on=retarget_on,
             )  # fmt: skip
     finally:
         control.close()
@@ -224,6 +229,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--glove-host", default="127.0.0.1", help="live: where the Manus stream arrives")
     r.add_argument("--glove-port", type=int, default=9760)
     r.add_argument("--episodes", type=int, default=1)
+    r.add_argument(
+        "--retarget-on", default="auto", choices=["auto", "tick", "sample"],
+        help="retarget once per tick, or every operator sample as it arrives (lower latency; real time "
+        "only); auto: sample for live devices, the link and the real rig, tick otherwise",
+    )  # fmt: skip
     r.add_argument(
         "--seconds", type=float, default=25.0,
         help="longest episode, s (a scripted expert or a replay ends its episode when it is done)",

@@ -63,6 +63,7 @@ def record_episodes(
     profile: CalibrationProfile | None = None,
     operator: str = "scripted",
     realtime: bool = False,
+    retarget_on: str = "tick",
     recorder: RecorderConfig | None = None,
     seed: int = 0,
     control: QueueControl | None = None,
@@ -72,6 +73,8 @@ def record_episodes(
 ) -> list[EpisodeResult]:
     """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept.
 
+    ``retarget_on``: "tick" (retarget once per control tick) or "sample" (real time only: every operator
+    sample is retargeted and commanded as it arrives, see :mod:`teleop.sample_driven`).
     ``on_tick`` sees every recorded tick (the dashboard publishes it); ``instruction``, when given, is
     read at each episode's start and replaces the task's instruction in that episode's attributes.
     """
@@ -117,7 +120,7 @@ def record_episodes(
         source = make_source(attempts - 1)
         listener = writer.add_operator_sample
         source.state.add_listener(listener)
-        loop = TeleopLoop(rig, source, retargeter, realtime=realtime)
+        loop = TeleopLoop(rig, source, retargeter, realtime=realtime, retarget_on=retarget_on)
         period_ns = round(1e9 / rig.fps)
         t_start = time.perf_counter()
         stopped: list[Command] = []
