@@ -347,8 +347,9 @@ def _write(path: Path, r: dict) -> None:
         "",
         "## Live path latency (real-time loop at 30 fps; samples replayed by threads at 250 / 120 Hz)",
         "",
-        "Sample in (its receipt time stamp, set by the device thread) -> command handed to the rig, for",
-        "the newest sample of each command. Tick-driven: the sample waits for the next 30 fps tick.",
+        "Sample in (the moment a device thread hands it to the process's operator state) -> command",
+        "handed to the rig, for the newest sample of each command. Tick-driven: the sample waits for the",
+        "next 30 fps tick.",
         "Sample-driven (`TeleopLoop(retarget_on='sample')`): each sample wakes the retargeting thread.",
         "",
         "| mode | latency median, ms | latency p99, ms | retarget median, ms | retarget p99, ms "
