@@ -9,6 +9,10 @@ the host clock. With the dashboard, every tick is handed to it (``Dashboard.sess
 tabs of Debian's chromium (software WebGL, on the same CPUs) draw the rig, cameras and plots. Reported
 per condition: achieved loop rate, late ticks (started more than half a period late), the interval
 between consecutive ticks (median, p99, max), and the time the hand-over costs the loop per tick.
+
+Each condition runs twice: with the loop at the default priority, and with the loop thread at nice
+-10 (``lima-teleop record --loop-nice -10``; needs CAP_SYS_NICE). The browsers and the dashboard's
+own threads run at the default priority.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 
 from benchmarks.machine import describe
 
+NICES = (0, -10)  # the loop thread's niceness: default, and ahead of the browsers
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -38,7 +43,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _session(seconds: float, image_size: int, out: Path, watcher_factory=None) -> dict:
+def _session(seconds: float, image_size: int, out: Path, watcher_factory=None, loop_nice: int = 0) -> dict:
     from robots.sim_rig import SimRig, SimRigConfig
     from teleop.recording import record_episodes
     from teleop.session_control import AutoControl
@@ -48,8 +53,13 @@ def _session(seconds: float, image_size: int, out: Path, watcher_factory=None) -
     def make(_i):
         return ScriptedOperator(lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1])
 
+    from teleop.thread_priority import set_loop_nice
+
     ticks: list[float] = []
     handover: list[float] = []
+    done, msg = set_loop_nice(loop_nice)  # this thread and the renderer's threads
+    if not done:
+        raise SystemExit(msg)
     with SimRig(SimRigConfig(image_size=(image_size, image_size))) as rig:
         watcher = watcher_factory(rig) if watcher_factory else None
 
@@ -64,8 +74,10 @@ def _session(seconds: float, image_size: int, out: Path, watcher_factory=None) -
             rig, make, out, 1, seconds, realtime=True, control=AutoControl(), on_tick=on_tick,
             log=lambda _m: None,
         )[0]  # fmt: skip
+    set_loop_nice(max(0, loop_nice))  # back to the default (lowering priority is always allowed)
     dt = np.diff(ticks) * 1e3
     return {
+        "loop_nice": loop_nice,
         "load_average_1min_after": os.getloadavg()[0],  # other work on the machine competes for the CPUs
         "ticks": res.frames,
         "achieved_fps": res.achieved_fps,
@@ -92,43 +104,59 @@ def run(seconds: float, image_size: int, out: Path) -> dict:
     from dashboard.server import Dashboard
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_dashboard_"))
+    exe = shutil.which("chromium") or "/usr/bin/chromium"
     try:
         results: dict = {"seconds": seconds, "image_size": image_size, "fps": 30.0}
-        results["without_dashboard"] = _session(seconds, image_size, tmp / "plain")
-        dash = Dashboard(DashboardConfig(port=_free_port()), log=lambda _m: None)
-        exe = shutil.which("chromium") or "/usr/bin/chromium"
-        try:
-            with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-                pages = []
-                for _ in range(2):
-                    page = browser.new_page(viewport={"width": 1280, "height": 800})
-                    page.goto(dash.url)
-                    page.wait_for_selector("canvas", timeout=60_000)
-                    pages.append(page)
-                deadline = time.monotonic() + 30
-                while len(dash.server.get_clients()) < 2 and time.monotonic() < deadline:
-                    time.sleep(0.1)
-                results["tabs"] = len(dash.server.get_clients())
-                drawn0 = dash.frames_drawn
-                results["with_dashboard"] = _session(seconds, image_size, tmp / "dash", dash.session_watcher)
-                results["with_dashboard"]["dashboard_frames_drawn"] = dash.frames_drawn - drawn0
-                results["with_dashboard"]["dashboard_samples_skipped"] = dash.live.overwritten
-                pages[0].screenshot(path=str(out.with_suffix(".png")))
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)  # at the default priority
+            dash = Dashboard(DashboardConfig(port=_free_port()), log=lambda _m: None)
+            try:
+                for nice in NICES:
+                    results[f"without_dashboard_nice{nice}"] = _session(
+                        seconds, image_size, tmp / f"plain{nice}", None, nice
+                    )
+                    pages = []
+                    for _ in range(2):
+                        page = browser.new_page(viewport={"width": 1280, "height": 800})
+                        page.goto(dash.url)
+                        page.wait_for_selector("canvas", timeout=60_000)
+                        pages.append(page)
+                    deadline = time.monotonic() + 30
+                    while len(dash.server.get_clients()) < 2 and time.monotonic() < deadline:
+                        time.sleep(0.1)
+                    results["tabs"] = len(dash.server.get_clients())
+                    time.sleep(2.0)  # the tabs have loaded the scene
+                    drawn0, skipped0, backoffs0 = (
+                        dash.frames_drawn,
+                        dash.live.overwritten,
+                        dash.governor.backoffs,
+                    )
+                    r = _session(seconds, image_size, tmp / f"dash{nice}", dash.session_watcher, nice)
+                    r["dashboard_frames_drawn"] = dash.frames_drawn - drawn0
+                    r["dashboard_samples_skipped"] = dash.live.overwritten - skipped0
+                    r["governor_backoffs"] = dash.governor.backoffs - backoffs0
+                    r["governor_scale_at_end"] = dash.governor.scale
+                    results[f"with_dashboard_nice{nice}"] = r
+                    pages[0].screenshot(path=str(out.with_suffix(".png")))
+                    for page in pages:
+                        page.close()
+                    deadline = time.monotonic() + 10  # the governor recovers before the next condition
+                    while dash.governor.scale < 1.0 and time.monotonic() < deadline:
+                        time.sleep(0.2)
                 browser.close()
-        finally:
-            dash.close()
+            finally:
+                dash.close()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    a, b = results["without_dashboard"], results["with_dashboard"]
-    results["ratio_fps"] = b["achieved_fps"] / a["achieved_fps"]
-    results["ratio_interval_p99"] = b["interval_ms"]["p99"] / a["interval_ms"]["p99"]
+    for nice in NICES:
+        a, b = results[f"without_dashboard_nice{nice}"], results[f"with_dashboard_nice{nice}"]
+        results[f"ratio_fps_nice{nice}"] = b["achieved_fps"] / a["achieved_fps"]
+        results[f"ratio_interval_p99_nice{nice}"] = b["interval_ms"]["p99"] / a["interval_ms"]["p99"]
     results["machine"] = describe()
     return results
 
 
 def _report(r: dict, cmd: str) -> str:
-    a, b = r["without_dashboard"], r["with_dashboard"]
 
     def row(name, x):
         ho = x["handover_ms"]
@@ -140,7 +168,9 @@ def _report(r: dict, cmd: str) -> str:
         )
 
     m = r["machine"]
-    load = f"{a['load_average_1min_after']:.1f} / {b['load_average_1min_after']:.1f}"
+    conds = [(f"{w} dashboard, loop nice {n}", r[f"{k}_dashboard_nice{n}"]) for n in NICES for w, k in
+             (("without", "without"), ("with", "with"))]  # fmt: skip
+    load = " / ".join(f"{x['load_average_1min_after']:.1f}" for _, x in conds)
     return "\n".join(
         [
             "# Dashboard: a 30 fps recording loop with the dashboard open in two browser tabs",
@@ -150,8 +180,8 @@ def _report(r: dict, cmd: str) -> str:
             f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, Python {m['python']}, {m['platform']}; "
             f"mujoco {m.get('mujoco')}, numpy {m.get('numpy')}. No GPU: MuJoCo renders with EGL on Mesa, "
             "Chromium draws WebGL with SwiftShader, on the same CPUs as the loop. 1-minute load average "
-            f"after each condition (without / with): {load} (the machine is shared; a load above the CPU "
-            "count means other processes took CPU time from both conditions).",
+            f"after each condition (in table order): {load} (a load above the CPU count means other "
+            "processes took CPU time too).",
             "",
             f"`lima-teleop record`'s loop (SimRig, three {r['image_size']}x{r['image_size']} cameras "
             "rendered every tick, scripted operator, retargeter, episode writer), paced at 30 fps for "
@@ -161,14 +191,18 @@ def _report(r: dict, cmd: str) -> str:
             "| condition | loop rate (Hz) | tick interval median (ms) | p99 (ms) | max (ms) "
             "| ticks > 1.5 periods | dropped frames | hand-over to dashboard median / p99 (ms) |",
             "|---|---|---|---|---|---|---|---|",
-            row("without dashboard", a),
-            row(f"dashboard, {r['tabs']} tabs", b),
+            *(row(name.replace("with dashboard", f"dashboard, {r['tabs']} tabs"), x) for name, x in conds),
             "",
-            f"- Loop rate with / without the dashboard: **{r['ratio_fps']:.3f}**; p99 tick interval ratio "
-            f"{r['ratio_interval_p99']:.2f}.",
-            f"- The dashboard drew {b['dashboard_frames_drawn']} of {b['ticks']} ticks into the scene and "
-            f"skipped {b['dashboard_samples_skipped']} (latest-value hand-over: it shows the newest, the "
-            "loop never waits).",
+            *(
+                f"- Loop nice {n}: loop rate with / without the dashboard **{r[f'ratio_fps_nice{n}']:.3f}**; "
+                f"p99 tick interval ratio {r[f'ratio_interval_p99_nice{n}']:.2f}. The dashboard drew "
+                f"{x['dashboard_frames_drawn']} of {x['ticks']} ticks into the scene, skipped "
+                f"{x['dashboard_samples_skipped']} (latest-value hand-over: the loop never waits), and its "
+                f"rate governor backed off {x['governor_backoffs']} times (update scale at the end "
+                f"{x['governor_scale_at_end']:.2f})."
+                for n in NICES
+                for x in [r[f"with_dashboard_nice{n}"]]
+            ),
             "",
         ]
     )

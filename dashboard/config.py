@@ -17,16 +17,21 @@ class DashboardConfig:
     text_hz: float = 4.0  # diagnostics, rates and recording status refreshes per second
     plot_window_s: float = 10.0  # seconds of history in the live joint plots
     jpeg_quality: int = 80  # quality of the camera images sent to the browser
+    loop_hz: float = 30.0  # the control loop's nominal rate (the rate governor compares against it)
+    adaptive: bool = True  # slow the scene and image updates while the loop falls behind
+    thread_nice: int = 0  # niceness of the dashboard's threads (see server.py on why not lower)
 
     def __post_init__(self) -> None:
         if not self.host:
             raise ValueError("host must be a non-empty address, got ''")
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be in [0, 65535], got {self.port}")
-        for name in ("scene_hz", "image_hz", "text_hz", "plot_window_s"):
+        for name in ("scene_hz", "image_hz", "text_hz", "plot_window_s", "loop_hz"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v}")
+        if not 0 <= self.thread_nice <= 19:
+            raise ValueError(f"thread_nice must be in [0, 19], got {self.thread_nice}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
 

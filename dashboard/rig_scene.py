@@ -112,28 +112,38 @@ def body_meshes(m: mujoco.MjModel) -> dict[int, list[tuple[tuple[int, int, int],
 
 
 class RigSceneView:
-    """The rig's nodes in a viser scene; ``show`` moves only the bodies whose pose changed."""
+    """The rig's nodes in a viser scene, nested like MuJoCo's body tree.
+
+    Each node holds its pose relative to its parent body, so ``show`` sends only what a joint changed:
+    one rotation per moving revolute joint (its child's translation stays fixed), where world poses
+    would resend every descendant of a moving arm. Every update costs the dashboard's thread and makes
+    each browser tab re-render.
+    """
 
     def __init__(self, server: viser.ViserServer, kinematics: RigKinematics, root: str = ROOT):
         self.server, self.kin, self.root = server, kinematics, root
         m = kinematics.model
+        meshes = body_meshes(m)
         self.frames: dict[str, viser.FrameHandle] = {}
-        self._ids: list[int] = []
-        for b, parts in body_meshes(m).items():
-            name = m.body(b).name or "world"
-            frame = server.scene.add_frame(f"{root}/{name}", show_axes=False)
-            for i, (color, mesh) in enumerate(parts):
+        path = {0: root}
+        for b in range(m.nbody):  # parents come before children in MuJoCo's body order
+            name = m.body(b).name or ("world" if b == 0 else f"body{b}")
+            if b:
+                path[b] = f"{path[int(m.body_parentid[b])]}/{name}"
+            self.frames[name] = server.scene.add_frame(path[b], show_axes=False)
+            for i, (color, mesh) in enumerate(meshes.get(b, [])):
                 server.scene.add_mesh_simple(
-                    f"{root}/{name}/geom{i}",
+                    f"{path[b]}/geom{i}",
                     mesh.vertices.astype(np.float32),
                     mesh.faces.astype(np.uint32),
                     color=color,
                     flat_shading=False,
                 )
-            self.frames[name] = frame
-            self._ids.append(b)
+        self._ids = list(range(1, m.nbody))  # the world node stays at the identity
+        self._parents = np.array([int(m.body_parentid[b]) for b in self._ids])
+        self._handles = [self.frames[m.body(b).name or f"body{b}"] for b in self._ids]
         self._sent = np.full((len(self._ids), 7), np.nan)
-        self.updates = 0  # body poses sent (changed ones only)
+        self.updates = 0  # node properties sent (changed ones only)
         self.last_q = np.full(DIM, np.nan)
         self._objects_shown = True
 
@@ -145,18 +155,35 @@ class RigSceneView:
                     self.frames[name].visible = visible
             self._objects_shown = visible
 
+    def local_poses(self) -> np.ndarray:
+        """(bodies, 7): each body's position and wxyz relative to its parent, after the last pose."""
+        d, par, ids = self.kin.data, self._parents, self._ids
+        R_par = d.xmat[par].reshape(-1, 3, 3)
+        p = np.einsum("nji,nj->ni", R_par, d.xpos[ids] - d.xpos[par])  # R_parent^T (x - x_parent)
+        a, b = d.xquat[par], d.xquat[ids]  # conj(q_parent) * q_body
+        w1, v1 = a[:, :1], -a[:, 1:]
+        w2, v2 = b[:, :1], b[:, 1:]
+        quat = np.concatenate(
+            [w1 * w2 - np.sum(v1 * v2, axis=1, keepdims=True), w1 * v2 + w2 * v1 + np.cross(v1, v2)], axis=1
+        )
+        return np.concatenate([p, quat], axis=1)
+
     def show(self, q: np.ndarray, objects: dict[str, np.ndarray] | None = None) -> int:
-        """Pose the rig from ``q`` (and object poses); returns how many bodies moved."""
+        """Pose the rig from ``q`` (and object poses); returns how many node properties were sent."""
         self.kin.pose(q, objects)
         self.last_q = np.asarray(q, dtype=float).copy()
-        d = self.kin.data
-        now = np.concatenate([d.xpos[self._ids], d.xquat[self._ids]], axis=1)
-        moved = np.flatnonzero(~(np.abs(now - self._sent) < 1e-5).all(axis=1))
-        if moved.size:
+        now = self.local_poses()
+        changed = ~(np.abs(now - self._sent) < 1e-5)
+        pos_moved = np.flatnonzero(changed[:, :3].any(axis=1))
+        rot_moved = np.flatnonzero(changed[:, 3:].any(axis=1))
+        sent = int(pos_moved.size + rot_moved.size)
+        if sent:
             with self.server.atomic():
-                for i in moved:
-                    f = self.frames[self.kin.model.body(self._ids[i]).name or "world"]
-                    f.position, f.wxyz = now[i, :3], now[i, 3:]
-            self._sent[moved] = now[moved]
-            self.updates += int(moved.size)
-        return int(moved.size)
+                for i in pos_moved:
+                    self._handles[i].position = now[i, :3]
+                for i in rot_moved:
+                    self._handles[i].wxyz = now[i, 3:]
+            self._sent[pos_moved, :3] = now[pos_moved, :3]
+            self._sent[rot_moved, 3:] = now[rot_moved, 3:]
+            self.updates += sent
+        return sent

@@ -4,6 +4,14 @@ Producers (a recording session's loop, a rollout) only ``publish`` into a latest
 return; the dashboard thread wakes at ``scene_hz``, takes the newest sample and updates the scene,
 images, plots and texts at their own rates. viser broadcasts every update to all connected browser
 tabs, so several can watch at once at no extra cost to the producer.
+
+The control loop goes first: a :class:`~dashboard.rate_governor.RateGovernor` scales the scene and
+image rates down while the loop's achieved rate falls below its nominal rate (every update makes each
+open tab re-render, which costs CPU on a machine without a GPU). The dashboard's threads (its drawing
+thread and viser's server threads) run at ``thread_nice``, by default the normal priority: below it,
+a dashboard thread preempted while holding the interpreter lock makes the loop wait for it (priority
+inversion; measured: more late ticks at nice 10 than at 0). To put the loop ahead of browsers on the
+same machine, raise the loop's priority instead (``lima-teleop record --loop-nice``).
 """
 
 from __future__ import annotations
@@ -23,12 +31,14 @@ from dashboard.joint_plot import JointHistory, JointPlot
 from dashboard.latest_value import LatestValue
 from dashboard.live_sample import LiveSample, free_body_poses, sample_from_tick
 from dashboard.operator_view import OperatorView
+from dashboard.rate_governor import RateGovernor
 from dashboard.recording_panel import DashboardControl, RecordingPanel
 from dashboard.rig_scene import RigKinematics, RigSceneView
 from dashboard.rollout_panel import RolloutPanel
 from robots.rig_description import RigDescription
 from robots.sim_rig import SimRig
 from teleop.recording import SessionTick
+from teleop.thread_priority import start_thread_at_nice
 
 VIEWS = ("live", "episode", "rollout replay")
 CAMERAS = ("head", "left_wrist", "right_wrist")
@@ -48,7 +58,7 @@ class Dashboard:
         log: Callable[[str], None] = print,
     ):
         self.config = config = config or DashboardConfig()
-        self.server = viser.ViserServer(host=config.host, port=config.port, label="LiMA", verbose=False)
+        self.server = self._start_server(config)
         self.port = self.server.get_port()
         self.url = f"http://{'127.0.0.1' if config.host in ('0.0.0.0', '::') else config.host}:{self.port}"
         warning = exposure_warning(config)
@@ -95,9 +105,28 @@ class Dashboard:
             )
         self.rollouts.start.on_click(lambda _: setattr(self.view, "value", "live"))
         self.frames_drawn = 0  # live samples drawn into the scene
+        self.governor = RateGovernor(nominal_hz=config.loop_hz)
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._draw_loop, name="dashboard", daemon=True)
-        self._thread.start()
+        self._thread = start_thread_at_nice(self._draw_loop, config.thread_nice, "dashboard")
+
+    @staticmethod
+    def _start_server(config: DashboardConfig) -> viser.ViserServer:
+        """viser's server, started from a thread at the dashboard's priority (its threads inherit it)."""
+        box: dict[str, viser.ViserServer | BaseException] = {}
+
+        def start() -> None:
+            try:
+                box["server"] = viser.ViserServer(
+                    host=config.host, port=config.port, label="LiMA", verbose=False
+                )
+            except BaseException as exc:  # re-raised on the caller's thread
+                box["server"] = exc
+
+        start_thread_at_nice(start, config.thread_nice, "dashboard-start").join()
+        server = box["server"]
+        if isinstance(server, BaseException):
+            raise server
+        return server
 
     # --- producers (any thread; never wait) -------------------------------------------------------
     def publish(self, sample: LiveSample) -> None:
@@ -131,17 +160,22 @@ class Dashboard:
 
     def _draw_loop(self) -> None:
         c = self.config
-        period = 1.0 / c.scene_hz
         next_image = next_text = 0.0
         last = time.perf_counter()
         while not self._stop.is_set():
             now = time.perf_counter()
+            if not self._rate or time.monotonic_ns() - self._rate[-1][0] > 2e9:
+                self.governor.reset()  # no loop has published for 2 s: the next one starts at full rate
+            elif c.adaptive:
+                self.governor.update(self.loop_rate(), now)
+            scale = self.governor.scale
+            period = 1.0 / (c.scene_hz * scale)
             try:
                 self._seen, sample = self.live.take(self._seen)
                 if sample is not None:
                     self._draw_sample(sample, images=now >= next_image)
                     if now >= next_image:
-                        next_image = now + 1.0 / c.image_hz
+                        next_image = now + 1.0 / (c.image_hz * scale)
                 self.episodes.advance(now - last)
                 if now >= next_text:
                     next_text = now + 1.0 / c.text_hz
@@ -166,11 +200,12 @@ class Dashboard:
                     self.images[cam].image = img
         self._last = sample
 
-    def loop_rate(self) -> float:
-        """Control steps per second of the producer, over the samples drawn recently."""
+    def loop_rate(self, window_s: float = 1.0) -> float:
+        """Control steps per second of the producer, over the samples drawn in the last ``window_s``."""
         if len(self._rate) < 2:
             return float("nan")
-        (t0, k0), (t1, k1) = self._rate[0], self._rate[-1]
+        t1, k1 = self._rate[-1]
+        t0, k0 = next(((t, k) for t, k in self._rate if t1 - t <= window_s * 1e9), self._rate[0])
         return (k1 - k0) / ((t1 - t0) * 1e-9) if t1 > t0 and k1 > k0 else float("nan")
 
     def _draw_text(self) -> None:
@@ -188,6 +223,8 @@ class Dashboard:
             f"**{sample.origin}** · step {sample.step} · loop **{self.loop_rate():.1f} Hz** · "
             f"dashboard skipped {self.live.overwritten} samples · {tabs} tabs"
         ]
+        if self.governor.scale < 1.0:
+            rows[0] += f" · updates slowed to {100 * self.governor.scale:.0f}% (the loop is behind)"
         if d:
             cells = (f"| {k} | {v:.2f} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in d.items())
             rows.append("| figure | value |\n|---|---|\n" + "\n".join(cells))

@@ -33,6 +33,10 @@ def _cmd_record(a: argparse.Namespace) -> int:
         return 2
     profile = CalibrationProfile.load(a.profile) if a.profile else None
     opened: dict = {}  # the rig, once open: the operator link's watchdog holds and stops it
+    if a.loop_nice is not None:  # before the rig opens: its renderer's threads inherit the priority
+        from teleop.thread_priority import set_loop_nice
+
+        print(f"[record] loop priority: {set_loop_nice(a.loop_nice)[1]}")
 
     def open_rig():
         if a.rig == "real":
@@ -229,6 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--glove-host", default="127.0.0.1", help="live: where the Manus stream arrives")
     r.add_argument("--glove-port", type=int, default=9760)
     r.add_argument("--episodes", type=int, default=1)
+    r.add_argument(
+        "--loop-nice", type=int, default=None, metavar="N",
+        help="run the control loop (and its renderer's threads) at niceness N, e.g. -10: ahead of "
+        "browsers on the same machine; negative values need CAP_SYS_NICE",
+    )  # fmt: skip
     r.add_argument(
         "--retarget-on", default="auto", choices=["auto", "tick", "sample"],
         help="retarget once per tick, or every operator sample as it arrives (lower latency; real time "

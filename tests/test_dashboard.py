@@ -193,12 +193,14 @@ def test_episode_browser_scrubs_the_recorded_state_into_the_scene(episodes):
         assert d.view.value == "episode" and d.episodes.frame_shown == 0
         ep = load_episode(episodes / names[1], images=False)
         np.testing.assert_allclose(d.rig.last_q, ep["state"][0])
-        before = d.rig.frames["right_wrist_3_link"].position.copy()
+        before = d.rig.kin.body_pose("right_wrist_3_link")[0]
+        nodes_before = np.array([h.wxyz for h in d.rig._handles])
         last = len(ep["t_ns"]) - 1
         d.episodes.slider.value = last
         assert d.episodes.frame_shown == last
         np.testing.assert_allclose(d.rig.last_q, ep["state"][last])
-        assert np.linalg.norm(d.rig.frames["right_wrist_3_link"].position - before) > 1e-3
+        assert np.linalg.norm(d.rig.kin.body_pose("right_wrist_3_link")[0] - before) > 1e-3
+        assert np.abs(np.array([h.wxyz for h in d.rig._handles]) - nodes_before).max() > 1e-3  # sent
         # playback at 8x runs to the end
         d.episodes.slider.value = 0
         d.episodes.speed.value = "8x"
@@ -279,3 +281,100 @@ def test_rollout_panel_runs_a_policy_on_the_sim_rig_and_replays_it(episodes_64, 
         assert p.chart.data[1].shape == (16,)
     finally:
         d.close()
+
+
+class _RecordingServer:
+    """Stands in for viser's server in the scene view: records every node property set."""
+
+    def __init__(self):
+        self.sent: list[tuple[str, str]] = []
+        self.scene = self
+
+    def add_frame(self, name, show_axes=False):
+        server = self
+
+        class Node:
+            def __setattr__(self, key, value):
+                server.sent.append((name, key))
+                object.__setattr__(self, key, value)
+
+        return Node()
+
+    def add_mesh_simple(self, *args, **kwargs):
+        return None
+
+    def atomic(self):
+        import contextlib
+
+        return contextlib.nullcontext()
+
+
+def test_scene_nodes_nest_like_the_body_tree_and_only_moving_joints_are_sent():
+    from dashboard.rig_scene import RigSceneView
+    from robots.rig_description import home_configuration
+    from robots.rotations import quat_to_matrix
+
+    kin = RigKinematics(task=None)
+    server = _RecordingServer()
+    view = RigSceneView(server, kin)  # type: ignore[arg-type]
+    q = home_configuration()
+    view.show(q)
+    # the local poses composed down the tree give back every body's world pose
+    local, m, d = view.local_poses(), kin.model, kin.data
+    T = {0: np.eye(4)}
+    for i, b in enumerate(view._ids):
+        L = np.eye(4)
+        L[:3, :3], L[:3, 3] = quat_to_matrix(local[i, 3:]), local[i, :3]
+        T[b] = T[int(m.body_parentid[b])] @ L
+        np.testing.assert_allclose(T[b][:3, 3], d.xpos[b], atol=1e-9)
+        np.testing.assert_allclose(T[b][:3, :3], d.xmat[b].reshape(3, 3), atol=1e-9)
+    server.sent.clear()
+    q2 = q.copy()
+    q2[JOINT_NAMES.index("left_shoulder_pan")] += 0.2  # one arm joint: the whole arm moves in the world
+    q2[JOINT_NAMES.index("right_index_MCP_FE")] += 0.3
+    view.show(q2)
+    assert len(server.sent) == 2 and {k for _, k in server.sent} == {"wxyz"}
+    assert view.show(q2) == 0  # nothing changed: nothing sent
+
+
+def test_rate_governor_backs_off_while_the_loop_is_slow_and_recovers():
+    from dashboard.rate_governor import RateGovernor
+
+    g = RateGovernor(nominal_hz=30.0)
+    t = 0.0
+    for _ in range(4):
+        t += 0.6
+        g.update(20.0, t)
+    assert g.scale == pytest.approx(0.6**4) and g.backoffs == 4
+    g.update(20.0, t + 0.1)  # within the interval: no change
+    assert g.scale == pytest.approx(0.6**4)
+    for _ in range(40):
+        t += 0.6
+        g.update(float("nan"), t)  # no loop: unchanged
+        g.update(30.0, t + 0.3)
+    assert g.scale == 1.0
+    for _ in range(30):
+        t += 0.6
+        g.update(1.0, t)
+    assert g.scale == g.min_scale
+    with pytest.raises(ValueError, match="nominal_hz"):
+        RateGovernor(nominal_hz=0)
+
+
+def test_dashboard_threads_run_below_the_loop_priority():
+    from teleop.thread_priority import set_thread_nice, start_thread_at_nice, thread_nice
+
+    seen: dict[str, int] = {}
+
+    def child():
+        seen["child"] = thread_nice()
+        grandchild = threading.Thread(target=lambda: seen.__setitem__("grandchild", thread_nice()))
+        grandchild.start()
+        grandchild.join()
+
+    start_thread_at_nice(child, 10, "low").join()
+    assert seen["child"] == max(10, thread_nice()) and seen["grandchild"] == seen["child"]
+    with pytest.raises(ValueError, match="nice"):
+        set_thread_nice(40)
+    done, msg = set_thread_nice(thread_nice())  # setting its own niceness again is always allowed
+    assert done and "->" in msg

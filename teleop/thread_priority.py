@@ -1,0 +1,74 @@
+"""Per-thread CPU priority (Linux niceness), for a control loop sharing its CPUs with viewers.
+
+On Linux, niceness belongs to a thread, and threads inherit it from the thread that starts them. So a
+loop can run ahead of the dashboard in the same process: the dashboard lowers its own threads'
+priority (always allowed), and the loop may raise its own (needs CAP_SYS_NICE, e.g. root, or an
+``ulimit -e`` / ``rtprio`` grant); the browsers watching, other processes, keep the default.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+
+def thread_nice() -> int:
+    """The calling thread's niceness."""
+    return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+
+def set_thread_nice(nice: int) -> tuple[bool, str]:
+    """Set the calling thread's niceness (-20 highest .. 19 lowest); threads it starts later inherit it.
+
+    Returns (done, message). Raising priority without the privilege is refused by the kernel; the
+    thread then keeps its priority and the message says why, instead of raising.
+    """
+    if not -20 <= nice <= 19:
+        raise ValueError(f"nice must be in [-20, 19], got {nice}")
+    before = thread_nice()
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+    except PermissionError:
+        return False, (
+            f"could not set nice {nice} (kept {before}): raising priority needs CAP_SYS_NICE "
+            "(run as root, or grant it with 'ulimit -e' / limits.conf 'nice')"
+        )
+    return True, f"thread nice {before} -> {nice}"
+
+
+def start_thread_at_nice(target, nice: int, name: str) -> threading.Thread:
+    """Start ``target`` on a new thread running at niceness ``nice`` or lower priority (never higher
+    than its starter's, so it needs no privilege); threads it starts inherit that."""
+
+    def run() -> None:
+        set_thread_nice(max(nice, thread_nice()))
+        target()
+
+    t = threading.Thread(target=run, name=name, daemon=True)
+    t.start()
+    return t
+
+
+def set_loop_nice(nice: int) -> tuple[bool, str]:
+    """The control loop's priority: the calling thread, and the renderer threads it relies on.
+
+    Mesa's software renderer (llvmpipe) starts its rasterizer threads once per process, when the first
+    EGL display opens, and they keep the niceness of that moment; a loop that raises its priority
+    afterwards would still wait on renders done at the old one. So existing ``llvmpipe-*`` threads are
+    given the same niceness.
+    """
+    done, msg = set_thread_nice(nice)
+    if not done:
+        return done, msg
+    render = [int(t.name) for t in Path("/proc/self/task").iterdir() if _comm(t).startswith("llvmpipe")]
+    for tid in render:
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
+    return True, msg + (f"; {len(render)} renderer threads too" if render else "")
+
+
+def _comm(task: Path) -> str:
+    try:
+        return (task / "comm").read_text().strip()
+    except OSError:  # the thread ended meanwhile
+        return ""
