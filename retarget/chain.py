@@ -123,7 +123,8 @@ def _walk(placements, axes, q_index, q, T, origins, z_axes) -> None:
 
 
 @numba.njit(cache=True)
-def _times_rigid(A, B, out) -> None:
+def rigid_product(A, B, out) -> None:
+    """out = A @ B for 4x4 rigid transforms (the last row is taken as 0 0 0 1)."""
     for r in range(3):
         for c in range(4):
             out[r, c] = (
@@ -138,7 +139,7 @@ def chain_fk(placements, axes, q_index, T_joint_frame, q, T_out) -> None:
     T = np.empty((4, 4))
     none = np.empty((0, 3))
     _walk(placements, axes, q_index, q, T, none, none)
-    _times_rigid(T, T_joint_frame, T_out)
+    rigid_product(T, T_joint_frame, T_out)
 
 
 @numba.njit(cache=True)
@@ -148,7 +149,7 @@ def chain_jacobian(placements, axes, q_index, T_joint_frame, q, T_out, J_out) ->
     T = np.empty((4, 4))
     origins, z_axes = np.empty((n, 3)), np.empty((n, 3))
     _walk(placements, axes, q_index, q, T, origins, z_axes)
-    _times_rigid(T, T_joint_frame, T_out)
+    rigid_product(T, T_joint_frame, T_out)
     px, py, pz = T_out[0, 3], T_out[1, 3], T_out[2, 3]
     for k in range(n):
         zx, zy, zz = z_axes[k, 0], z_axes[k, 1], z_axes[k, 2]

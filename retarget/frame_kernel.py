@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from retarget.chain import chain_fk
+from retarget.chain import chain_fk, rigid_product
 from retarget.input_guard import REASONS, check_sample
 from retarget.one_euro import one_euro_update
 from retarget.pinch import refine_pinch
@@ -28,17 +28,6 @@ from retarget.wrist_ik import arm_ik_step
 
 DISENGAGED = len(REASONS)  # arm code after the guard's codes: the clutch is released
 N_DIAG = 9
-
-
-@numba.njit(cache=True)
-def _times(A, B, out) -> None:
-    """out = A @ B for 4x4 rigid transforms."""
-    for r in range(3):
-        for c in range(4):
-            out[r, c] = (
-                A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c] + (A[r, 3] if c == 3 else 0.0)
-            )
-    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @numba.njit(cache=True)
@@ -124,7 +113,7 @@ def retarget_frame(
             if not anchored[i]:  # engagement: remember where the operator and the robot's wrist are
                 anchors[i, 0] = T_rig_op
                 chain_fk(arm_placements[i], arm_axes[i], arm_qidx[i], arm_T_jf[i], arm, T_target)
-                _times(T_base_armbase[i], T_target, anchors[i, 1])
+                rigid_product(T_base_armbase[i], T_target, anchors[i, 1])
                 anchored[i] = 1
             T_op0, T_w0 = anchors[i, 0], anchors[i, 1]
             for r in range(3):
@@ -138,7 +127,7 @@ def retarget_frame(
                     T_target[r, c] = s
             T_target[3, 0], T_target[3, 1], T_target[3, 2], T_target[3, 3] = 0.0, 0.0, 0.0, 1.0
             wrist_targets[i] = T_target
-            _times(T_armbase_base[i], T_target, T_arm_target)
+            rigid_product(T_armbase_base[i], T_target, T_arm_target)
             arm_ik_step(
                 arm_placements[i],
                 arm_axes[i],
