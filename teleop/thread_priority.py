@@ -64,7 +64,25 @@ def set_loop_nice(nice: int) -> tuple[bool, str]:
     render = [int(t.name) for t in Path("/proc/self/task").iterdir() if _comm(t).startswith("llvmpipe")]
     for tid in render:
         os.setpriority(os.PRIO_PROCESS, tid, nice)
-    return True, msg + (f"; {len(render)} renderer threads too" if render else "")
+    if render:
+        msg += f"; {len(render)} renderer threads too"
+    group = _set_autogroup_nice(nice)
+    return True, msg + (f"; {group}" if group else "")
+
+
+def _set_autogroup_nice(nice: int) -> str:
+    """With the kernel's autogroup scheduling (most desktops), CPU time is first shared between
+    sessions, and thread niceness only orders threads within one: a browser started in its own session
+    gets its share whatever the loop's niceness. The session group's own niceness orders the groups."""
+    path = Path("/proc/self/autogroup")
+    enabled = Path("/proc/sys/kernel/sched_autogroup_enabled")
+    if not path.exists() or not enabled.exists() or enabled.read_text().strip() != "1":
+        return ""
+    try:
+        path.write_text(str(nice))
+    except OSError as exc:
+        return f"autogroup nice unchanged ({exc.strerror})"
+    return f"autogroup nice {nice}"
 
 
 def _comm(task: Path) -> str:

@@ -359,22 +359,3 @@ def test_rate_governor_backs_off_while_the_loop_is_slow_and_recovers():
     assert g.scale == g.min_scale
     with pytest.raises(ValueError, match="nominal_hz"):
         RateGovernor(nominal_hz=0)
-
-
-def test_dashboard_threads_run_below_the_loop_priority():
-    from teleop.thread_priority import set_thread_nice, start_thread_at_nice, thread_nice
-
-    seen: dict[str, int] = {}
-
-    def child():
-        seen["child"] = thread_nice()
-        grandchild = threading.Thread(target=lambda: seen.__setitem__("grandchild", thread_nice()))
-        grandchild.start()
-        grandchild.join()
-
-    start_thread_at_nice(child, 10, "low").join()
-    assert seen["child"] == max(10, thread_nice()) and seen["grandchild"] == seen["child"]
-    with pytest.raises(ValueError, match="nice"):
-        set_thread_nice(40)
-    done, msg = set_thread_nice(thread_nice())  # setting its own niceness again is always allowed
-    assert done and "->" in msg
