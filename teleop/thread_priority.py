@@ -66,14 +66,15 @@ def set_loop_nice(nice: int) -> tuple[bool, str]:
         os.setpriority(os.PRIO_PROCESS, tid, nice)
     if render:
         msg += f"; {len(render)} renderer threads too"
-    group = _set_autogroup_nice(nice)
+    group = _set_autogroup_nice(nice) if nice < 0 else ""  # raising only: the group is the whole session
     return True, msg + (f"; {group}" if group else "")
 
 
 def _set_autogroup_nice(nice: int) -> str:
     """With the kernel's autogroup scheduling (most desktops), CPU time is first shared between
     sessions, and thread niceness only orders threads within one: a browser started in its own session
-    gets its share whatever the loop's niceness. The session group's own niceness orders the groups."""
+    gets its share whatever the loop's niceness. The session group's own niceness orders the groups;
+    it applies to every process of this session (the terminal that started the loop, too)."""
     path = Path("/proc/self/autogroup")
     enabled = Path("/proc/sys/kernel/sched_autogroup_enabled")
     if not path.exists() or not enabled.exists() or enabled.read_text().strip() != "1":
