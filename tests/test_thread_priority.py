@@ -48,8 +48,9 @@ def test_the_loop_priority_reaches_the_renderers_threads():
         "rig.close()\n"
         "print(json.dumps([done, nices, msg]))\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
-    )
+    out = subprocess.run(  # its own session: nothing it sets can leak into the one running the tests
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True,
+        start_new_session=True,
+    )  # fmt: skip
     done, nices, msg = json.loads(out.stdout.strip().splitlines()[-1])
     assert done and nices and all(n == 7 for n in nices), msg
