@@ -102,8 +102,8 @@ def test_the_page_renders_the_rig_in_two_tabs_and_the_scrubber_moves_the_robot(b
         page.get_by_role("option", name=name).click()
         wait_until(lambda: d.episodes.frame_shown == 0, 20, "the episode's first frame")
         start_q = d.rig.last_q.copy()
-        body = d.rig.frames["right_wrist_3_link"]
-        start_pos = body.position.copy()
+        start_pos = d.rig.kin.body_pose("right_wrist_3_link")[0]
+        start_nodes = np.array([h.wxyz for h in d.rig._handles])
         page.wait_for_timeout(1500)
         before = scene_pixels(page, "scrub_start")
         slider = page.get_by_role("slider").first
@@ -115,7 +115,8 @@ def test_the_page_renders_the_rig_in_two_tabs_and_the_scrubber_moves_the_robot(b
         after = scene_pixels(page, "scrub_end")
         np.testing.assert_allclose(d.rig.last_q, d.episodes.episode["state"][last])
         assert np.abs(d.rig.last_q - start_q).max() > 0.01
-        assert np.linalg.norm(body.position - start_pos) > 1e-3
+        assert np.linalg.norm(d.rig.kin.body_pose("right_wrist_3_link")[0] - start_pos) > 1e-3
+        assert np.abs(np.array([h.wxyz for h in d.rig._handles]) - start_nodes).max() > 1e-3  # sent
         changed = (np.abs(after - before).max(axis=2) > 30).mean()
         assert changed > 0.002, changed  # the arm moved on screen
     finally:
