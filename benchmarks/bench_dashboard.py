@@ -53,14 +53,16 @@ def _session(seconds: float, image_size: int, out: Path, watcher_factory=None, l
     def make(_i):
         return ScriptedOperator(lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1])
 
-    from teleop.thread_priority import set_loop_nice
+    from teleop.thread_priority import loop_priority
 
     ticks: list[float] = []
     handover: list[float] = []
-    done, msg = set_loop_nice(loop_nice)  # this thread and the renderer's threads
-    if not done:
-        raise SystemExit(msg)
-    with SimRig(SimRigConfig(image_size=(image_size, image_size))) as rig:
+    with (
+        loop_priority(loop_nice) as msg,  # this thread, the renderer's threads, the session's group
+        SimRig(SimRigConfig(image_size=(image_size, image_size))) as rig,
+    ):
+        if "could not" in msg:
+            raise SystemExit(msg)
         watcher = watcher_factory(rig) if watcher_factory else None
 
         def on_tick(tick) -> None:
@@ -74,7 +76,6 @@ def _session(seconds: float, image_size: int, out: Path, watcher_factory=None, l
             rig, make, out, 1, seconds, realtime=True, control=AutoControl(), on_tick=on_tick,
             log=lambda _m: None,
         )[0]  # fmt: skip
-    set_loop_nice(max(0, loop_nice))  # back to the default (lowering priority is always allowed)
     dt = np.diff(ticks) * 1e3
     return {
         "loop_nice": loop_nice,

@@ -21,6 +21,16 @@ def _expert_tasks() -> list[str]:
 
 
 def _cmd_record(a: argparse.Namespace) -> int:
+    from teleop.thread_priority import loop_priority
+
+    # before the rig opens (its renderer's threads follow), and restored when the session ends
+    with loop_priority(a.loop_nice) as msg:
+        if a.loop_nice is not None:
+            print(f"[record] loop priority: {msg}")
+        return _record(a)
+
+
+def _record(a: argparse.Namespace) -> int:
     from recorder.episode_writer import RecorderConfig
     from retarget.profile import CalibrationProfile
     from robots.sim_rig import SimRig, SimRigConfig
@@ -33,10 +43,6 @@ def _cmd_record(a: argparse.Namespace) -> int:
         return 2
     profile = CalibrationProfile.load(a.profile) if a.profile else None
     opened: dict = {}  # the rig, once open: the operator link's watchdog holds and stops it
-    if a.loop_nice is not None:  # before the rig opens: its renderer's threads inherit the priority
-        from teleop.thread_priority import set_loop_nice
-
-        print(f"[record] loop priority: {set_loop_nice(a.loop_nice)[1]}")
 
     def open_rig():
         if a.rig == "real":

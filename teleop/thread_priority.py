@@ -8,8 +8,10 @@ priority (always allowed), and the loop may raise its own (needs CAP_SYS_NICE, e
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -68,6 +70,35 @@ def set_loop_nice(nice: int) -> tuple[bool, str]:
         msg += f"; {len(render)} renderer threads too"
     group = _set_autogroup_nice(nice) if nice < 0 else ""  # raising only: the group is the whole session
     return True, msg + (f"; {group}" if group else "")
+
+
+@contextlib.contextmanager
+def loop_priority(nice: int | None) -> Iterator[str]:
+    """``set_loop_nice(nice)`` for the duration of a block (None: leave it), then back as it was.
+
+    Yields the message. Restoring matters for the session's autogroup: it outlives this process and
+    would leave the terminal that started the loop running at the raised priority.
+    """
+    if nice is None:
+        yield "unchanged"
+        return
+    before, group_before = thread_nice(), autogroup_nice()
+    done, msg = set_loop_nice(nice)
+    try:
+        yield msg
+    finally:
+        if done:
+            set_loop_nice(before)
+            if group_before is not None and autogroup_nice() != group_before:
+                _set_autogroup_nice(group_before)
+
+
+def autogroup_nice() -> int | None:
+    """The niceness of this session's autogroup, or None without autogroup scheduling."""
+    try:
+        return int(Path("/proc/self/autogroup").read_text().split("nice")[1])
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _set_autogroup_nice(nice: int) -> str:

@@ -54,3 +54,27 @@ def test_the_loop_priority_reaches_the_renderers_threads():
     )  # fmt: skip
     done, nices, msg = json.loads(out.stdout.strip().splitlines()[-1])
     assert done and nices and all(n == 7 for n in nices), msg
+
+
+def test_loop_priority_is_restored_after_the_block():
+    """On a thread of its own (niceness is per thread): raised back only with the privilege (root)."""
+    import os
+
+    from teleop.thread_priority import loop_priority
+
+    seen: dict = {}
+
+    def body():
+        before = thread_nice()
+        with loop_priority(before + 2) as msg:
+            seen["inside"], seen["msg"] = thread_nice() - before, msg
+        seen["after"] = thread_nice() - before
+        with loop_priority(None) as msg:
+            seen["none"] = msg
+
+    t = threading.Thread(target=body)
+    t.start()
+    t.join()
+    assert seen["inside"] == 2 and "->" in seen["msg"] and seen["none"] == "unchanged"
+    if os.geteuid() == 0:
+        assert seen["after"] == 0
