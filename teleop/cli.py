@@ -27,6 +27,8 @@ def _cmd_record(a: argparse.Namespace) -> int:
     with loop_priority(a.loop_nice) as msg:
         if a.loop_nice is not None:
             print(f"[record] loop priority: {msg}")
+        elif a.dashboard:
+            print("[record] tip: with browsers on this machine, --loop-nice -10 keeps the loop ahead of them")
         return _record(a)
 
 
