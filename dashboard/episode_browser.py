@@ -28,7 +28,7 @@ class EpisodeBrowser:
         self,
         server: viser.ViserServer,
         directory: Path | None,
-        show_pose: Callable[[np.ndarray], None],
+        show_pose: Callable[[np.ndarray, dict | None], None],
     ):
         self.server, self.directory, self.show_pose = server, directory, show_pose
         gui = server.gui
@@ -114,7 +114,9 @@ class EpisodeBrowser:
         if self.episode is None:
             return
         i = int(np.clip(i, 0, len(self.episode["t_ns"]) - 1))
-        self.show_pose(self.episode["state"][i])
+        poses, names = self.episode.get("object_poses"), self.episode.get("object_names", [])
+        objects = {n: poses[i, k] for k, n in enumerate(names)} if poses is not None else None
+        self.show_pose(self.episode["state"][i], objects)  # episodes recorded in simulation hold objects
         for cam, frames in self.episode["images"].items():
             if cam in self.images:
                 self.images[cam].image = frames[i]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from retarget.operator_frame import OperatorFrame
@@ -44,15 +43,6 @@ def retarget_diagnostics(result: RetargetResult) -> dict[str, float | int | str]
         d[f"{side}_clamped"] = s.clamped
         d[f"{side}_rate_limited"] = s.rate_limited
     return d
-
-
-def free_body_poses(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
-    """Poses of the bodies that float freely (the task's objects), copied from a simulation."""
-    out = {}
-    for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
-        adr = model.jnt_qposadr[j]
-        out[model.body(model.jnt_bodyid[j]).name] = data.qpos[adr : adr + 7].copy()
-    return out
 
 
 def sample_from_tick(

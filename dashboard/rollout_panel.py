@@ -24,7 +24,7 @@ import viser
 import viser.uplot as uplot
 
 from dashboard.latest_value import LatestValue
-from dashboard.live_sample import LiveSample, free_body_poses
+from dashboard.live_sample import LiveSample
 from robots.layout import JOINT_NAMES
 from robots.sim_rig import SimRig, SimRigConfig
 
@@ -110,7 +110,7 @@ class RolloutRunner:
                 step=k, t_ns=obs.t_ns, q=obs.q.copy(), command=report.target.copy(), chunk=chunk,
                 images=dict(obs.images), imagined=decoded[1], intent_step=decoded[0], act_ms=act_ms,
                 dreamer_ms=stats.dreamer_s[-1] * 1e3 if stats.dreamer_s else float("nan"),
-                refiner_ms=stats.refiner_s[-1] * 1e3, objects=free_body_poses(self.rig.model, self.rig.data),
+                refiner_ms=stats.refiner_s[-1] * 1e3, objects=self.rig.object_poses(),
             )  # fmt: skip
             self.trace.append(step)
             if on_step is not None:

@@ -29,7 +29,7 @@ from dashboard.config import DashboardConfig, exposure_warning
 from dashboard.episode_browser import EpisodeBrowser
 from dashboard.joint_plot import JointHistory, JointPlot
 from dashboard.latest_value import LatestValue
-from dashboard.live_sample import LiveSample, free_body_poses, sample_from_tick
+from dashboard.live_sample import LiveSample, sample_from_tick
 from dashboard.operator_view import OperatorView
 from dashboard.rate_governor import RateGovernor
 from dashboard.recording_panel import DashboardControl, RecordingPanel
@@ -94,7 +94,7 @@ class Dashboard:
             with tabs.add_tab("Record"):
                 self.recording = RecordingPanel(s, recording[0], recording[1], task or "none")
         with tabs.add_tab("Episodes"):
-            self.episodes = EpisodeBrowser(s, episodes, lambda q: self.show_pose(q, None, "episode"))
+            self.episodes = EpisodeBrowser(s, episodes, lambda q, o: self.show_pose(q, o, "episode"))
         with tabs.add_tab("Rollouts"):
             self.rollouts = RolloutPanel(
                 s,
@@ -136,7 +136,7 @@ class Dashboard:
         """An ``on_tick`` for ``record_episodes``: copies the tick into a sample and returns."""
 
         def watch(tick: SessionTick) -> None:
-            objects = free_body_poses(rig.model, rig.data) if rig is not None else None
+            objects = rig.object_poses() if rig is not None else None
             lat = tick.stats.latency_ns[-1] * 1e-6 if tick.stats.latency_ns else float("nan")
             st = tick.stats
             extra = {"latency_ms": lat, "arm_hold_ticks": st.arm_hold_ticks,

@@ -76,6 +76,14 @@ def _check_layout(f: h5py.File, path: Path) -> None:
             raise EpisodeFormatError(
                 f"{path}: dataset '/{key}' has shape {f[key].shape}, expected (N, {shape})"
             )
+    key = f"{schema.FRAMES}/{schema.OBJECT_POSES}"
+    if key in f:
+        names = json.loads(f.attrs.get(schema.OBJECT_NAMES, "[]"))
+        if f[key].shape[1:] != (len(names), 7):
+            raise EpisodeFormatError(
+                f"{path}: dataset '/{key}' has shape {f[key].shape}, expected (N, {len(names)}, 7) "
+                f"for the {len(names)} names in attribute '{schema.OBJECT_NAMES}'"
+            )
     for cam in json.loads(f.attrs["camera_names"]):
         for d in ("jpeg", "end"):
             if f"{schema.CAMERAS}/{cam}/{d}" not in f:
@@ -84,7 +92,7 @@ def _check_layout(f: h5py.File, path: Path) -> None:
 
 def complete_frames(f: h5py.File) -> int:
     """Frames fully on disk: every per-frame stream has them (t_ns is written last)."""
-    lengths = [f[f"{schema.FRAMES}/{n}"].shape[0] for n in schema.FRAME_DATASETS]
+    lengths = [f[f"{schema.FRAMES}/{n}"].shape[0] for n in schema.frame_dataset_names(f[schema.FRAMES])]
     for c in json.loads(f.attrs["camera_names"]):
         end, size = f[f"{schema.CAMERAS}/{c}/end"], f[f"{schema.CAMERAS}/{c}/jpeg"].shape[0]
         k = end.shape[0]
@@ -108,7 +116,9 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
     with _open(path, swmr=path.name.endswith(schema.PARTIAL_SUFFIX)) as f:
         _check_layout(f, path)
         n = complete_frames(f)
-        lengths = {n_: f[f"{schema.FRAMES}/{n_}"].shape[0] for n_ in schema.FRAME_DATASETS}
+        lengths = {
+            n_: f[f"{schema.FRAMES}/{n_}"].shape[0] for n_ in schema.frame_dataset_names(f[schema.FRAMES])
+        }
         if f.attrs["status"] != schema.STATUS_RECORDING and len(set(lengths.values())) != 1:
             raise EpisodeFormatError(f"{path}: per-frame datasets disagree in length: {lengths}")
         t = f[f"{schema.FRAMES}/t_ns"][:n]
@@ -152,7 +162,10 @@ def load_episode(path: str | Path, images: bool = True) -> dict:
     with _open(path) as f:
         _check_layout(f, path)
         n = complete_frames(f)
-        out: dict = {name: f[f"{schema.FRAMES}/{name}"][:n] for name in schema.FRAME_DATASETS}
+        out: dict = {
+            name: f[f"{schema.FRAMES}/{name}"][:n] for name in schema.frame_dataset_names(f[schema.FRAMES])
+        }
+        out[schema.OBJECT_NAMES] = json.loads(f.attrs.get(schema.OBJECT_NAMES, "[]"))
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         if images:
             out["images"] = {
@@ -202,7 +215,7 @@ def recover_file(path: str | Path) -> Recovery:
                 for group in (schema.FRAMES, schema.CAMERAS, schema.OPERATOR, schema.RIG):
                     if group in src:
                         src.copy(src[group], dst, name=group)
-                for name in schema.FRAME_DATASETS:
+                for name in schema.frame_dataset_names(dst[schema.FRAMES]):
                     ds = dst[f"{schema.FRAMES}/{name}"]
                     ds.resize((n, *ds.shape[1:]))
                 for c in json.loads(src.attrs["camera_names"]):

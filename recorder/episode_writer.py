@@ -62,6 +62,7 @@ class EpisodeMeta:
     calibration_profile: dict[str, Any] | None = None
     rig: dict[str, Any] = field(default_factory=dict)
     seed: int | None = None  # the simulated task's initial-condition seed (replay needs it)
+    object_names: tuple[str, ...] = ()  # task objects whose poses each frame records (simulation only)
 
 
 def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
@@ -114,12 +115,29 @@ class EpisodeWriter:
         self._thread.start()
 
     # --- producer side (the control loop) ------------------------------------------------------
-    def add_frame(self, obs: Observation, action: np.ndarray, t_ns: int | None = None) -> None:
-        """Queue one synchronized frame. Never blocks; a full queue drops the frame and counts it."""
+    def add_frame(
+        self,
+        obs: Observation,
+        action: np.ndarray,
+        t_ns: int | None = None,
+        object_poses: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        """Queue one synchronized frame. Never blocks; a full queue drops the frame and counts it.
+
+        ``object_poses``: name -> (7,) pose, for each of the meta's ``object_names``.
+        """
         self._raise_if_failed()
         missing = [c for c in self.meta.camera_names if c not in obs.images]
         if missing:
             raise RecorderError(f"observation lacks camera images {missing}")
+        objects = None
+        if self.meta.object_names:
+            absent = [n for n in self.meta.object_names if n not in (object_poses or {})]
+            if absent:
+                raise RecorderError(f"frame lacks the poses of objects {absent}")
+            objects = np.stack(
+                [np.asarray(object_poses[n], float).reshape(7) for n in self.meta.object_names]
+            )  # type: ignore[index]
         jpegs: list[Future] = [
             self._pool.submit(encode_jpeg, obs.images[c], self.config.jpeg_quality)
             for c in self.meta.camera_names
@@ -138,6 +156,8 @@ class EpisodeWriter:
             "image_t_ns": np.array(image_t, np.int64),
             "jpegs": jpegs,
         }
+        if objects is not None:
+            item[schema.OBJECT_POSES] = objects
         try:
             self._queue.put_nowait(item)
             self.counts["frames"] += 1
@@ -233,7 +253,11 @@ class EpisodeWriter:
         for k, v in attrs.items():
             f.attrs[k] = v
         g = f.create_group(schema.FRAMES)
-        for name, (shape, dtype) in schema.FRAME_DATASETS.items():
+        shapes = dict(schema.FRAME_DATASETS)
+        if m.object_names:
+            f.attrs[schema.OBJECT_NAMES] = json.dumps(list(m.object_names))
+            shapes = {schema.OBJECT_POSES: ((len(m.object_names), 7), "f8"), **shapes}
+        for name, (shape, dtype) in shapes.items():
             g.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(64, *shape)
             )
@@ -273,7 +297,7 @@ class EpisodeWriter:
                         end.resize((n + 1,))
                         end[n] = stop
                         ends[cam] = stop
-                    for name in schema.FRAME_DATASETS:  # t_ns last: it marks the frame as complete
+                    for name in schema.frame_dataset_names(frames):  # t_ns last: it marks the frame complete
                         ds = frames[name]
                         ds.resize((n + 1, *ds.shape[1:]))
                         ds[n] = item[name]

@@ -36,6 +36,18 @@ FRAME_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
     "image_t_ns": ((3,), "i8"),  # capture time of each camera's image (camera_names order)
     "t_ns": ((), "i8"),  # control tick time, time.monotonic_ns() of the recording host
 }
+# per-frame datasets present only in some episodes, written before t_ns like the others:
+# object_poses (N, K, 7): the task objects' poses (xyz, wxyz, world frame) where the rig knows them (the
+# simulation); the root attribute object_names (JSON list) gives their order
+OBJECT_POSES, OBJECT_NAMES = "object_poses", "object_names"
+OPTIONAL_FRAME_DATASETS = (OBJECT_POSES,)
+
+
+def frame_dataset_names(frames_group) -> list[str]:
+    """The per-frame datasets of an episode's /frames group, optional ones first and t_ns last."""
+    return [n for n in OPTIONAL_FRAME_DATASETS if n in frames_group] + list(FRAME_DATASETS)
+
+
 # /cameras/<name>/jpeg: (B,) uint8, the frames' JPEG files back to back; /cameras/<name>/end: (N,) int64,
 # where each frame's bytes end (frame i = jpeg[end[i-1]:end[i]]). Fixed-type datasets, because HDF5's
 # SWMR mode (crash safety) does not support variable-length types.

@@ -116,6 +116,11 @@ class Rig(abc.ABC):
     def close(self) -> None:
         """Release renderers, connections and devices. Safe to call twice."""
 
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """Poses (xyz, wxyz in the world) of the task's objects where the rig knows them (a simulation);
+        a real rig does not, and returns none."""
+        return {}
+
     def __enter__(self) -> Rig:
         return self
 

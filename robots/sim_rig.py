@@ -181,6 +181,14 @@ class SimRig(Rig):
             return TaskStatus({}, False)
         return self.task.evaluate(self.model, self.data)
 
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """The free bodies' poses (the task's objects), xyz + wxyz in the world frame."""
+        m, out = self.model, {}
+        for j in np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
+            adr = m.jnt_qposadr[j]
+            out[m.body(m.jnt_bodyid[j]).name] = self.data.qpos[adr : adr + 7].copy()
+        return out
+
     def set_joint_positions(self, q: np.ndarray) -> None:
         """Teleport the robot to ``q`` (within limits) and hold it there: for tests and scripted resets."""
         q = as_vector(q, "joint positions")

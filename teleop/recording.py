@@ -90,6 +90,7 @@ def record_episodes(
         camera_names=tuple(rig.camera_names),
         operator=operator,
         calibration_profile=profile.to_json(),
+        object_names=tuple(rig.object_poses()),
         rig={
             "kind": "sim",
             "image_size": list(rig.config.image_size),
@@ -136,7 +137,8 @@ def record_episodes(
             return False
 
         def on_step(k, obs, result, _w=writer, _loop=loop, _period=period_ns, _t=t_start):
-            _w.add_frame(obs, result.command, t_ns=None if realtime else _loop._t0_ns + k * _period)
+            t_frame = None if realtime else _loop._t0_ns + k * _period
+            _w.add_frame(obs, result.command, t_ns=t_frame, object_poses=rig.object_poses())
             if on_tick is not None:
                 op, n = _loop.source.latest(obs.t_ns), len(kept)
                 on_tick(SessionTick(n + 1, episodes, n, k, obs, result, op, dict(_w.counts), _loop.stats))

@@ -201,6 +201,17 @@ def test_episode_browser_scrubs_the_recorded_state_into_the_scene(episodes):
         np.testing.assert_allclose(d.rig.last_q, ep["state"][last])
         assert np.linalg.norm(d.rig.kin.body_pose("right_wrist_3_link")[0] - before) > 1e-3
         assert np.abs(np.array([h.wxyz for h in d.rig._handles]) - nodes_before).max() > 1e-3  # sent
+        # the simulated episode recorded its objects: they are shown where they were
+        assert ep["object_names"] and ep["object_poses"].shape == (
+            len(ep["t_ns"]),
+            len(ep["object_names"]),
+            7,
+        )
+        for k, name in enumerate(ep["object_names"]):
+            assert d.rig.frames[name].visible is not False
+            np.testing.assert_allclose(
+                d.rig.kin.body_pose(name)[0], ep["object_poses"][last, k, :3], atol=1e-9
+            )
         # playback at 8x runs to the end
         d.episodes.slider.value = 0
         d.episodes.speed.value = "8x"

@@ -188,3 +188,40 @@ def test_record_cli_on_the_simulated_rig(tmp_path):
     )
     e = load_episode(files[1], images=False)
     assert np.all(np.isfinite(e["state"])) and np.abs(np.diff(e["action"], axis=0)).max() > 0
+
+
+def test_object_poses_round_trip_and_survive_recovery(tmp_path):
+    import dataclasses
+
+    from recorder.episode_file import recover_file
+
+    meta = dataclasses.replace(META, object_names=("red_cup", "blue_cup"))
+    w = EpisodeWriter(tmp_path, meta, RecorderConfig(flush_interval_s=0.05))
+    poses = [
+        {"red_cup": np.r_[0.1 * k, 0, 0, 1, 0, 0, 0], "blue_cup": np.r_[0, 0.2 * k, 0, 1, 0, 0, 0]}
+        for k in range(12)
+    ]
+    for k in range(12):
+        w.add_frame(fake_obs(k), np.zeros(56), object_poses=poses[k])
+    with pytest.raises(RecorderError, match="blue_cup"):
+        w.add_frame(fake_obs(12), np.zeros(56), object_poses={"red_cup": poses[0]["red_cup"]})
+    path = w.finish()
+    e = load_episode(path, images=False)
+    assert e["object_names"] == ["red_cup", "blue_cup"] and e["object_poses"].shape == (12, 2, 7)
+    np.testing.assert_array_equal(e["object_poses"][:, 0, 0], 0.1 * np.arange(12))
+    np.testing.assert_array_equal(e["object_poses"][:, 1, 1], 0.2 * np.arange(12))
+    assert inspect_episode(path).frames == 12
+    # a partial file whose object poses ran one frame ahead of t_ns is trimmed to the complete frames
+    partial = tmp_path / "episode_000009.h5.partial"
+    partial.write_bytes(path.read_bytes())
+    with h5py.File(partial, "a") as f:
+        f.attrs["status"] = "recording"
+        ds = f["frames/object_poses"]
+        ds.resize((13, 2, 7))
+    rec = recover_file(partial)
+    assert rec.frames == 12 and load_episode(rec.result, images=False)["object_poses"].shape == (12, 2, 7)
+    # names and poses that disagree are a format error naming both
+    with h5py.File(path, "a") as f:
+        f.attrs["object_names"] = json.dumps(["red_cup"])
+    with pytest.raises(EpisodeFormatError, match="object_names"):
+        inspect_episode(path)

@@ -68,3 +68,8 @@ def test_auto_control_records_full_episodes(tmp_path):
         kept = record_episodes(rig, _source, tmp_path, episodes=2, seconds=0.5, log=lambda _: None)
     assert [k.frames for k in kept] == [15, 15]
     assert np.all([k.dropped_frames == 0 for k in kept])
+    from recorder.episode_file import load_episode
+
+    ep = load_episode(kept[0].path, images=False)  # the task's objects, frame by frame
+    assert ep["object_names"] and ep["object_poses"].shape == (15, len(ep["object_names"]), 7)
+    assert np.all(np.isfinite(ep["object_poses"]))
