@@ -30,6 +30,7 @@ def record_with_dashboard(
     recorder: RecorderConfig | None = None,
     seed: int = 0,
     policy: Path | None = None,
+    retarget_on: str = "tick",
 ) -> list[EpisodeResult]:
     """Record on the host clock with the dashboard's buttons as the session control."""
     out = Path(out)
@@ -43,6 +44,7 @@ def record_with_dashboard(
     try:
         return record_episodes(
             rig, make_source, out, episodes, seconds, profile=profile, operator=operator, realtime=True,
+            retarget_on=retarget_on,
             recorder=recorder, seed=seed, control=control, log=dash.recording.log,
             on_tick=dash.session_watcher(rig), instruction=lambda: control.instruction,
         )  # fmt: skip

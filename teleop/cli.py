@@ -100,10 +100,12 @@ def _record(a: argparse.Namespace) -> int:
         from dashboard.session import record_with_dashboard
 
         config = DashboardConfig(host=a.host, port=a.port)
+        live = a.operator in ("live", "link") or a.rig == "real"  # a dashboard session runs in real time
+        on = a.retarget_on if a.retarget_on != "auto" else ("sample" if live else "tick")
         with open_rig() as rig:
             record_with_dashboard(
                 rig, make, a.out, a.episodes, a.seconds, config=config, profile=profile, operator=a.operator,
-                recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed,
+                recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, retarget_on=on,
             )  # fmt: skip
         return 0
     interactive = not a.auto and sys.stdin.isatty()

@@ -127,7 +127,7 @@ def test_clicking_record_in_the_browser_writes_an_episode(browser, tmp_path):
     port = free_port()
     out = tmp_path / "recorded"
     cmd = [str(BIN / "lima-teleop"), "record", "--dashboard", "--port", str(port), "--episodes", "1",
-           "--seconds", "1", "--image-size", "64", "--out", str(out)]  # fmt: skip
+           "--seconds", "1", "--image-size", "64", "--retarget-on", "sample", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = None
