@@ -104,12 +104,7 @@ def _walk(placements, axes, q_index, q, T, origins, z_axes) -> None:
     for i in range(4):
         T[i, i] = 1.0
     for k in range(placements.shape[0]):
-        P = placements[k]
-        for r in range(3):  # tmp = T @ P (rigid: the last row stays 0 0 0 1)
-            for c in range(4):
-                tmp[r, c] = (
-                    T[r, 0] * P[0, c] + T[r, 1] * P[1, c] + T[r, 2] * P[2, c] + (T[r, 3] if c == 3 else 0.0)
-                )
+        rigid_product(T, placements[k], tmp)
         _axis_rotation(axes[k], q[q_index[k]], R)
         for r in range(3):  # T = tmp @ Rot(axis, q)
             for c in range(3):

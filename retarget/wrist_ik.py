@@ -84,7 +84,6 @@ class WristIK:
         self.home = home_configuration()[ARM_SLICES[side]].copy()
         c = self.config
         self.weights = np.array([c.position_weight, c.orientation_weight, c.posture_weight, c.damping])
-        self._q = self.home.copy()
         self._placo = self._make_placo(tree) if c.solver == "placo" else None
 
     def _make_placo(self, tree):
