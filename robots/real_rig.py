@@ -81,8 +81,17 @@ def make_hand(side: str, entry: HandEntry, backends: RigBackends) -> HandDriver:
 class RealRig(Rig):
     """The real bimanual rig. Sides or cameras absent from the rig file are simply not driven."""
 
-    def __init__(self, rig_file: RigFile, backends: RigBackends | None = None):
+    def __init__(
+        self, rig_file: RigFile, backends: RigBackends | None = None, hand_command_hz: float = 100.0
+    ):
+        if not hand_command_hz > 0:
+            raise ValueError(f"hand_command_hz must be > 0, got {hand_command_hz}")
         self.rig_file = rig_file
+        # hand targets go out at most this often: a CAN hand carries each as 22 frames plus 22 replies,
+        # so 100 Hz uses about half of a 1 Mbit/s bus (the arms' servo threads take any rate)
+        self.hand_period_s = 1.0 / hand_command_hz
+        self._hands_sent_s = -np.inf
+        self._hands_pending = False
         self.backends = backends or RigBackends()
         self.fps = rig_file.fps
         self.description = RigDescription()
@@ -122,12 +131,14 @@ class RealRig(Rig):
             self.close()
             raise
         self._target = self._measured_q()
+        self._period_target = self._target.copy()
 
     # --- Rig interface ---------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Observation:
         """Adopt the measured pose as the target (no motion); return the first observation."""
         self._check_open()
         self._target = self._measured_q()
+        self._period_target = self._target.copy()
         self._next_tick = None
         return self.observe()
 
@@ -135,18 +146,29 @@ class RealRig(Rig):
         self._check_open()
         if self.stopped_reason is not None:
             raise SafetyStopError(f"the rig is stopped: {self.stopped_reason}; rearm() after clearing it")
-        report = self.filter.apply(targets, self._target)
+        # relative to the target at the last step: commands within one period (sample-driven
+        # retargeting) together move at most one period's worth
+        report = self.filter.apply(targets, self._period_target)
         if self.holding_reason is not None:  # holding: the target stays; the request is reported unapplied
             return CommandReport(self._target.copy(), report.clamped, report.rate_limited)
         self._target = report.target
         for side, arm in self.arms.items():
             arm.set_target(self._target[ARM_SLICES[side]])
+        self._hands_pending = True
+        if time.monotonic() - self._hands_sent_s >= self.hand_period_s:
+            self._send_hands()
+        return report
+
+    def _send_hands(self) -> None:
         for side, hand in self.hands.items():
             hand.command(self._target[HAND_SLICES[side]])
-        return report
+        self._hands_sent_s, self._hands_pending = time.monotonic(), False
 
     def step(self) -> None:
         self._check_open()
+        if self._hands_pending:  # the newest hand target, held back by the rate cap, goes out now
+            self._send_hands()
+        self._period_target = self._target.copy()
         now = time.monotonic()
         if self._next_tick is None:
             self._next_tick = now

@@ -118,7 +118,9 @@ class SimRig(Rig):
 
     def command(self, targets: np.ndarray) -> CommandReport:
         self._check_open()
-        report = self.filter.apply(targets, self._target)
+        # relative to the target at the last step: however many commands come within one period
+        # (sample-driven retargeting), together they move at most one period's worth
+        report = self.filter.apply(targets, self._prev_target)
         self._target = report.target
         return report
 

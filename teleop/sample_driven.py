@@ -8,7 +8,9 @@ plus one thread wake-up. On the real rig the arms' servo threads (125 / 500 Hz) 
 their next cycle; in simulation it takes effect at the next physics step.
 
 Safety is unchanged: the retargeter is told the time since its last command, so its per-step change
-limits shrink in proportion and the joints' speed limits hold however often samples arrive. Samples
+limits shrink in proportion and the joints' speed limits hold however often samples arrive. The rigs
+hold the line too: their command filters limit all commands within one period together, and the real
+rig sends hand targets at most ``hand_command_hz`` (a CAN hand's bus). Samples
 that arrive while a frame is being retargeted are merged into the next frame (the latest state wins).
 
 While it runs, the interpreter's thread switch interval is shortened (``switch_interval_s``, 0.5 ms by

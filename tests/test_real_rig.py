@@ -141,6 +141,24 @@ def test_command_observe_and_hold(rig):
     r.resume()
 
 
+def test_hand_targets_are_rate_capped_and_the_newest_goes_out_on_step(rig):
+    """Commands faster than the hand rate (sample-driven retargeting) never flood the hand's bus."""
+    r, _, sdk, _, _, _ = rig
+    obs = r.reset()
+    dev = sdk.devices["left"]
+    dev.sent.clear()
+    t0 = time.monotonic()
+    k = 0
+    while time.monotonic() - t0 < 0.1:  # 100 ms of commands, as fast as they come
+        target = obs.q.copy()
+        target[HAND_SLICES["left"]] += 0.001 * (k % 10)
+        r.command(target)
+        k += 1
+    assert k > 50 and len(dev.sent) <= 0.1 / r.hand_period_s + 1, (k, len(dev.sent))
+    r.step()
+    np.testing.assert_allclose(dev.sent[-1], target[HAND_SLICES["left"]])  # the newest, not a stale one
+
+
 def test_stop_latches_and_hand_fault_surfaces(rig):
     r, ctls, sdk, *_ = rig
     r.reset()

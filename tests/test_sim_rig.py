@@ -146,6 +146,22 @@ def test_large_steps_are_rate_limited(sim_rig):
     np.testing.assert_array_equal(np.delete(report.target, i), np.delete(home_configuration(), i))
 
 
+def test_many_commands_within_one_period_move_at_most_one_periods_worth(sim_rig):
+    """Sample-driven retargeting commands several times per step: together they stay within the limit."""
+    sim_rig.reset(0)
+    i = index_of("left_shoulder_pan")
+    vmax_step = joint_limits().velocity[i] / 30.0
+    for k in range(1, 6):  # each one asks for a bit more than the last
+        req = sim_rig.target
+        req[i] = home_configuration()[i] + 0.5 * k * vmax_step
+        sim_rig.command(req)
+    assert sim_rig.target[i] - home_configuration()[i] == pytest.approx(vmax_step)
+    sim_rig.step()  # the next period starts from there
+    req = sim_rig.target
+    req[i] += 1.0
+    assert sim_rig.command(req).target[i] - home_configuration()[i] == pytest.approx(2 * vmax_step)
+
+
 def test_reset_is_seeded(sim_rig):
     def cups(seed):
         sim_rig.reset(seed)
