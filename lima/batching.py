@@ -1,16 +1,47 @@
-"""From recorder dataset items to LiMA training batches (tensors, normalized)."""
+"""From recorder dataset items to LiMA training batches (tensors, normalized).
+
+Actions are either absolute joint targets or, with ``relative_actions``, targets relative to the state
+at the chunk's start (``action[t + k] - state[t]``). Relative chunks start near zero whatever the pose,
+so a barely trained policy holds still instead of pulling toward the mean pose of the data.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from recorder.dataset import EpisodeDataset
+from recorder.dataset import EpisodeDataset, NormStats
 
 
-def collate(items: list[dict], dataset: EpisodeDataset) -> dict:
-    """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera; state and action normalized."""
-    st, ac = dataset.state_stats, dataset.action_stats
+def relative_action_stats(dataset: EpisodeDataset, chunk: int) -> NormStats:
+    """Statistics of ``action[t + k] - state[t]`` over every window (k < chunk, padded as the dataset
+    pads: past the end the last action repeats)."""
+    total, total2, n = np.zeros(56), np.zeros(56), 0
+    lo, hi = np.full(56, np.inf), np.full(56, -np.inf)
+    for ep in dataset.episodes:
+        state, action = ep["state"].astype(np.float64), ep["action"].astype(np.float64)
+        last = len(action) - 1
+        idx = np.minimum(np.arange(len(state))[:, None] + np.arange(chunk)[None], last)  # (N, K)
+        delta = action[idx] - state[:, None]  # (N, K, 56)
+        flat = delta.reshape(-1, delta.shape[-1])
+        total += flat.sum(0)
+        total2 += (flat**2).sum(0)
+        n += len(flat)
+        lo, hi = np.minimum(lo, flat.min(0)), np.maximum(hi, flat.max(0))
+    mean = total / n
+    std = np.sqrt(np.maximum(total2 / n - mean**2, 0.0))
+    return NormStats(mean, np.where(std < 1e-6, 1.0, std), lo, hi)
+
+
+def collate(
+    items: list[dict], dataset: EpisodeDataset, action_stats: NormStats | None = None, relative: bool = False
+) -> dict:
+    """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera; state and action normalized
+    (with ``relative``, the action relative to the item's state, normalized by ``action_stats``)."""
+    st = dataset.state_stats
+    ac = action_stats or dataset.action_stats
+    if relative and action_stats is None:
+        raise ValueError("relative actions need their own statistics (relative_action_stats)")
 
     def imgs(key: str, future: bool) -> dict[str, torch.Tensor]:
         out = {}
@@ -19,11 +50,15 @@ def collate(items: list[dict], dataset: EpisodeDataset) -> dict:
             out[cam] = torch.from_numpy(arr).permute(0, 3, 1, 2).float() / 255.0
         return out
 
+    def action(it: dict) -> np.ndarray:
+        a = np.asarray(it["action"], np.float64)
+        return ac.normalize(a - np.asarray(it["state"], np.float64)[None] if relative else a)
+
     return {
         "images": imgs("images", False),
         "future_images": imgs("future_images", True),
         "state": torch.from_numpy(np.stack([st.normalize(it["state"]) for it in items])).float(),
-        "action": torch.from_numpy(np.stack([ac.normalize(it["action"]) for it in items])).float(),
+        "action": torch.from_numpy(np.stack([action(it) for it in items])).float(),
         "action_is_pad": torch.from_numpy(np.stack([it["action_is_pad"] for it in items])),
         "instruction": [it["instruction"] for it in items],
     }

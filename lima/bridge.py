@@ -11,8 +11,8 @@ With accumulated variances sigma_t^2 = int_0^t beta and sigma_bar_t^2 = int_t^1 
 exact at both ends with zero variance there. Training draws X_t from it and regresses X0 (x0
 prediction). Sampling starts at X1 (plus sigma1 noise) and steps down a grid of times, each step drawing
 from q(X_s | X0_hat, X_t), the Brownian-bridge posterior between 0 and t given the prediction X0_hat.
-Boundary Noise Injection perturbs the intent boundary during training (probability p_bni, scale gamma)
-so the Refiner tolerates imperfect Dreamer intents.
+Boundary Noise Injection (``inject_boundary_noise``) perturbs the intent during training (probability
+p_bni, scale gamma) so the Refiner tolerates imperfect Dreamer intents.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ class BridgeConfig:
     symmetric: bool = True  # I2SB: beta rises to the middle and falls back; False: monotone
     sampling_steps: int = 10  # the paper's N (5 coarse, 15 slow)
     sigma1: float = 0.0  # std of the noise added to X1 when sampling starts
-    p_bni: float = 0.0  # Boundary Noise Injection probability (training)
-    bni_gamma: float = 0.0  # Boundary Noise Injection scale
+    p_bni: float = 0.1  # Boundary Noise Injection probability (training; the paper: "small")
+    bni_gamma: float = 0.05  # Boundary Noise Injection scale (the paper: gamma << 1)
 
     def __post_init__(self) -> None:
         if self.n_timesteps < 2 or self.sampling_steps < 1:
@@ -108,9 +108,11 @@ class LatentBridge:
         return x1 + pick.reshape((-1,) + (1,) * (x1.ndim - 1)) * c.bni_gamma * eps
 
     def training_pair(self, x0: torch.Tensor, x1: torch.Tensor, generator: torch.Generator | None = None):
-        """(X_t, t) for x0-prediction training: t ~ U(0, 1], X_t ~ q(X_t | X0, BNI(X1))."""
+        """(X_t, t) for x0-prediction training: t ~ U(0, 1], X_t ~ q(X_t | X0, X1).
+
+        Boundary Noise Injection is applied by the caller to the intent itself, before X1 is built from
+        it, so that the Refiner's conditioning and its bridge boundary see the same perturbed intent."""
         t = torch.rand(x0.shape[0], generator=generator, device=x0.device).clamp(min=1e-3)
-        x1 = self.inject_boundary_noise(x1, generator)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device, dtype=x0.dtype)
         return self.sample_xt(x0, x1, t, noise), t
 

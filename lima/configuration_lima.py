@@ -25,6 +25,9 @@ class LimaConfig:
     coarse_steps: int = 8  # steps of the Dreamer's coarse action prior (replicated up to K)
     delta_t: int = 4  # Dreamer refresh interval in Refiner updates
     action_dim: int = 56  # the 56-vector
+    # chunks as targets relative to the state at the chunk's start (de-normalized, then added to the
+    # measured q); False: absolute joint targets
+    relative_actions: bool = True
     # the slow system is the heavy one (paper: Dreamer ~2B, Refiner ~1B); tiny keeps that proportion
     dreamer_width: int = 256
     dreamer_depth: int = 6
@@ -35,6 +38,15 @@ class LimaConfig:
     mlp_ratio: float = 4.0
     text_dim: int = 128  # language embedding width (T5-XXL: 4096)
     dreamer_steps: int = 4  # "preliminary" denoising steps of the Dreamer at inference
+    # the Dreamer sees the proprioceptive state, tiled into its blank slot (the paper's state tokens by
+    # "structural repetitive padding", no projection); without it the coarse absolute-joint action prior
+    # must be read off the pixels
+    dreamer_state: bool = True
+    # what the Refiner is trained on as Z_int: "preliminary" = the Dreamer's own preliminary denoising
+    # from pure noise (detached; what inference hands over), "training_sample" = its x0 prediction at
+    # the Dreamer's training time t, which near t = 0 is almost the ground truth the Refiner must produce
+    refiner_intent: str = "preliminary"
+    intent_steps: int = 1  # preliminary steps used for the training-time intent (inference: dreamer_steps)
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---
@@ -65,6 +77,10 @@ class LimaConfig:
             bad("delta_t", "must be >= 1")
         if self.refiner_prior not in ("bridge", "gaussian_crossattn"):
             bad("refiner_prior", "expected 'bridge' or 'gaussian_crossattn'")
+        if self.refiner_intent not in ("preliminary", "training_sample"):
+            bad("refiner_intent", "expected 'preliminary' or 'training_sample'")
+        if self.intent_steps < 1 or self.dreamer_steps < 1:
+            bad("intent_steps" if self.intent_steps < 1 else "dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):
             bad("objective", "expected 'bridge' or 'flow_matching'")
         slot = self.latent_channels * self.latent_hw**2

@@ -2,9 +2,11 @@
 
 Training (``losses``): views and future views are encoded by the visual tokenizer (its reconstruction
 loss trains it jointly; diffusion losses see detached latents). The Dreamer learns x0-prediction on a
-rectified noising path of its target slots (action, *_future); its prediction, detached, is the intent
-Z_int. The Refiner learns x0-prediction on the latent bridge between its target X0 and the prior X1
-built from Z_int (with Boundary Noise Injection). L = L_dream + lambda L_refine (+ L_recon).
+rectified noising path of its target slots (action, *_future), given the current views and the state.
+The Refiner's intent Z_int is what inference hands it: the Dreamer's preliminary denoising from pure
+noise (detached; ``refiner_intent``), lightly perturbed by Boundary Noise Injection. The Refiner learns
+x0-prediction on the latent bridge between its target X0 and the prior X1 built from that Z_int.
+L = L_dream + lambda L_refine (+ L_recon).
 Inference: ``dream`` runs a few preliminary denoising steps; ``refine`` samples the bridge from X1 in
 N steps; ``read_chunk`` decodes the (K, 56) chunk (normalized; the policy de-normalizes).
 """
@@ -65,7 +67,7 @@ class LimaModel(nn.Module):
         text, tmask = self.text(batch["instruction"])
 
         # Dreamer: rectified noising of its target slots, x0 prediction
-        z0 = self.processor.dreamer_target(views, fut, chunk)
+        z0 = self.processor.dreamer_target(views, fut, chunk, batch["state"])
         t = torch.rand(b, generator=generator, device=z0.device)
         eps = torch.randn(z0.shape, generator=generator, device=z0.device)
         m = _mask(DREAM_TARGET, z0)
@@ -76,7 +78,12 @@ class LimaModel(nn.Module):
 
         # Refiner: the latent bridge from the intent prior to the execution latent
         x0 = self.processor.refiner_target(views, fut, chunk)
-        z_int = z0_hat.detach()
+        if c.refiner_intent == "preliminary":  # the intent inference hands over, not a near-clean one
+            with torch.no_grad():
+                z_int = self._denoise(z0, text, tmask, generator, c.intent_steps)
+        else:
+            z_int = z0_hat.detach()
+        z_int = self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path
         r = _mask(REFINE_TARGET, x0)
         if c.refiner_prior == "bridge" and c.objective == "bridge":
             x1 = self.processor.bridge_prior(z_int, views)
@@ -100,13 +107,14 @@ class LimaModel(nn.Module):
 
     # --- inference -------------------------------------------------------------------------------
     @torch.no_grad()
-    def dream(self, views, text, tmask, generator=None, steps: int | None = None) -> torch.Tensor:
-        """Z_int after a few preliminary denoising steps (Dreamer layout)."""
-        steps = steps or self.config.dreamer_steps
-        b = next(iter(views.values())).shape[0]
-        target = self.processor.dream.empty(b, device=next(iter(views.values())).device)
-        for cam, lat in views.items():
-            self.processor.dream.write(target, CAMERA_SLOTS[cam], lat)
+    def dream(self, views, state, text, tmask, generator=None, steps: int | None = None) -> torch.Tensor:
+        """Z_int after a few preliminary denoising steps (Dreamer layout); ``state`` (B, 56) normalized."""
+        target = self.processor.dreamer_condition(views, state)
+        return self._denoise(target, text, tmask, generator, steps or self.config.dreamer_steps)
+
+    def _denoise(self, target, text, tmask, generator, steps: int) -> torch.Tensor:
+        """From noise in the target slots (the given slots taken from ``target``) down in ``steps``."""
+        b = target.shape[0]
         m = _mask(DREAM_TARGET, target)
         eps = torch.randn(target.shape, generator=generator, device=target.device)
         z = torch.where(m, eps, target)

@@ -2,7 +2,8 @@
 and the real rig alike.
 
 ``act(observation)`` takes a rig :class:`~robots.rig.Observation` (or a dict with ``images``, ``q``)
-and returns the next action chunk, (K, 56) absolute joint targets, de-normalized. Calls go through the
+and returns the next action chunk, (K, 56) absolute joint targets, de-normalized (a run trained on relative
+chunks gets the measured q added back). Calls go through the
 asynchronous runtime (Dreamer every ``delta_t`` calls, Refiner every call). Consecutive chunks are
 blended over ``blend_steps`` so the commanded trajectory stays continuous at chunk boundaries.
 """
@@ -47,11 +48,12 @@ class Policy:
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
         text, mask = self.model.text([self.instruction])
-        return self.model.dream(obs["views"], text, mask, self.generator)
+        return self.model.dream(obs["views"], obs["state"], text, mask, self.generator)
 
     def _refine(self, obs: dict, z_int: torch.Tensor) -> torch.Tensor:
         z = self.model.refine(z_int, obs["views"], obs["state"], self.generator)
-        return self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
+        chunk = self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
+        return chunk + obs["q"] if self.config.relative_actions else chunk
 
     # --- public --------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -69,8 +71,12 @@ class Policy:
                 img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
             tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
         views = self.model.encode(tensors)
-        state = torch.from_numpy(((np.asarray(q, np.float32) - self.state_mean) / self.state_std)[None])
-        chunk = self.runtime.step({"views": views, "state": state}).numpy().astype(np.float64)
+        q = np.asarray(q, np.float32)
+        if q.shape != (self.config.action_dim,):
+            raise ValueError(f"observation q must be ({self.config.action_dim},), got {q.shape}")
+        state = torch.from_numpy(((q - self.state_mean) / self.state_std)[None])
+        obs = {"views": views, "state": state, "q": torch.from_numpy(q)}
+        chunk = self.runtime.step(obs).numpy().astype(np.float64)
         return self._blend(chunk)
 
     def _blend(self, chunk: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Assembling LiMA's latents from data, and reading action chunks back out.
 
-Dreamer layout (targets): current views in left_wrist / right_wrist / primary, the coarse action prior
+Dreamer layout (targets): current views in left_wrist / right_wrist / primary, the normalized state
+tiled into ``blank`` (given, like the views; ``LimaConfig.dreamer_state``), the coarse action prior
 (every K/coarse_steps-th step of the normalized chunk) tiled into ``action``, the future views in the
 ``*_future`` slots. Refiner layout (X0): current views, the chunk's arm / left-hand / right-hand parts
 tiled into their slots (or the whole chunk in ``arm_action`` without multi-action tokens), the primary
@@ -42,11 +43,28 @@ class LimaProcessor:
         for cam, lat in views.items():
             layout.write(z, CAMERA_SLOTS[cam], lat)
 
-    def dreamer_target(self, views, futures, chunk_norm: torch.Tensor) -> torch.Tensor:
-        """(B, C, 8, H, W); ``chunk_norm`` is (B, K, 56) normalized."""
-        b = chunk_norm.shape[0]
-        z = self.dream.empty(b, device=chunk_norm.device)
+    def dreamer_condition(self, views, state_norm: torch.Tensor | None) -> torch.Tensor:
+        """The Dreamer's given slots: current views, and the state tiled into ``blank`` (zeros elsewhere)."""
+        ref = next(iter(views.values()))
+        z = self.dream.empty(ref.shape[0], device=ref.device, dtype=ref.dtype)
         self._views(self.dream, z, views)
+        if self.config.dreamer_state:
+            if state_norm is None:
+                raise ValueError("LimaConfig.dreamer_state is on: the Dreamer needs the (B, 56) state")
+            if state_norm.ndim != 2 or state_norm.shape != (ref.shape[0], self.config.action_dim):
+                raise ValueError(
+                    f"state must be (B, {self.config.action_dim}) for B = {ref.shape[0]}, "
+                    f"got {tuple(state_norm.shape)}"
+                )
+            self.dream.write_vector(z, "blank", state_norm.to(z.dtype))
+        return z
+
+    def dreamer_target(
+        self, views, futures, chunk_norm: torch.Tensor, state_norm: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, C, 8, H, W); ``chunk_norm`` is (B, K, 56) normalized, ``state_norm`` (B, 56)."""
+        b = chunk_norm.shape[0]
+        z = self.dreamer_condition(views, state_norm)
         coarse = chunk_norm[:, :: self.stride]  # (B, coarse_steps, 56)
         self.dream.write_vector(z, "action", coarse.reshape(b, -1))
         if self.config.future_visual_intent:

@@ -24,7 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
-from lima.batching import collate
+from lima.batching import collate, relative_action_stats
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
 from lima.modeling_lima import LimaModel
@@ -74,6 +74,10 @@ def _config_to_json(cfg: LimaConfig) -> dict:
 
 def config_from_json(d: dict) -> LimaConfig:
     d = dict(d)
+    # runs saved before these switches existed were trained without them
+    d.setdefault("dreamer_state", False)
+    d.setdefault("refiner_intent", "training_sample")
+    d.setdefault("relative_actions", False)
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
@@ -157,7 +161,8 @@ def train(
     dataset = EpisodeDataset(data, window)
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
-    proc = LimaProcessor(cfg, dataset.action_stats.mean, dataset.action_stats.std)
+    action_stats = relative_action_stats(dataset, cfg.chunk) if cfg.relative_actions else dataset.action_stats
+    proc = LimaProcessor(cfg, action_stats.mean, action_stats.std)
     model = LimaModel(cfg, proc).to(device)
     start = 0
     history: list[dict] = []
@@ -187,7 +192,9 @@ def train(
         shuffle=sampler is None,
         sampler=sampler,
         num_workers=tc.num_workers,
-        collate_fn=functools.partial(collate, dataset=dataset),
+        collate_fn=functools.partial(
+            collate, dataset=dataset, action_stats=action_stats, relative=cfg.relative_actions
+        ),
         drop_last=len(dataset) >= tc.batch_size,
         generator=g,
         persistent_workers=tc.num_workers > 0,
@@ -198,8 +205,8 @@ def train(
 
         writer = SummaryWriter(str(run / "tensorboard"))
     extra = {
-        "action_mean": dataset.action_stats.mean.tolist(),
-        "action_std": dataset.action_stats.std.tolist(),
+        "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
+        "action_std": action_stats.std.tolist(),
         "state_mean": dataset.state_stats.mean.tolist(),
         "state_std": dataset.state_stats.std.tolist(),
         "cameras": list(dataset.cameras),

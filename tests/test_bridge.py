@@ -57,7 +57,10 @@ def test_boundary_noise_injection_and_training_pairs():
     x1 = torch.zeros(1000, 8)
     noisy = b.inject_boundary_noise(x1, g)
     assert float(noisy.std()) == pytest.approx(0.5, rel=0.05)
-    assert torch.equal(LatentBridge(BridgeConfig()).inject_boundary_noise(x1), x1)  # off by default
+    assert torch.equal(LatentBridge(BridgeConfig(p_bni=0.0)).inject_boundary_noise(x1), x1)  # switched off
+    on = LatentBridge(BridgeConfig()).inject_boundary_noise(torch.zeros(4000, 8), g)  # the default: light
+    hit = (on.abs().sum(1) > 0).float().mean()
+    assert float(hit) == pytest.approx(BridgeConfig().p_bni, abs=0.03) and float(on.abs().max()) < 1.0
     xt, t = b.training_pair(torch.ones(16, 8), x1[:16], g)
     assert xt.shape == (16, 8) and bool(((t > 0) & (t <= 1)).all())
     with pytest.raises(ValueError, match="p_bni"):

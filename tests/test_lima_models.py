@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -75,5 +76,50 @@ def test_ablation_inference_paths_run(variant):
         c: torch.randn(1, 16, cfg.latent_hw, cfg.latent_hw) for c in ("head", "left_wrist", "right_wrist")
     }
     text, mask = model.text(["stack"])
-    z = model.refine(model.dream(views, text, mask), views, torch.zeros(1, 56), steps=3)
+    z = model.refine(model.dream(views, torch.zeros(1, 56), text, mask), views, torch.zeros(1, 56), steps=3)
     assert model.processor.read_chunk(z).shape == (1, cfg.chunk, 56) and torch.isfinite(z).all()
+
+
+def test_the_dreamer_is_given_the_state_and_never_the_answer():
+    """The state is tiled into the Dreamer's blank slot; the training-time intent is a preliminary
+    denoising from noise, so it carries no copy of the recorded chunk."""
+    from lima.configuration_lima import preset
+    from lima.modeling_lima import LimaModel
+    from lima.processor_lima import LimaProcessor
+
+    torch.manual_seed(0)
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    model = LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), np.ones(56)))
+    cams = ("head", "left_wrist", "right_wrist")
+    views = {c: torch.randn(2, 16, cfg.latent_hw, cfg.latent_hw) for c in cams}
+    state = torch.randn(2, 56)
+    seen = []
+    model.dreamer.embed.register_forward_hook(lambda mod, args, out: seen.append(args[0].clone()))
+    text, mask = model.text(["stack", "stack"])
+    model.dream(views, state, text, mask, steps=2)
+    blank = model.processor.dream.read_vector(seen[0], "blank", 56)
+    torch.testing.assert_close(blank, state)
+    with pytest.raises(ValueError, match="needs the"):
+        model.dream(views, None, text, mask)
+    # two training batches that differ only in the recorded chunk hand the Refiner the same intent
+    # (the same generator seed gives the same noise and the same boundary noise in both)
+    images = {c: torch.rand(2, 3, 64, 64) for c in ("head", "left_wrist", "right_wrist")}
+    batch = {"images": images, "future_images": images, "state": state, "instruction": ["stack"] * 2}
+
+    def intents(m: LimaModel) -> list[torch.Tensor]:
+        for p in m.dreamer.final.parameters():  # an untrained final layer is zero: predict something
+            torch.nn.init.normal_(p, std=0.05, generator=torch.Generator().manual_seed(3))
+        got: list[torch.Tensor] = []
+        hook = m.refiner.register_forward_hook(lambda mod, args, out: got.append(args[2].clone()))
+        for chunk in (torch.zeros(2, 16, 56), torch.full((2, 16, 56), 3.0)):
+            m.losses(batch | {"action": chunk}, torch.Generator().manual_seed(7))
+        hook.remove()
+        return got
+
+    same = intents(model)
+    torch.testing.assert_close(same[0], same[1])
+    # the other switch shows what the check detects: the x0 prediction at the Dreamer's own noise level
+    # carries the recorded chunk through to the Refiner
+    leak_cfg = cfg.replace(refiner_intent="training_sample")
+    leaky = intents(LimaModel(leak_cfg, LimaProcessor(leak_cfg, np.zeros(56), np.ones(56))))
+    assert not torch.allclose(leaky[0], leaky[1])

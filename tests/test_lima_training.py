@@ -34,7 +34,9 @@ def test_processor_round_trips_the_chunk(data, multi_action_tokens):
     views = {c: torch.randn(2, 16, cfg.latent_hw, cfg.latent_hw) for c in ds.cameras}
     x0 = proc.refiner_target(views, views, batch["action"])
     torch.testing.assert_close(proc.read_chunk(x0), batch["action"], rtol=0, atol=0)
-    z = proc.dreamer_target(views, views, batch["action"])
+    z = proc.dreamer_target(views, views, batch["action"], batch["state"])
+    # the state is given to the Dreamer tiled into its blank slot
+    torch.testing.assert_close(proc.dream.read_vector(z, "blank", 56), batch["state"], rtol=0, atol=0)
     x1 = proc.bridge_prior(z, views)
     # the coarse action prior is replicated along the horizon: step k carries coarse step k // stride
     coarse = batch["action"][:, :: proc.stride]
@@ -63,7 +65,7 @@ def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(epis
         with torch.no_grad():
             views = model.encode(batch["images"])
             text, mask = model.text(batch["instruction"])
-            z_int = model.dream(views, text, mask, torch.Generator().manual_seed(1))
+            z_int = model.dream(views, batch["state"], text, mask, torch.Generator().manual_seed(1))
             z = model.refine(z_int, views, batch["state"], torch.Generator().manual_seed(2))
             return float((model.processor.read_chunk(z) - batch["action"]).abs().mean())
 
@@ -85,6 +87,6 @@ def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(epis
     mean_only = float(batch["action"].abs().mean())
     assert after < 0.1 and after < before / 5 and after < mean_only / 5, (before, after, mean_only)
     chunk = model.processor.unnormalize(model.processor.read_chunk(model.refine(
-        model.dream(model.encode(batch["images"]), *model.text(batch["instruction"])),
+        model.dream(model.encode(batch["images"]), batch["state"], *model.text(batch["instruction"])),
         model.encode(batch["images"]), batch["state"])))  # fmt: skip
     assert chunk.shape == (2, cfg.chunk, 56) and torch.isfinite(chunk).all()
