@@ -12,25 +12,34 @@ import torch
 
 from recorder.dataset import EpisodeDataset, NormStats
 
+STD_FLOOR = 1e-6  # a joint that never moves in the data keeps (almost) exactly its recorded value
 
-def relative_action_stats(dataset: EpisodeDataset, chunk: int) -> NormStats:
-    """Statistics of ``action[t + k] - state[t]`` over every window (k < chunk, padded as the dataset
-    pads: past the end the last action repeats)."""
+
+def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormStats:
+    """Normalization of the policy's outputs: statistics of the absolute actions, or of
+    ``action[t + k] - state[t]`` over every window (k < chunk, padded as the dataset pads: past the end
+    the last action repeats).
+
+    Unlike the input statistics, a constant joint keeps a tiny std instead of 1: de-normalizing maps
+    the network's small errors on it to nothing, so a hand that never moved in the demonstrations is
+    not set wandering by a tenth of a radian of output noise."""
     total, total2, n = np.zeros(56), np.zeros(56), 0
     lo, hi = np.full(56, np.inf), np.full(56, -np.inf)
     for ep in dataset.episodes:
         state, action = ep["state"].astype(np.float64), ep["action"].astype(np.float64)
-        last = len(action) - 1
-        idx = np.minimum(np.arange(len(state))[:, None] + np.arange(chunk)[None], last)  # (N, K)
-        delta = action[idx] - state[:, None]  # (N, K, 56)
-        flat = delta.reshape(-1, delta.shape[-1])
+        if relative:
+            last = len(action) - 1
+            idx = np.minimum(np.arange(len(state))[:, None] + np.arange(chunk)[None], last)  # (N, K)
+            flat = (action[idx] - state[:, None]).reshape(-1, action.shape[-1])  # (N K, 56)
+        else:
+            flat = action
         total += flat.sum(0)
         total2 += (flat**2).sum(0)
         n += len(flat)
         lo, hi = np.minimum(lo, flat.min(0)), np.maximum(hi, flat.max(0))
     mean = total / n
     std = np.sqrt(np.maximum(total2 / n - mean**2, 0.0))
-    return NormStats(mean, np.where(std < 1e-6, 1.0, std), lo, hi)
+    return NormStats(mean, np.maximum(std, STD_FLOOR), lo, hi)
 
 
 def collate(
@@ -41,7 +50,7 @@ def collate(
     st = dataset.state_stats
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
-        raise ValueError("relative actions need their own statistics (relative_action_stats)")
+        raise ValueError("relative actions need their own statistics (action_stats(..., relative=True))")
 
     def imgs(key: str, future: bool) -> dict[str, torch.Tensor]:
         out = {}

@@ -55,6 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
     e.add_argument("--rig", choices=["sim", "real"], default="sim", help="real: operator-judged trials")
     e.add_argument("--rig-file", type=Path, default=None, help="the lab's rig file (--rig real)")
+    k = sub.add_parser("check", help="open-loop check: a run's chunks on recorded frames vs holding still")
+    k.add_argument("--policy", type=Path, required=True, help="lima train run folder")
+    k.add_argument("--data", type=Path, required=True, help="folder of episode files (its training data)")
+    k.add_argument("--samples", type=int, default=32, help="frames to sample")
+    k.add_argument("--seed", type=int, default=0)
     b = sub.add_parser("baseline-train", help="train a LeRobot baseline (ACT, Diffusion) on episodes")
     b.add_argument("--data", type=Path, required=True, help="folder of episode files")
     b.add_argument("--policy", choices=["act", "diffusion"], default="act", help="LeRobot policy type")
@@ -96,6 +101,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "eval":
         return _cmd_eval(args)
+    if args.command == "check":
+        from lima.open_loop import open_loop_check
+        from recorder.errors import EpisodeFormatError
+
+        try:
+            report = open_loop_check(args.policy, args.data, args.samples, args.seed)
+        except (EpisodeFormatError, ValueError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(report.format_table())
+        return 0
     if args.command == "baseline-train":
         from lima.lerobot_baseline import train_baseline_from_episodes
         from recorder.errors import EpisodeFormatError

@@ -37,7 +37,10 @@ class LimaConfig:
     refiner_heads: int = 4
     mlp_ratio: float = 4.0
     text_dim: int = 128  # language embedding width (T5-XXL: 4096)
-    dreamer_steps: int = 4  # "preliminary" denoising steps of the Dreamer at inference
+    # "preliminary" denoising steps of the Dreamer, at inference and for the Refiner's training-time
+    # intent alike (so the Refiner trains on the intents it will get); each costs a Dreamer pass per
+    # training step, so tiny takes one, the paper preset four
+    dreamer_steps: int = 1
     # the Dreamer sees the proprioceptive state, tiled into its blank slot (the paper's state tokens by
     # "structural repetitive padding", no projection); without it the coarse absolute-joint action prior
     # must be read off the pixels
@@ -46,7 +49,6 @@ class LimaConfig:
     # from pure noise (detached; what inference hands over), "training_sample" = its x0 prediction at
     # the Dreamer's training time t, which near t = 0 is almost the ground truth the Refiner must produce
     refiner_intent: str = "preliminary"
-    intent_steps: int = 1  # preliminary steps used for the training-time intent (inference: dreamer_steps)
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---
@@ -79,8 +81,8 @@ class LimaConfig:
             bad("refiner_prior", "expected 'bridge' or 'gaussian_crossattn'")
         if self.refiner_intent not in ("preliminary", "training_sample"):
             bad("refiner_intent", "expected 'preliminary' or 'training_sample'")
-        if self.intent_steps < 1 or self.dreamer_steps < 1:
-            bad("intent_steps" if self.intent_steps < 1 else "dreamer_steps", "must be >= 1")
+        if self.dreamer_steps < 1:
+            bad("dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):
             bad("objective", "expected 'bridge' or 'flow_matching'")
         slot = self.latent_channels * self.latent_hw**2

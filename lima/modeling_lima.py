@@ -80,7 +80,7 @@ class LimaModel(nn.Module):
         x0 = self.processor.refiner_target(views, fut, chunk)
         if c.refiner_intent == "preliminary":  # the intent inference hands over, not a near-clean one
             with torch.no_grad():
-                z_int = self._denoise(z0, text, tmask, generator, c.intent_steps)
+                z_int = self._denoise(z0, text, tmask, generator, c.dreamer_steps)
         else:
             z_int = z0_hat.detach()
         z_int = self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path

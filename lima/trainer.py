@@ -24,7 +24,8 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
-from lima.batching import collate, relative_action_stats
+from lima.batching import action_stats as output_stats
+from lima.batching import collate
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
 from lima.modeling_lima import LimaModel
@@ -78,6 +79,7 @@ def config_from_json(d: dict) -> LimaConfig:
     d.setdefault("dreamer_state", False)
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
+    d.pop("intent_steps", None)  # briefly its own field; now dreamer_steps
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
@@ -161,7 +163,7 @@ def train(
     dataset = EpisodeDataset(data, window)
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
-    action_stats = relative_action_stats(dataset, cfg.chunk) if cfg.relative_actions else dataset.action_stats
+    action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     proc = LimaProcessor(cfg, action_stats.mean, action_stats.std)
     model = LimaModel(cfg, proc).to(device)
     start = 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lima.batching import collate, relative_action_stats
+from lima.batching import STD_FLOOR, action_stats, collate
 from recorder.dataset import EpisodeDataset, WindowConfig
 
 
@@ -16,16 +16,16 @@ def dataset(episodes_64):
 
 
 def test_relative_statistics_are_those_of_every_window(dataset):
-    stats = relative_action_stats(dataset, 16)
+    stats = action_stats(dataset, 16, relative=True)
     deltas = np.concatenate([dataset[i]["action"] - dataset[i]["state"][None] for i in range(len(dataset))])
     np.testing.assert_allclose(stats.mean, deltas.mean(0), atol=1e-9)
-    np.testing.assert_allclose(stats.std, np.where(deltas.std(0) < 1e-6, 1.0, deltas.std(0)), atol=1e-9)
+    np.testing.assert_allclose(stats.std, np.maximum(deltas.std(0), STD_FLOOR), atol=1e-9)
     np.testing.assert_allclose(stats.min, deltas.min(0), atol=0)
     np.testing.assert_allclose(stats.max, deltas.max(0), atol=0)
 
 
 def test_relative_chunks_give_the_recorded_targets_back(dataset):
-    stats = relative_action_stats(dataset, 16)
+    stats = action_stats(dataset, 16, relative=True)
     items = [dataset[0], dataset[len(dataset) // 2]]
     batch = collate(items, dataset, action_stats=stats, relative=True)
     for b, it in enumerate(items):
@@ -33,5 +33,17 @@ def test_relative_chunks_give_the_recorded_targets_back(dataset):
         np.testing.assert_allclose(back, it["action"], atol=1e-5)
     absolute = collate(items, dataset)
     assert not torch.allclose(absolute["action"], batch["action"])
-    with pytest.raises(ValueError, match="relative_action_stats"):
+    with pytest.raises(ValueError, match="own statistics"):
         collate(items, dataset, relative=True)
+
+
+def test_a_joint_that_never_moves_is_not_set_wandering(dataset):
+    """Output statistics keep a constant joint's std tiny, so the network's output noise on it
+    de-normalizes to (almost) nothing; the input statistics' std of 1 would make it radians."""
+    stats = action_stats(dataset, 16, relative=False)
+    frozen = np.flatnonzero(np.ptp(np.concatenate([ep["action"] for ep in dataset.episodes]), axis=0) == 0)
+    assert len(frozen) > 0  # the left arm and hand do not move in Stack Cup
+    noise = np.full(56, 0.2)  # a plausible output error, in normalized units
+    moved = np.abs(stats.unnormalize(noise) - stats.unnormalize(np.zeros(56)))
+    assert moved[frozen].max() <= 0.2 * STD_FLOOR * (1 + 1e-6)
+    np.testing.assert_allclose(stats.std[frozen], STD_FLOOR)

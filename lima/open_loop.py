@@ -1,0 +1,81 @@
+"""Open-loop check of a trained run: its chunks on recorded frames against the recorded chunks, beside
+the chunk "hold the current pose".
+
+A policy whose chunks, on frames like those it was trained on, are no closer to what the demonstrator
+did than simply holding still cannot work in closed loop, whatever its training loss says. This check
+takes seconds and needs no simulation, so it is the first thing to run on a new run (``lima check``).
+Each sampled frame goes through :class:`~lima.policy.Policy` exactly as a live observation would (fresh
+runtime, so the Dreamer runs on that frame); errors are mean absolute joint errors over the chunk, rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robots.layout import LEFT_ARM, LEFT_HAND, RIGHT_ARM, RIGHT_HAND
+
+PARTS = {"left_arm": LEFT_ARM, "right_arm": RIGHT_ARM, "left_hand": LEFT_HAND, "right_hand": RIGHT_HAND}
+
+
+@dataclass
+class OpenLoopReport:
+    samples: int
+    policy_error: dict[str, float]  # part -> mean |chunk - recorded chunk|, rad
+    hold_error: dict[str, float]  # part -> mean |current state - recorded chunk|, rad
+
+    def ratio(self, part: str) -> float:
+        """Policy error over hold-still error: below 1 the policy predicts the motion better than nothing."""
+        hold = self.hold_error[part]
+        return self.policy_error[part] / hold if hold > 0 else float("inf")
+
+    def format_table(self) -> str:
+        lines = [
+            f"open loop on {self.samples} recorded frames: mean |error| over the chunk, rad",
+            "",
+            "| part | policy | hold still | policy / hold |",
+            "|---|---|---|---|",
+        ]
+        for part in PARTS:
+            p, h = self.policy_error[part], self.hold_error[part]
+            lines.append(f"| {part} | {p:.4f} | {h:.4f} | {self.ratio(part):.2f} |")
+        return "\n".join(lines)
+
+
+def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: int = 0) -> OpenLoopReport:
+    """Sample ``samples`` frames of the episodes in ``data`` and compare the run's chunks with theirs."""
+    from lima.policy import Policy
+    from recorder.dataset import EpisodeDataset, WindowConfig
+
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1, got {samples}")
+    policy = Policy.load(run)
+    c = policy.config
+    window = WindowConfig(chunk=c.chunk, future_offsets=(c.chunk,), image_size=c.image_size)
+    dataset = EpisodeDataset(data, window)
+    missing = [cam for cam in policy.cameras if cam not in dataset.cameras]
+    if missing:
+        raise ValueError(f"the episodes in {data} lack the cameras {missing} the run was trained on")
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(len(dataset), size=min(samples, len(dataset)), replace=False)
+    pol: dict[str, list[float]] = {p: [] for p in PARTS}
+    hold: dict[str, list[float]] = {p: [] for p in PARTS}
+    try:
+        for i in picks:
+            item = dataset[int(i)]
+            policy.reset(seed=int(i))
+            chunk = policy.act({"images": item["images"], "q": item["state"]})
+            recorded, state = np.asarray(item["action"]), np.asarray(item["state"])
+            for part, sl in PARTS.items():
+                pol[part].append(float(np.abs(chunk[:, sl] - recorded[:, sl]).mean()))
+                hold[part].append(float(np.abs(state[None, sl] - recorded[:, sl]).mean()))
+    finally:
+        policy.close()
+        dataset.close()
+    return OpenLoopReport(
+        samples=len(picks),
+        policy_error={p: float(np.mean(v)) for p, v in pol.items()},
+        hold_error={p: float(np.mean(v)) for p, v in hold.items()},
+    )
