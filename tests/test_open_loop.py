@@ -1,0 +1,55 @@
+"""lima check: a run's chunks on recorded frames against the recorded chunks and holding still."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lima.open_loop import PARTS, open_loop_check
+from lima.trainer import TrainConfig, train
+from recorder.dataset import EpisodeDataset, WindowConfig
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def run(episodes_128, tmp_path_factory):
+    tc = TrainConfig(
+        steps=4, batch_size=2, warmup_steps=2, decay_steps=4, num_workers=0, checkpoint_every=100
+    )
+    return train(episodes_128, tmp_path_factory.mktemp("check") / "run", "tiny", tc, progress=False)
+
+
+def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episodes_128):
+    report = open_loop_check(run, episodes_128, samples=5, seed=3)
+    assert report.samples == 5 and set(report.policy_error) == set(PARTS)
+    # the hold-still figure, recomputed from the same frames by hand
+    ds = EpisodeDataset(episodes_128, WindowConfig(chunk=32, future_offsets=(32,), image_size=128))
+    picks = np.random.default_rng(3).choice(len(ds), size=5, replace=False)
+    right = PARTS["right_arm"]
+    hold = np.mean(
+        [np.abs(ds[int(i)]["state"][None, right] - ds[int(i)]["action"][:, right]).mean() for i in picks]
+    )
+    assert report.hold_error["right_arm"] == pytest.approx(hold, rel=1e-9)
+    assert all(np.isfinite(v) and v >= 0 for v in report.policy_error.values())
+    assert "policy / hold" in report.format_table()
+    with pytest.raises(ValueError, match="samples"):
+        open_loop_check(run, episodes_128, samples=0)
+
+
+def test_lima_check_prints_the_table_and_names_bad_data(run, episodes_128, tmp_path):
+    ok = subprocess.run(
+        [str(BIN / "lima"), "check", "--policy", str(run), "--data", str(episodes_128), "--samples", "3"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert "| right_arm |" in ok.stdout and "on 3 recorded frames" in ok.stdout
+    bad = subprocess.run(
+        [str(BIN / "lima"), "check", "--policy", str(run), "--data", str(tmp_path)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "no finished episodes" in bad.stderr
