@@ -51,12 +51,10 @@ def main() -> None:
         task="stack_cup", trials=a.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
     report = evaluate(lambda rig: LimaEvalPolicy(a.out / "run"), a.out / "eval", ec).to_json()
-    import dataclasses
-
     history = json.loads((a.out / "run" / "history.json").read_text())
     result = {
         "machine": describe(),
-        "config": dataclasses.asdict(preset("tiny")),
+        "config": json.loads((a.out / "run" / "checkpoints" / "last" / "config.json").read_text()),
         "loss_first_last_100_steps": [
             float(sum(h["loss"] for h in history[:10]) / len(history[:10])),
             float(sum(h["loss"] for h in history[-10:]) / len(history[-10:])),

@@ -25,9 +25,10 @@ class LimaConfig:
     coarse_steps: int = 8  # steps of the Dreamer's coarse action prior (replicated up to K)
     delta_t: int = 4  # Dreamer refresh interval in Refiner updates
     action_dim: int = 56  # the 56-vector
-    # chunks as targets relative to the state at the chunk's start (de-normalized, then added to the
-    # measured q); False: absolute joint targets
-    relative_actions: bool = True
+    # True: chunks as targets relative to the state at the chunk's start (de-normalized, then added to
+    # the measured q). Off by default: in closed loop on Stack Cup (4000 steps) the arm drifted without
+    # bound (wrist joints swept over 4 rad), while absolute targets stay on the data's poses
+    relative_actions: bool = False
     # the slow system is the heavy one (paper: Dreamer ~2B, Refiner ~1B); tiny keeps that proportion
     dreamer_width: int = 256
     dreamer_depth: int = 6

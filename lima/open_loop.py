@@ -27,9 +27,10 @@ class OpenLoopReport:
     hold_error: dict[str, float]  # part -> mean |current state - recorded chunk|, rad
 
     def ratio(self, part: str) -> float:
-        """Policy error over hold-still error: below 1 the policy predicts the motion better than nothing."""
+        """Policy error over hold-still error: below 1 the policy predicts the motion better than nothing.
+        NaN for a part that never moves in the sampled frames (nothing to predict)."""
         hold = self.hold_error[part]
-        return self.policy_error[part] / hold if hold > 0 else float("inf")
+        return self.policy_error[part] / hold if hold > 1e-9 else float("nan")
 
     def format_table(self) -> str:
         lines = [
@@ -40,7 +41,9 @@ class OpenLoopReport:
         ]
         for part in PARTS:
             p, h = self.policy_error[part], self.hold_error[part]
-            lines.append(f"| {part} | {p:.4f} | {h:.4f} | {self.ratio(part):.2f} |")
+            r = self.ratio(part)
+            shown = "- (does not move)" if np.isnan(r) else f"{r:.2f}"
+            lines.append(f"| {part} | {p:.4f} | {h:.4f} | {shown} |")
         return "\n".join(lines)
 
 

@@ -37,6 +37,9 @@ def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episod
     assert report.hold_error["right_arm"] == pytest.approx(hold, rel=1e-9)
     assert all(np.isfinite(v) and v >= 0 for v in report.policy_error.values())
     assert "policy / hold" in report.format_table()
+    # Stack Cup leaves the left arm where it is: nothing to predict there, so no ratio
+    assert report.hold_error["left_arm"] == 0.0 and np.isnan(report.ratio("left_arm"))
+    assert "| left_arm |" in report.format_table() and "does not move" in report.format_table()
     with pytest.raises(ValueError, match="samples"):
         open_loop_check(run, episodes_128, samples=0)
 

@@ -79,6 +79,29 @@ def test_policy_acts_with_smooth_chunk_boundaries(episodes, tmp_path):
         policy.act({"images": {}, "q": np.zeros(56)})
 
 
+def test_a_run_trained_on_relative_chunks_acts_in_absolute_targets(episodes, tmp_path):
+    """The chunk comes back as absolute targets: the measured q is added to the de-normalized chunk.
+    The left arm never moves in the recorded Stack Cup episodes, so its targets are the measured pose."""
+    from robots.layout import LEFT_ARM
+    from robots.sim_rig import SimRig
+
+    cfg = preset("tiny", relative_actions=True)
+    run = train(episodes, tmp_path / "r", cfg, _tc(2), progress=False)
+    policy = Policy.load(run)
+    assert policy.config.relative_actions
+    with SimRig(image_size=(128, 128)) as rig:
+        obs = rig.reset(0)
+        chunk = policy.act(obs)
+    policy.close()
+    assert chunk.shape == (cfg.chunk, 56) and np.all(np.isfinite(chunk))
+    held = np.broadcast_to(obs.q[LEFT_ARM], (cfg.chunk, 6))
+    np.testing.assert_allclose(chunk[:, LEFT_ARM], held, atol=1e-4)
+    again = Policy.load(run)
+    with pytest.raises(ValueError, match="q must be"):
+        again.act({"images": obs.images, "q": np.zeros(12)})
+    again.close()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
