@@ -46,12 +46,12 @@ def main() -> None:
     )
     train(a.data, a.out / "run", preset("tiny"), tc)
     minutes = (time.perf_counter() - t0) / 60
-    steps = int(json.loads((a.out / "run" / "history.json").read_text())[-1]["step"])
+    history = json.loads((a.out / "run" / "history.json").read_text())
+    steps = int(history[-1]["step"])
     ec = EvalConfig(
         task="stack_cup", trials=a.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
     report = evaluate(lambda rig: LimaEvalPolicy(a.out / "run"), a.out / "eval", ec).to_json()
-    history = json.loads((a.out / "run" / "history.json").read_text())
     result = {
         "machine": describe(),
         "config": json.loads((a.out / "run" / "checkpoints" / "last" / "config.json").read_text()),

@@ -1,8 +1,9 @@
 """From recorder dataset items to LiMA training batches (tensors, normalized).
 
-Actions are either absolute joint targets or, with ``relative_actions``, targets relative to the state
-at the chunk's start (``action[t + k] - state[t]``). Relative chunks start near zero whatever the pose,
-so a barely trained policy holds still instead of pulling toward the mean pose of the data.
+Actions are either absolute joint targets (the default) or, with ``relative_actions``, targets relative
+to the state at the chunk's start (``action[t + k] - state[t]``). Relative chunks start near zero
+whatever the pose, but nothing anchors them to a pose: in closed loop they drifted (see
+``LimaConfig.relative_actions``).
 """
 
 from __future__ import annotations

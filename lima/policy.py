@@ -2,10 +2,10 @@
 and the real rig alike.
 
 ``act(observation)`` takes a rig :class:`~robots.rig.Observation` (or a dict with ``images``, ``q``)
-and returns the next action chunk, (K, 56) absolute joint targets, de-normalized (a run trained on relative
-chunks gets the measured q added back). Calls go through the
-asynchronous runtime (Dreamer every ``delta_t`` calls, Refiner every call). Consecutive chunks are
-blended over ``blend_steps`` so the commanded trajectory stays continuous at chunk boundaries.
+and returns the next action chunk, (K, 56) absolute joint targets, de-normalized (a run trained on
+relative chunks gets the measured q added back). Calls go through the asynchronous runtime (Dreamer
+every ``delta_t`` calls, Refiner every call). Consecutive chunks are blended over ``blend_steps`` so the
+commanded trajectory stays continuous at chunk boundaries.
 """
 
 from __future__ import annotations

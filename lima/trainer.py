@@ -79,7 +79,6 @@ def config_from_json(d: dict) -> LimaConfig:
     d.setdefault("dreamer_state", False)
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
-    d.pop("intent_steps", None)  # briefly its own field; now dreamer_steps
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
