@@ -46,8 +46,10 @@ def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormSta
 def collate(
     items: list[dict], dataset: EpisodeDataset, action_stats: NormStats | None = None, relative: bool = False
 ) -> dict:
-    """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera; state and action normalized
-    (with ``relative``, the action relative to the item's state, normalized by ``action_stats``)."""
+    """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera (or, for items from
+    :class:`lima.latent_cache.LatentWindows`, cached view latents as (B, C, h, w) float32 per camera);
+    state and action normalized (with ``relative``, the action relative to the item's state,
+    normalized by ``action_stats``)."""
     st = dataset.state_stats
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
@@ -64,9 +66,16 @@ def collate(
         a = np.asarray(it["action"], np.float64)
         return ac.normalize(a - np.asarray(it["state"], np.float64)[None] if relative else a)
 
+    def latents(key: str, future: bool) -> dict[str, torch.Tensor]:
+        return {cam: torch.stack([it[key][cam][0] if future else it[key][cam] for it in items]).float()
+                for cam in dataset.cameras}  # fmt: skip
+
+    if "latents" in items[0]:
+        views = {"latents": latents("latents", False), "future_latents": latents("future_latents", True)}
+    else:
+        views = {"images": imgs("images", False), "future_images": imgs("future_images", True)}
     return {
-        "images": imgs("images", False),
-        "future_images": imgs("future_images", True),
+        **views,
         "state": torch.from_numpy(np.stack([st.normalize(it["state"]) for it in items])).float(),
         "action": torch.from_numpy(np.stack([action(it) for it in items])).float(),
         "action_is_pad": torch.from_numpy(np.stack([it["action_is_pad"] for it in items])),

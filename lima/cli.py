@@ -39,6 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--workers", type=int, default=2)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument(
+        "--tokenizer-steps", type=int, default=1000,
+        help="steps training the visual tokenizer alone before it is frozen and every view encoded once",
+    )  # fmt: skip
+    t.add_argument(
+        "--joint-tokenizer", action="store_true", help="train the tokenizer with the policy instead"
+    )
     t.add_argument("--resume", action="store_true")
     e = sub.add_parser("eval", help="roll a policy out in closed loop on the simulated rig; SR, PSR, stages")
     e.add_argument(
@@ -91,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         warmup = args.warmup if args.warmup is not None else min(2500, max(1, args.steps // 20))
         decay = min(40_000, max(warmup + 1, args.steps))
         tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, peak_lr=args.lr, warmup_steps=warmup,
-                         decay_steps=decay, num_workers=args.workers, seed=args.seed)  # fmt: skip
+                         decay_steps=decay, num_workers=args.workers, seed=args.seed,
+                         tokenizer_steps=args.tokenizer_steps,
+                         joint_tokenizer=args.joint_tokenizer)  # fmt: skip
         try:
             run = train(args.data, args.out, args.preset, tc, resume=args.resume)
         except (EpisodeFormatError, ValueError) as exc:

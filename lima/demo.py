@@ -32,6 +32,7 @@ class DemoConfig:
     image_size: int = 128  # camera and policy resolution, px (the tiny preset's)
     train_minutes: float = 6.0  # training budget, wall clock
     train_steps: int = 20_000  # upper bound on optimizer steps (the budget usually stops first)
+    tokenizer_steps: int = 300  # tokenizer-only steps before it is frozen (inside the training budget)
     batch_size: int = 8
     eval_trials: int = 4  # closed-loop trials on unseen seeds
     eval_seconds: float = 20.0  # simulated time limit per trial, s
@@ -61,6 +62,7 @@ class DemoConfig:
             image_size=64,
             train_minutes=2.0,
             train_steps=6,
+            tokenizer_steps=4,
             batch_size=2,
             eval_trials=1,
             eval_seconds=2.0,
@@ -135,6 +137,7 @@ def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
         max_minutes=cfg.train_minutes,
         seed=cfg.seed,
         checkpoint_every=max(cfg.train_steps, 1),
+        tokenizer_steps=cfg.tokenizer_steps,
         log_every=min(10, cfg.train_steps),
     )
     train(episodes_dir, run_dir, model_cfg, tc)

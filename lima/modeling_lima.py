@@ -1,8 +1,10 @@
 """The whole LiMA policy: tokenizers, Future Dreamer, Motion Refiner, latent bridge, and its losses.
 
-Training (``losses``): views and future views are encoded by the visual tokenizer (its reconstruction
-loss trains it jointly; diffusion losses see detached latents). The Dreamer learns x0-prediction on a
-rectified noising path of its target slots (action, *_future), given the current views and the state.
+Training (``losses``): views and future views come encoded by the frozen visual tokenizer
+(``batch["latents"]``, see ``lima.latent_cache``) or, with a jointly trained tokenizer, are encoded
+here (its reconstruction loss trains it; diffusion losses see detached latents). The Dreamer learns
+x0-prediction on a rectified noising path of its target slots (action, *_future), given the current
+views and the state.
 The Refiner's intent Z_int is what inference hands it: the Dreamer's preliminary denoising from pure
 noise (detached; ``refiner_intent``), lightly perturbed by Boundary Noise Injection. The Refiner learns
 x0-prediction on the latent bridge between its target X0 and the prior X1 built from that Z_int.
@@ -58,10 +60,14 @@ class LimaModel(nn.Module):
     # --- training --------------------------------------------------------------------------------
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         c = self.config
-        images, futures = batch["images"], batch["future_images"]
-        recon = sum(F.mse_loss(self.tokenizer(img), img) for img in images.values()) / len(images)
-        views = {k: v.detach() for k, v in self.encode(images).items()}
-        fut = {k: v.detach() for k, v in self.encode(futures).items()}
+        if "latents" in batch:  # views encoded once by the frozen tokenizer (lima.latent_cache)
+            views, fut = batch["latents"], batch["future_latents"]
+            recon = torch.zeros((), device=batch["action"].device)
+        else:  # the tokenizer trains jointly through its reconstruction loss
+            images, futures = batch["images"], batch["future_images"]
+            recon = sum(F.mse_loss(self.tokenizer(img), img) for img in images.values()) / len(images)
+            views = {k: v.detach() for k, v in self.encode(images).items()}
+            fut = {k: v.detach() for k, v in self.encode(futures).items()}
         chunk = batch["action"]  # (B, K, 56) normalized
         b = chunk.shape[0]
         text, tmask = self.text(batch["instruction"])

@@ -45,16 +45,32 @@ class ConvAutoencoder(nn.Module):
             nn.Conv2d(w, 3, 3, 1, 1),
         )
         self.latent_channels = latent_channels
+        # per-channel standardization of the latents (like a VAE's scaling factor): fitted on the
+        # recorded frames when the tokenizer is frozen, so the diffusion sees unit-scale view latents
+        # as it sees unit-scale noise; identity until then
+        self.register_buffer("latent_shift", torch.zeros(latent_channels))
+        self.register_buffer("latent_scale", torch.ones(latent_channels))
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3 or images.shape[2] % 8 or images.shape[3] % 8:
             raise ValueError(
                 f"images must be (B, 3, H, W) with H, W divisible by 8, got {tuple(images.shape)}"
             )
-        return self.encoder(images * 2 - 1)  # (B, C, H/8, W/8)
+        raw = self.encoder(images * 2 - 1)  # (B, C, H/8, W/8)
+        return (raw - self.latent_shift.view(1, -1, 1, 1)) / self.latent_scale.view(1, -1, 1, 1)
 
     def decode(self, latents: torch.Tensor) -> torch.Tensor:
-        return (self.decoder(latents) + 1) / 2  # (B, 3, H, W)
+        raw = latents * self.latent_scale.view(1, -1, 1, 1) + self.latent_shift.view(1, -1, 1, 1)
+        return (self.decoder(raw) + 1) / 2  # (B, 3, H, W)
+
+    def set_latent_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Standardize future encodings with these per-channel raw statistics (std floored)."""
+        if mean.shape != (self.latent_channels,) or std.shape != (self.latent_channels,):
+            raise ValueError(
+                f"latent stats must be ({self.latent_channels},), got {tuple(mean.shape)}, {tuple(std.shape)}"
+            )
+        self.latent_shift.copy_(mean)
+        self.latent_scale.copy_(std.clamp(min=1e-3))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.decode(self.encode(images))

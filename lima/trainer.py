@@ -28,6 +28,7 @@ from lima.batching import action_stats as output_stats
 from lima.batching import collate
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
+from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
 from lima.modeling_lima import LimaModel
 from lima.processor_lima import LimaProcessor
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -48,9 +49,18 @@ class TrainConfig:
     log_every: int = 10
     checkpoint_every: int = 500
     grad_clip: float = 1.0
+    # the visual tokenizer is trained alone on the recorded frames for this many steps, then frozen,
+    # and every view encoded once (lima.latent_cache), as the paper's frozen pretrained VAE; 0 freezes
+    # it as initialized
+    tokenizer_steps: int = 1000
+    tokenizer_batch: int = 32  # views per tokenizer step
+    tokenizer_lr: float = 1e-3
+    joint_tokenizer: bool = False  # True: no freezing, the tokenizer trains with the policy (no cache)
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "log_every", "checkpoint_every"):
+        if self.tokenizer_steps < 0:
+            raise ValueError(f"TrainConfig.tokenizer_steps must be >= 0, got {self.tokenizer_steps}")
+        for name in ("steps", "batch_size", "log_every", "checkpoint_every", "tokenizer_batch"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.peak_lr > 0:
@@ -114,9 +124,22 @@ def load_model(ckpt: str | Path, use_ema: bool = True) -> tuple[LimaModel, dict]
     weights = ckpt / (
         "ema.safetensors" if use_ema and (ckpt / "ema.safetensors").is_file() else "model.safetensors"
     )
-    model.load_state_dict(load_file(str(weights)))
+    _load_weights(model, load_file(str(weights)))
     model.eval()
     return model, state
+
+
+# buffers that runs saved before they existed lack; their defaults reproduce the old behaviour
+_OPTIONAL_KEYS = {"tokenizer.latent_shift", "tokenizer.latent_scale"}
+
+
+def _load_weights(model: LimaModel, weights: dict[str, torch.Tensor]) -> None:
+    missing, unexpected = model.load_state_dict(weights, strict=False)
+    if unexpected or set(missing) - _OPTIONAL_KEYS:
+        raise RuntimeError(
+            f"checkpoint does not match the model: missing {sorted(set(missing) - _OPTIONAL_KEYS)}, "
+            f"unexpected {sorted(unexpected)}"
+        )
 
 
 def _plot(history: list[dict], path: Path) -> None:
@@ -128,7 +151,8 @@ def _plot(history: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     steps = [h["step"] for h in history]
     for key in ("loss", "dream", "refine", "recon"):
-        ax.plot(steps, [h[key] for h in history], label=key)
+        if any(h[key] > 0 for h in history):  # recon is 0 with a frozen tokenizer
+            ax.plot(steps, [h[key] for h in history], label=key)
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.legend()
@@ -165,40 +189,68 @@ def train(
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     proc = LimaProcessor(cfg, action_stats.mean, action_stats.std)
     model = LimaModel(cfg, proc).to(device)
+    deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
     start = 0
     history: list[dict] = []
-    opt = torch.optim.AdamW(model.parameters(), lr=tc.peak_lr, weight_decay=tc.weight_decay)
     last = run / "checkpoints" / "last"
-    if resume and (last / "model.safetensors").is_file():
-        model.load_state_dict(load_file(str(last / "model.safetensors")))
-        if (last / "optimizer.pt").is_file():
-            opt.load_state_dict(torch.load(last / "optimizer.pt", weights_only=True))
-        start = json.loads((last / "state.json").read_text())["step"]
+    resumed = resume and (last / "model.safetensors").is_file()
+    saved_state = json.loads((last / "state.json").read_text()) if resumed else {}
+    if resumed:
+        _load_weights(model, load_file(str(last / "model.safetensors")))
+        start = saved_state["step"]
         if (run / "history.json").is_file():
             history = json.loads((run / "history.json").read_text())
-    ema = copy.deepcopy(model).eval()
-    if resume and (last / "ema.safetensors").is_file():
-        ema.load_state_dict(load_file(str(last / "ema.safetensors")))
-    for p in ema.parameters():
-        p.requires_grad_(False)
+    tok_info = saved_state.get("tokenizer", {"frozen": False})
+    if resumed and tok_info["frozen"] == tc.joint_tokenizer:
+        raise ValueError(
+            f"{run}: cannot resume with joint_tokenizer={tc.joint_tokenizer}; its tokenizer: {tok_info}"
+        )
+    if not tc.joint_tokenizer and not tok_info["frozen"]:
+        tok_history = pretrain_tokenizer(
+            model.tokenizer, dataset, tc.tokenizer_steps, tc.tokenizer_batch, tc.tokenizer_lr, tc.seed,
+            progress=progress and rank == 0,
+        )  # fmt: skip
+        (run / "tokenizer_history.json").write_text(json.dumps(tok_history))
+        recon = [h["recon"] for h in tok_history]
+        tok_info = {"frozen": True, "pretrain_steps": tc.tokenizer_steps,
+                    "recon_first": recon[0] if recon else None,
+                    "recon_last": recon[-1] if recon else None}  # fmt: skip
+    if tok_info["frozen"]:
+        freeze(model.tokenizer)
+    opt = torch.optim.AdamW(
+        [p for p in model.parameters() if p.requires_grad], lr=tc.peak_lr, weight_decay=tc.weight_decay
+    )
+    if resumed and (last / "optimizer.pt").is_file():
+        opt.load_state_dict(torch.load(last / "optimizer.pt", weights_only=True))
     train_model = model
-    if distributed:
+    if distributed:  # DDP copies rank 0's weights and buffers (the pretrained tokenizer too) to every rank
         ids = [device.index] if device.type == "cuda" else None
         train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
-    sampler = torch.utils.data.DistributedSampler(dataset, seed=tc.seed) if distributed else None
+    windows: torch.utils.data.Dataset = dataset
+    workers = tc.num_workers
+    if tok_info["frozen"]:  # every view encoded once; items are cheap, so no worker processes
+        tok = model.tokenizer  # a resumed run keeps its saved standardization
+        cache = LatentCache(tok, dataset) if resumed else standardized_cache(tok, dataset)
+        windows, workers = LatentWindows(dataset, cache), 0
+    ema = copy.deepcopy(model).eval()
+    if resumed and (last / "ema.safetensors").is_file():
+        _load_weights(ema, load_file(str(last / "ema.safetensors")))
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    sampler = torch.utils.data.DistributedSampler(windows, seed=tc.seed) if distributed else None
     g = torch.Generator().manual_seed(tc.seed)
     loader = DataLoader(
-        dataset,
+        windows,
         batch_size=tc.batch_size,
         shuffle=sampler is None,
         sampler=sampler,
-        num_workers=tc.num_workers,
+        num_workers=workers,
         collate_fn=functools.partial(
             collate, dataset=dataset, action_stats=action_stats, relative=cfg.relative_actions
         ),
         drop_last=len(dataset) >= tc.batch_size,
         generator=g,
-        persistent_workers=tc.num_workers > 0,
+        persistent_workers=workers > 0,
     )
     writer = None
     if rank == 0:
@@ -212,6 +264,7 @@ def train(
         "state_std": dataset.state_stats.std.tolist(),
         "cameras": list(dataset.cameras),
         "data": str(data),
+        "tokenizer": tok_info,
     }
     from tqdm import tqdm
 
@@ -220,7 +273,6 @@ def train(
     step, t_last, seen = start, time.perf_counter(), 0
     gen = torch.Generator(device=device.type).manual_seed(tc.seed + 1000 * rank + start)
     epoch = 0
-    deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
     out_of_time = False
     while step < tc.steps and not out_of_time:
         if sampler is not None:

@@ -115,7 +115,8 @@ class EpisodeDataset:
             f = self._files[e] = h5py.File(self.episodes[e]["path"], "r")
         return f
 
-    def _view(self, e: int, cam: str, t: int) -> np.ndarray:
+    def view(self, e: int, cam: str, t: int) -> np.ndarray:
+        """Frame ``t`` of episode ``e`` from camera ``cam``: (H, W, 3) uint8, resized as configured."""
         ends = self.episodes[e]["ends"][cam]
         start = int(ends[t - 1]) if t > 0 else 0
         img = decode_jpeg(self._file(e)[f"{schema.CAMERAS}/{cam}/jpeg"][start : int(ends[t])])
@@ -124,23 +125,33 @@ class EpisodeDataset:
             img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
         return img
 
-    def __getitem__(self, i: int) -> dict:
+    def future_frames(self, i: int) -> list[int]:
+        """The frame indices of item ``i``'s future views, one per future offset (clamped to the end)."""
+        e, t = self.index[i]
+        return [min(t + o, self.episodes[e]["n"] - 1) for o in self.config.future_offsets]
+
+    def arrays(self, i: int) -> dict:
+        """Item ``i`` without its views: state, action chunk (padded), pad mask, instruction, e, t."""
         e, t = self.index[i]
         ep, K = self.episodes[e], self.config.chunk
-        n = ep["n"]
-        idx = np.minimum(np.arange(t, t + K), n - 1)
+        idx = np.minimum(np.arange(t, t + K), ep["n"] - 1)
         return {
-            "images": {c: self._view(e, c, t) for c in self.cameras},
-            "future_images": {
-                c: np.stack([self._view(e, c, min(t + o, n - 1)) for o in self.config.future_offsets])
-                for c in self.cameras
-            },
             "state": ep["state"][t],
             "action": ep["action"][idx],
-            "action_is_pad": np.arange(t, t + K) >= n,
+            "action_is_pad": np.arange(t, t + K) >= ep["n"],
             "instruction": ep["instruction"],
             "episode": e,
             "t": t,
+        }
+
+    def __getitem__(self, i: int) -> dict:
+        e, t = self.index[i]
+        return {
+            "images": {c: self.view(e, c, t) for c in self.cameras},
+            "future_images": {
+                c: np.stack([self.view(e, c, f) for f in self.future_frames(i)]) for c in self.cameras
+            },
+            **self.arrays(i),
         }
 
     def stats_json(self) -> dict:

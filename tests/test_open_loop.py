@@ -19,7 +19,13 @@ BIN = Path(sys.executable).parent
 @pytest.fixture(scope="module")
 def run(episodes_128, tmp_path_factory):
     tc = TrainConfig(
-        steps=4, batch_size=2, warmup_steps=2, decay_steps=4, num_workers=0, checkpoint_every=100
+        steps=4,
+        batch_size=2,
+        warmup_steps=2,
+        decay_steps=4,
+        num_workers=0,
+        checkpoint_every=100,
+        tokenizer_steps=2,
     )
     return train(episodes_128, tmp_path_factory.mktemp("check") / "run", "tiny", tc, progress=False)
 

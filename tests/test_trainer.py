@@ -38,7 +38,7 @@ def test_paper_learning_rate_schedule():
 def _tc(steps: int) -> TrainConfig:
     return TrainConfig(
         steps=steps, batch_size=2, warmup_steps=2, decay_steps=steps, num_workers=0, log_every=2,
-        checkpoint_every=100, peak_lr=1e-3,
+        checkpoint_every=100, peak_lr=1e-3, tokenizer_steps=2,
     )  # fmt: skip
 
 
@@ -113,7 +113,7 @@ def test_torchrun_two_processes_on_cpu(episodes, tmp_path):
     cmd = [
         sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
         "--master_port", str(_free_port()), "-m", "lima", "train", "--data", str(episodes), "--out", str(out),
-        "--steps", "3", "--batch-size", "2", "--workers", "0",
+        "--steps", "3", "--batch-size", "2", "--workers", "0", "--tokenizer-steps", "2",
     ]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -122,7 +122,7 @@ def test_torchrun_two_processes_on_cpu(episodes, tmp_path):
 
 def test_a_wall_clock_budget_stops_training_and_logs_the_last_step(episodes, tmp_path):
     tc = TrainConfig(steps=100_000, batch_size=2, warmup_steps=1, decay_steps=10, num_workers=0,
-                     log_every=1000, max_minutes=0.002)  # fmt: skip
+                     log_every=1000, max_minutes=0.002, tokenizer_steps=2)  # fmt: skip
     run = train(episodes, tmp_path / "budget", "tiny", tc, progress=False)
     hist = json.loads((run / "history.json").read_text())
     state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())

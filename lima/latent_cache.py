@@ -1,0 +1,134 @@
+"""A frozen visual tokenizer and the recorded views encoded once.
+
+The paper's tokenizer is a pretrained VAE (Wan2.1) that stays frozen while the Dreamer and the Refiner
+train. Without its weights here, ``lima train`` does the same in two stages: it trains the
+convolutional autoencoder alone on the recorded frames for a number of steps, freezes it, standardizes
+its latents per channel, and encodes every recorded view once (:class:`LatentCache`). The policy then
+trains on the cached latents (:class:`LatentWindows`): the views stop being a moving target under the
+diffusion models, and a training step no longer encodes six views and decodes three per sample, nor
+decodes any JPEG.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from lima.tokenizers import ConvAutoencoder
+from recorder.dataset import EpisodeDataset
+
+
+def _batch_to_tensor(frames: list[np.ndarray]) -> torch.Tensor:
+    return torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
+
+
+def pretrain_tokenizer(
+    tokenizer: ConvAutoencoder,
+    dataset: EpisodeDataset,
+    steps: int,
+    batch_size: int = 32,
+    lr: float = 1e-3,
+    seed: int = 0,
+    progress: bool = False,
+) -> list[dict]:
+    """Train the autoencoder alone on random recorded views (every camera); returns its loss history."""
+    if steps < 0 or batch_size < 1:
+        got = (steps, batch_size)
+        raise ValueError(f"pretrain_tokenizer: need steps >= 0 and batch_size >= 1, got {got}")
+    from tqdm import tqdm
+
+    device = next(tokenizer.parameters()).device
+    rng = np.random.default_rng(seed)
+    opt = torch.optim.AdamW(tokenizer.parameters(), lr=lr, weight_decay=0.0)
+    tokenizer.train()
+    history = []
+    cams = dataset.cameras
+    for step in tqdm(range(steps), disable=not progress, desc="lima tokenizer"):
+        picks = rng.integers(0, len(dataset.index), size=batch_size)
+        cam_ids = rng.integers(0, len(cams), size=batch_size)
+        frames = [dataset.view(dataset.index[i][0], cams[c], dataset.index[i][1])
+                  for i, c in zip(picks, cam_ids, strict=True)]  # fmt: skip
+        x = _batch_to_tensor(frames).to(device)
+        loss = F.mse_loss(tokenizer(x), x)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        history.append({"step": step + 1, "recon": float(loss.detach())})
+    return history
+
+
+def freeze(tokenizer: ConvAutoencoder) -> None:
+    tokenizer.eval()
+    for p in tokenizer.parameters():
+        p.requires_grad_(False)
+
+
+class LatentCache:
+    """Every recorded view of every episode, encoded by a frozen tokenizer: ``latents[cam]`` is
+    (total frames, C, h, w) in float16, episode ``e`` starting at row ``start[e]``."""
+
+    def __init__(self, tokenizer: ConvAutoencoder, dataset: EpisodeDataset, batch: int = 128):
+        device = next(tokenizer.parameters()).device
+        self.start = np.cumsum([0] + [ep["n"] for ep in dataset.episodes[:-1]])
+        self.latents: dict[str, torch.Tensor] = {}
+        with torch.no_grad():
+            for cam in dataset.cameras:
+                rows = []
+                for e, ep in enumerate(dataset.episodes):
+                    for t0 in range(0, ep["n"], batch):
+                        frames = [dataset.view(e, cam, t) for t in range(t0, min(ep["n"], t0 + batch))]
+                        rows.append(tokenizer.encode(_batch_to_tensor(frames).to(device)).half().cpu())
+                self.latents[cam] = torch.cat(rows)  # (N_total, C, h, w)
+
+    def get(self, cam: str, e: int, t: int) -> torch.Tensor:
+        return self.latents[cam][int(self.start[e]) + t]  # (C, h, w)
+
+    def channel_stats(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-channel mean and std over every cached view of every camera (float64 sums)."""
+        n, s1, s2 = 0, 0.0, 0.0
+        for lat in self.latents.values():
+            x = lat.double()
+            s1 = s1 + x.sum(dim=(0, 2, 3))
+            s2 = s2 + (x**2).sum(dim=(0, 2, 3))
+            n += x.shape[0] * x.shape[2] * x.shape[3]
+        mean = s1 / n
+        return mean.float(), (s2 / n - mean**2).clamp(min=0).sqrt().float()
+
+    def standardize(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Apply the tokenizer's new standardization to the cached rows (as ``encode`` now does)."""
+        m, s = mean.view(1, -1, 1, 1), std.clamp(min=1e-3).view(1, -1, 1, 1)
+        for cam, lat in self.latents.items():
+            self.latents[cam] = ((lat.float() - m) / s).half()
+
+
+def standardized_cache(tokenizer: ConvAutoencoder, dataset: EpisodeDataset) -> LatentCache:
+    """Fit the frozen tokenizer's per-channel standardization on the data, and the cache under it."""
+    tokenizer.set_latent_stats(torch.zeros(tokenizer.latent_channels), torch.ones(tokenizer.latent_channels))
+    cache = LatentCache(tokenizer, dataset)
+    mean, std = cache.channel_stats()
+    tokenizer.set_latent_stats(mean.to(tokenizer.latent_shift.device), std.to(tokenizer.latent_scale.device))
+    cache.standardize(mean, std)
+    return cache
+
+
+class LatentWindows(torch.utils.data.Dataset):
+    """The dataset's windows with cached view latents in place of images (``latents``,
+    ``future_latents``); everything else as :class:`EpisodeDataset` gives it."""
+
+    def __init__(self, dataset: EpisodeDataset, cache: LatentCache):
+        self.dataset, self.cache = dataset, cache
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int) -> dict:
+        ds = self.dataset
+        e, t = ds.index[i]
+        return {
+            "latents": {c: self.cache.get(c, e, t) for c in ds.cameras},
+            "future_latents": {
+                c: torch.stack([self.cache.get(c, e, f) for f in ds.future_frames(i)]) for c in ds.cameras
+            },
+            **ds.arrays(i),
+        }

@@ -1,0 +1,121 @@
+"""lima.latent_cache: the tokenizer pretrained alone, frozen, standardized, and every view encoded once."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from lima.batching import collate
+from lima.latent_cache import LatentWindows, freeze, pretrain_tokenizer, standardized_cache
+from lima.tokenizers import ConvAutoencoder
+from lima.trainer import TrainConfig, load_model, train
+from recorder.dataset import EpisodeDataset, WindowConfig
+
+
+@pytest.fixture(scope="module")
+def dataset(episodes_128):
+    return EpisodeDataset(episodes_128, WindowConfig(chunk=32, future_offsets=(32,), image_size=128))
+
+
+def _image(ds: EpisodeDataset, e: int, cam: str, t: int) -> torch.Tensor:
+    return torch.from_numpy(ds.view(e, cam, t)).permute(2, 0, 1)[None].float() / 255.0
+
+
+def test_pretraining_lowers_the_reconstruction_error(dataset):
+    torch.manual_seed(0)
+    tok = ConvAutoencoder(16)
+    hist = pretrain_tokenizer(tok, dataset, steps=40, batch_size=8, lr=1e-3, seed=0)
+    recon = [h["recon"] for h in hist]
+    assert len(recon) == 40 and np.mean(recon[-5:]) < 0.5 * recon[0]
+    with pytest.raises(ValueError, match="steps >= 0"):
+        pretrain_tokenizer(tok, dataset, steps=-1)
+
+
+def test_the_cache_holds_what_the_frozen_tokenizer_encodes_standardized(dataset):
+    torch.manual_seed(0)
+    tok = ConvAutoencoder(16)
+    freeze(tok)
+    assert not any(p.requires_grad for p in tok.parameters())
+    cache = standardized_cache(tok, dataset)
+    n = sum(ep["n"] for ep in dataset.episodes)
+    for cam in dataset.cameras:
+        assert cache.latents[cam].shape == (n, 16, 16, 16) and cache.latents[cam].dtype == torch.float16
+    # standardized: every channel has mean 0 and std 1 over the recorded views
+    mean, std = cache.channel_stats()
+    np.testing.assert_allclose(mean.numpy(), 0.0, atol=2e-3)
+    np.testing.assert_allclose(std.numpy(), 1.0, atol=2e-3)
+    # and the tokenizer now encodes a view to exactly what the cache holds (within float16)
+    e, t = len(dataset.episodes) - 1, dataset.episodes[-1]["n"] - 1
+    with torch.no_grad():
+        z = tok.encode(_image(dataset, e, "head", t))[0]
+    torch.testing.assert_close(cache.get("head", e, t).float(), z, atol=2e-2, rtol=2e-3)
+
+
+def test_latent_windows_are_the_dataset_items_with_latents_for_views(dataset):
+    torch.manual_seed(0)
+    tok = ConvAutoencoder(16)
+    freeze(tok)
+    cache = standardized_cache(tok, dataset)
+    windows = LatentWindows(dataset, cache)
+    i = len(dataset) - 3  # near the end: the future view is clamped to the last frame
+    item, ref = windows[i], dataset[i]
+    for key in ("state", "action", "action_is_pad", "instruction", "episode", "t"):
+        np.testing.assert_array_equal(item[key], ref[key])
+    e = ref["episode"]
+    last = dataset.episodes[e]["n"] - 1
+    assert torch.equal(item["future_latents"]["left_wrist"][0], cache.get("left_wrist", e, last))
+    batch = collate([windows[0], windows[i]], dataset)
+    assert "images" not in batch and batch["latents"]["head"].shape == (2, 16, 16, 16)
+    assert batch["future_latents"]["right_wrist"].dtype == torch.float32
+    assert batch["action"].shape == (2, 32, 56)
+
+
+def _tc(steps: int, **kw) -> TrainConfig:
+    return TrainConfig(steps=steps, batch_size=2, warmup_steps=1, decay_steps=steps, num_workers=0,
+                       log_every=1, checkpoint_every=100, **kw)  # fmt: skip
+
+
+def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_128, tmp_path):
+    run = train(episodes_128, tmp_path / "run", "tiny", _tc(2, tokenizer_steps=3), progress=False)
+    state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
+    assert state["tokenizer"]["frozen"] and state["tokenizer"]["pretrain_steps"] == 3
+    assert len(json.loads((run / "tokenizer_history.json").read_text())) == 3
+    before = load_file(str(run / "checkpoints" / "last" / "model.safetensors"))
+    train(episodes_128, tmp_path / "run", "tiny", _tc(4, tokenizer_steps=3), resume=True, progress=False)
+    after = load_file(str(run / "checkpoints" / "last" / "model.safetensors"))
+    tok = [k for k in before if k.startswith("tokenizer.")]
+    assert "tokenizer.latent_scale" in tok and not torch.all(before["tokenizer.latent_scale"] == 1)
+    assert all(torch.equal(before[k], after[k]) for k in tok)
+    assert not torch.equal(before["dreamer.final.linear.weight"], after["dreamer.final.linear.weight"])
+    hist = json.loads((run / "history.json").read_text())
+    assert [h["step"] for h in hist] == [1, 2, 3, 4] and all(h["recon"] == 0 for h in hist)
+    with pytest.raises(ValueError, match="joint_tokenizer"):
+        train(episodes_128, tmp_path / "run", "tiny", _tc(6, joint_tokenizer=True), resume=True,
+              progress=False)  # fmt: skip
+
+
+def test_joint_tokenizer_training_is_still_available(episodes_128, tmp_path):
+    run = train(episodes_128, tmp_path / "joint", "tiny", _tc(2, joint_tokenizer=True), progress=False)
+    hist = json.loads((run / "history.json").read_text())
+    state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
+    assert not state["tokenizer"]["frozen"] and all(h["recon"] > 0 for h in hist)
+
+
+def test_a_run_saved_before_latent_standardization_loads_with_identity_stats(episodes_128, tmp_path):
+    run = train(episodes_128, tmp_path / "old", "tiny", _tc(1, joint_tokenizer=True), progress=False)
+    ckpt = run / "checkpoints" / "last"
+    for name in ("model.safetensors", "ema.safetensors"):
+        w = load_file(str(ckpt / name))
+        del w["tokenizer.latent_shift"], w["tokenizer.latent_scale"]
+        save_file(w, str(ckpt / name))
+    model, _ = load_model(run)
+    assert torch.equal(model.tokenizer.latent_scale, torch.ones(16))
+    w = load_file(str(ckpt / "ema.safetensors"))
+    w["not.a.weight"] = torch.zeros(1)
+    save_file(w, str(ckpt / "ema.safetensors"))
+    with pytest.raises(RuntimeError, match=r"unexpected.*not\.a\.weight"):
+        load_model(run)
