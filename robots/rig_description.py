@@ -54,14 +54,17 @@ class CameraSpec:
 
 
 def _default_cameras() -> tuple[CameraSpec, ...]:
-    # Wrist cameras ride on a bracket behind the back of each hand (-x in the flange frame; palms face
-    # +x), looking along the fingers, tilted 12 degrees toward the palm, like a D435 on a wrist mount.
-    tilt = np.deg2rad(12.0)
+    # Wrist cameras ride under each wrist on the palm side (+x in the flange frame; palms face +x),
+    # looking along the fingers, tilted 15 degrees away from the palm: what a hand is about to grasp
+    # sits in the middle of the view, the fingertips near its top edge.
+    tilt = np.deg2rad(15.0)
     fwd = (float(np.sin(tilt)), 0.0, float(np.cos(tilt)))
+    # The head camera looks down steeply from above the shoulders at the shared workspace (x 0.35-0.75,
+    # y -0.4..0.4 m in the rig base frame), so reaching arms hide less of it.
     return (
-        CameraSpec("head", "world", (-0.10, 0.0, 1.20), (0.60, -0.05, -1.20), (0.0, 0.0, 1.0), 58.0),
-        CameraSpec("left_wrist", root_link("left"), (-0.085, 0.0, 0.03), fwd, (-1.0, 0.0, 0.0), 70.0),
-        CameraSpec("right_wrist", root_link("right"), (-0.085, 0.0, 0.03), fwd, (-1.0, 0.0, 0.0), 70.0),
+        CameraSpec("head", "world", (0.05, 0.0, 1.35), (0.45, 0.0, -1.30), (1.0, 0.0, 0.0), 42.0),
+        CameraSpec("left_wrist", root_link("left"), (0.05, 0.0, -0.02), fwd, (-1.0, 0.0, 0.0), 75.0),
+        CameraSpec("right_wrist", root_link("right"), (0.05, 0.0, -0.02), fwd, (-1.0, 0.0, 0.0), 75.0),
     )
 
 
