@@ -13,6 +13,7 @@ Results: ``benchmarks/results/policy_quality_lima_longer.md`` / ``.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -24,6 +25,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--train-steps", type=int, default=4000)
     ap.add_argument("--max-minutes", type=float, default=None, help="stop training at this budget")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=1e-4, help="peak learning rate")
+    ap.add_argument("--tokenizer-steps", type=int, default=1000, help="tokenizer-only steps before freezing")
+    ap.add_argument("--joint-tokenizer", action="store_true", help="the tokenizer trains with the policy")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality_lima_longer"))
     a = ap.parse_args()
@@ -32,29 +37,39 @@ def main() -> None:
     from lima.configuration_lima import preset
     from lima.eval_policies import LimaEvalPolicy
     from lima.evaluate import EvalConfig, evaluate
+    from lima.open_loop import open_loop_check
     from lima.trainer import TrainConfig, train
 
     n = a.train_steps
     t0 = time.perf_counter()
     tc = TrainConfig(
         steps=n,
-        batch_size=8,
+        batch_size=a.batch_size,
+        peak_lr=a.lr,
         warmup_steps=100,
         decay_steps=n,
         checkpoint_every=250,
         max_minutes=a.max_minutes,
+        tokenizer_steps=a.tokenizer_steps,
+        joint_tokenizer=a.joint_tokenizer,
     )
     train(a.data, a.out / "run", preset("tiny"), tc)
     minutes = (time.perf_counter() - t0) / 60
     history = json.loads((a.out / "run" / "history.json").read_text())
     steps = int(history[-1]["step"])
+    check = open_loop_check(a.out / "run", a.data, samples=32, seed=0)
+    print(check.format_table())
     ec = EvalConfig(
         task="stack_cup", trials=a.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
+    ckpt = a.out / "run" / "checkpoints" / "last"
     report = evaluate(lambda rig: LimaEvalPolicy(a.out / "run"), a.out / "eval", ec).to_json()
     result = {
         "machine": describe(),
-        "config": json.loads((a.out / "run" / "checkpoints" / "last" / "config.json").read_text()),
+        "config": json.loads((ckpt / "config.json").read_text()),
+        "train_config": dataclasses.asdict(tc),
+        "tokenizer": json.loads((ckpt / "state.json").read_text())["tokenizer"],
+        "open_loop": {"samples": check.samples, "policy_error": check.policy_error, "hold": check.hold_error},
         "loss_first_last_100_steps": [
             float(sum(h["loss"] for h in history[:10]) / len(history[:10])),
             float(sum(h["loss"] for h in history[-10:]) / len(history[-10:])),
