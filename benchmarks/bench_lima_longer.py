@@ -28,6 +28,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-4, help="peak learning rate")
     ap.add_argument("--tokenizer-steps", type=int, default=1000, help="tokenizer-only steps before freezing")
+    ap.add_argument("--tokenizer-batch", type=int, default=32, help="views per tokenizer step")
     ap.add_argument("--joint-tokenizer", action="store_true", help="the tokenizer trains with the policy")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality_lima_longer"))
@@ -51,6 +52,7 @@ def main() -> None:
         checkpoint_every=250,
         max_minutes=a.max_minutes,
         tokenizer_steps=a.tokenizer_steps,
+        tokenizer_batch=a.tokenizer_batch,
         joint_tokenizer=a.joint_tokenizer,
     )
     train(a.data, a.out / "run", preset("tiny"), tc)

@@ -30,8 +30,9 @@ class LimaConfig:
     # bound (wrist joints swept over 4 rad), while absolute targets stay on the data's poses
     relative_actions: bool = False
     # the slow system is the heavy one (paper: Dreamer ~2B, Refiner ~1B); tiny keeps that proportion
-    dreamer_width: int = 256
-    dreamer_depth: int = 6
+    # (about 3M and 1.1M parameters): a 7.5M-parameter Dreamer took 0.95 of a 1.2 s CPU step
+    dreamer_width: int = 192
+    dreamer_depth: int = 4
     dreamer_heads: int = 4
     refiner_width: int = 128
     refiner_depth: int = 3
