@@ -44,6 +44,8 @@ def main() -> None:
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
     ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=1e-4, help="LiMA's peak learning rate")
+    ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
@@ -73,7 +75,8 @@ def main() -> None:
                 n = args.train_steps
                 tc = TrainConfig(
                     steps=n, batch_size=args.batch_size, warmup_steps=min(100, n), decay_steps=n,
-                    checkpoint_every=n,
+                    checkpoint_every=n, peak_lr=args.lr, tokenizer_steps=args.tokenizer_steps,
+                    tokenizer_batch=16,
                 )  # fmt: skip
                 train(args.data, run, preset("tiny", **VARIANTS[m]), tc)
                 t_train = time.perf_counter() - t0

@@ -68,10 +68,16 @@ class LatentCache:
     """Every recorded view of every episode, encoded by a frozen tokenizer: ``latents[cam]`` is
     (total frames, C, h, w) in float16, episode ``e`` starting at row ``start[e]``."""
 
-    def __init__(self, tokenizer: ConvAutoencoder, dataset: EpisodeDataset, batch: int = 128):
+    def __init__(
+        self, tokenizer: ConvAutoencoder, dataset: EpisodeDataset, batch: int = 128, progress: bool = False
+    ):
+        from tqdm import tqdm
+
         device = next(tokenizer.parameters()).device
         self.start = np.cumsum([0] + [ep["n"] for ep in dataset.episodes[:-1]])
         self.latents: dict[str, torch.Tensor] = {}
+        total = sum(ep["n"] for ep in dataset.episodes) * len(dataset.cameras)
+        bar = tqdm(total=total, disable=not progress, desc="lima encode views", unit="view")
         with torch.no_grad():
             for cam in dataset.cameras:
                 rows = []
@@ -79,7 +85,9 @@ class LatentCache:
                     for t0 in range(0, ep["n"], batch):
                         frames = [dataset.view(e, cam, t) for t in range(t0, min(ep["n"], t0 + batch))]
                         rows.append(tokenizer.encode(_batch_to_tensor(frames).to(device)).half().cpu())
+                        bar.update(len(frames))
                 self.latents[cam] = torch.cat(rows)  # (N_total, C, h, w)
+        bar.close()
 
     def get(self, cam: str, e: int, t: int) -> torch.Tensor:
         return self.latents[cam][int(self.start[e]) + t]  # (C, h, w)
@@ -102,10 +110,12 @@ class LatentCache:
             self.latents[cam] = ((lat.float() - m) / s).half()
 
 
-def standardized_cache(tokenizer: ConvAutoencoder, dataset: EpisodeDataset) -> LatentCache:
+def standardized_cache(
+    tokenizer: ConvAutoencoder, dataset: EpisodeDataset, progress: bool = False
+) -> LatentCache:
     """Fit the frozen tokenizer's per-channel standardization on the data, and the cache under it."""
     tokenizer.set_latent_stats(torch.zeros(tokenizer.latent_channels), torch.ones(tokenizer.latent_channels))
-    cache = LatentCache(tokenizer, dataset)
+    cache = LatentCache(tokenizer, dataset, progress=progress)
     mean, std = cache.channel_stats()
     tokenizer.set_latent_stats(mean.to(tokenizer.latent_shift.device), std.to(tokenizer.latent_scale.device))
     cache.standardize(mean, std)

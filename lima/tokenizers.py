@@ -1,8 +1,9 @@
 """Visual and text tokenizers behind small interfaces.
 
 - :class:`ConvAutoencoder` (default): a small convolutional autoencoder giving C=16 latents at 8x
-  spatial downsampling, trained on the recorded frames (``lima train`` trains it jointly at first;
-  see the trainer). It stands in for Wan2.1's VAE, which has the same latent shape.
+  spatial downsampling, standardized per channel. ``lima train`` trains it alone on the recorded
+  frames, then freezes it (``lima.latent_cache``), or with ``--joint-tokenizer`` trains it with the
+  policy. It stands in for Wan2.1's VAE, which has the same latent shape.
 - :func:`load_wan_vae` uses Wan2.1's VAE through diffusers when its weights are on this machine.
 - :class:`LearnedTextEncoder` (default): bytes -> embeddings -> a 2-layer Transformer, learned with the
   policy; :func:`load_t5_encoder` uses T5 through transformers from a local folder.

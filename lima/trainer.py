@@ -230,7 +230,10 @@ def train(
     workers = tc.num_workers
     if tok_info["frozen"]:  # every view encoded once; items are cheap, so no worker processes
         tok = model.tokenizer  # a resumed run keeps its saved standardization
-        cache = LatentCache(tok, dataset) if resumed else standardized_cache(tok, dataset)
+        show = progress and rank == 0
+        cache = (
+            LatentCache(tok, dataset, progress=show) if resumed else standardized_cache(tok, dataset, show)
+        )
         windows, workers = LatentWindows(dataset, cache), 0
     ema = copy.deepcopy(model).eval()
     if resumed and (last / "ema.safetensors").is_file():
