@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=2)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument(
-        "--tokenizer-steps", type=int, default=1000,
+        "--tokenizer-steps", type=int, default=500,
         help="steps training the visual tokenizer alone before it is frozen and every view encoded once",
     )  # fmt: skip
     t.add_argument(

@@ -11,6 +11,8 @@ decodes any JPEG.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -31,8 +33,10 @@ def pretrain_tokenizer(
     lr: float = 1e-3,
     seed: int = 0,
     progress: bool = False,
+    deadline: float | None = None,
 ) -> list[dict]:
-    """Train the autoencoder alone on random recorded views (every camera); returns its loss history."""
+    """Train the autoencoder alone on random recorded views (every camera); returns its loss history.
+    Stops early once ``time.monotonic()`` passes ``deadline`` (the training's wall-clock budget)."""
     if steps < 0 or batch_size < 1:
         got = (steps, batch_size)
         raise ValueError(f"pretrain_tokenizer: need steps >= 0 and batch_size >= 1, got {got}")
@@ -55,6 +59,8 @@ def pretrain_tokenizer(
         loss.backward()
         opt.step()
         history.append({"step": step + 1, "recon": float(loss.detach())})
+        if deadline is not None and time.monotonic() > deadline:
+            break
     return history
 
 

@@ -52,8 +52,8 @@ class TrainConfig:
     # the visual tokenizer is trained alone on the recorded frames for this many steps, then frozen,
     # and every view encoded once (lima.latent_cache), as the paper's frozen pretrained VAE; 0 freezes
     # it as initialized
-    tokenizer_steps: int = 1000
-    tokenizer_batch: int = 32  # views per tokenizer step
+    tokenizer_steps: int = 500
+    tokenizer_batch: int = 16  # views per tokenizer step (500 x 16: about 8 min on 2 CPU cores)
     tokenizer_lr: float = 1e-3
     joint_tokenizer: bool = False  # True: no freezing, the tokenizer trains with the policy (no cache)
 
@@ -208,11 +208,11 @@ def train(
     if not tc.joint_tokenizer and not tok_info["frozen"]:
         tok_history = pretrain_tokenizer(
             model.tokenizer, dataset, tc.tokenizer_steps, tc.tokenizer_batch, tc.tokenizer_lr, tc.seed,
-            progress=progress and rank == 0,
+            progress=progress and rank == 0, deadline=deadline,
         )  # fmt: skip
         (run / "tokenizer_history.json").write_text(json.dumps(tok_history))
         recon = [h["recon"] for h in tok_history]
-        tok_info = {"frozen": True, "pretrain_steps": tc.tokenizer_steps,
+        tok_info = {"frozen": True, "pretrain_steps": len(tok_history),
                     "recon_first": recon[0] if recon else None,
                     "recon_last": recon[-1] if recon else None}  # fmt: skip
     if tok_info["frozen"]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -31,6 +32,8 @@ def test_pretraining_lowers_the_reconstruction_error(dataset):
     hist = pretrain_tokenizer(tok, dataset, steps=40, batch_size=8, lr=1e-3, seed=0)
     recon = [h["recon"] for h in hist]
     assert len(recon) == 40 and np.mean(recon[-5:]) < 0.5 * recon[0]
+    # a spent wall-clock budget stops it after the step in flight
+    assert len(pretrain_tokenizer(tok, dataset, steps=40, batch_size=2, deadline=time.monotonic())) == 1
     with pytest.raises(ValueError, match="steps >= 0"):
         pretrain_tokenizer(tok, dataset, steps=-1)
 
