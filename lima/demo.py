@@ -32,7 +32,7 @@ class DemoConfig:
     image_size: int = 128  # camera and policy resolution, px (the tiny preset's)
     train_minutes: float = 6.0  # training budget, wall clock
     train_steps: int = 20_000  # upper bound on optimizer steps (the budget usually stops first)
-    tokenizer_steps: int = 120  # tokenizer-only steps (16 views) before it is frozen, inside the budget
+    tokenizer_steps: int = 40  # tokenizer-only steps (16 views) before it is frozen, inside the budget
     batch_size: int = 8
     eval_trials: int = 4  # closed-loop trials on unseen seeds
     eval_seconds: float = 20.0  # simulated time limit per trial, s
