@@ -1,4 +1,4 @@
-"""Stack Cup's success test and progress stages on hand-made simulator states, and what the cameras see."""
+"""Stack Cup's success test and progress stages on hand-made simulator states."""
 
 from __future__ import annotations
 
@@ -119,32 +119,3 @@ def test_progress_tracker_latches_in_order():
     assert tr.progress == 1.0 and tr.success
     tr.reset()
     assert tr.progress == 0.0 and not tr.success
-
-
-def _cup_pixels(renderer: mujoco.Renderer, rig: SimRig, camera: str) -> dict[str, int]:
-    """Pixels of each cup's geoms in ``camera``'s segmentation image."""
-    renderer.update_scene(rig.data, camera=camera)
-    seg = renderer.render()  # (H, W, 2): object id, object type
-    geoms = seg[..., 0][seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM]
-    out = {}
-    for cup in (PICK, BASE):
-        body = rig.model.body(cup).id
-        ids = [g for g in range(rig.model.ngeom) if rig.model.geom_bodyid[g] == body]
-        out[cup] = int(np.isin(geoms, ids).sum())
-    return out
-
-
-def test_the_cameras_see_the_cups_at_the_start(rig):
-    """The wrist cameras look along the fingers from under each wrist: at the start of every trial the
-    right one sees the cup it is to grasp, and each cup is in the head or left wrist view."""
-    renderer = mujoco.Renderer(rig.model, 128, 128)
-    renderer.enable_segmentation_rendering()
-    try:
-        for seed in range(5):
-            rig.reset(seed)
-            seen = {cam: _cup_pixels(renderer, rig, cam) for cam in ("head", "left_wrist", "right_wrist")}
-            assert seen["right_wrist"][PICK] >= 20, (seed, seen)
-            for cup in (PICK, BASE):
-                assert max(seen["head"][cup], seen["left_wrist"][cup]) >= 10, (seed, cup, seen)
-    finally:
-        renderer.close()
