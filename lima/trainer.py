@@ -53,7 +53,7 @@ class TrainConfig:
     # and every view encoded once (lima.latent_cache), as the paper's frozen pretrained VAE; 0 freezes
     # it as initialized
     tokenizer_steps: int = 500
-    tokenizer_batch: int = 16  # views per tokenizer step (500 x 16: about 8 min on 2 CPU cores)
+    tokenizer_batch: int = 16  # views per tokenizer step (300 x 16 took 4.8 min on 2 CPU cores)
     tokenizer_lr: float = 1e-3
     joint_tokenizer: bool = False  # True: no freezing, the tokenizer trains with the policy (no cache)
 
