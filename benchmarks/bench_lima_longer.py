@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -30,6 +31,13 @@ def main() -> None:
     ap.add_argument("--tokenizer-steps", type=int, default=500, help="tokenizer-only steps before freezing")
     ap.add_argument("--tokenizer-batch", type=int, default=16, help="views per tokenizer step")
     ap.add_argument("--joint-tokenizer", action="store_true", help="the tokenizer trains with the policy")
+    ap.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="a lima train run to continue (its checkpoint, optimizer and history are copied)",
+    )
+    ap.add_argument("--intent-lag", type=int, default=None, help="LimaConfig.intent_lag (default: preset's)")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality_lima_longer"))
     a = ap.parse_args()
@@ -55,7 +63,13 @@ def main() -> None:
         tokenizer_batch=a.tokenizer_batch,
         joint_tokenizer=a.joint_tokenizer,
     )
-    train(a.data, a.out / "run", preset("tiny"), tc)
+    cfg = preset("tiny") if a.intent_lag is None else preset("tiny", intent_lag=a.intent_lag)
+    if a.init_from is not None:  # continue an earlier run (same data, tokenizer and weights) in a new folder
+        (a.out / "run").mkdir(parents=True, exist_ok=True)
+        shutil.copytree(a.init_from / "checkpoints" / "last", a.out / "run" / "checkpoints" / "last")
+        for name in ("history.json", "tokenizer_history.json"):
+            shutil.copy2(a.init_from / name, a.out / "run" / name)
+    train(a.data, a.out / "run", cfg, tc, resume=a.init_from is not None)
     minutes = (time.perf_counter() - t0) / 60
     history = json.loads((a.out / "run" / "history.json").read_text())
     steps = int(history[-1]["step"])
@@ -70,6 +84,7 @@ def main() -> None:
         "machine": describe(),
         "config": json.loads((ckpt / "config.json").read_text()),
         "train_config": dataclasses.asdict(tc),
+        "init_from": None if a.init_from is None else str(a.init_from),
         "tokenizer": json.loads((ckpt / "state.json").read_text())["tokenizer"],
         "open_loop": {"samples": check.samples, "policy_error": check.policy_error, "hold": check.hold_error},
         "loss_first_last_100_steps": [

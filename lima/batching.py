@@ -49,7 +49,8 @@ def collate(
     """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera (or, for items from
     :class:`lima.latent_cache.LatentWindows`, cached view latents as (B, C, h, w) float32 per camera);
     state and action normalized (with ``relative``, the action relative to the item's state,
-    normalized by ``action_stats``)."""
+    normalized by ``action_stats``). Items from :class:`lima.intent_lag.LaggedIntentWindows` also give
+    ``intent_views`` (as the views), ``intent_state`` (normalized) and ``intent_lag`` (B,) long."""
     st = dataset.state_stats
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
@@ -74,6 +75,14 @@ def collate(
         views = {"latents": latents("latents", False), "future_latents": latents("future_latents", True)}
     else:
         views = {"images": imgs("images", False), "future_images": imgs("future_images", True)}
+    if "intent_lag" in items[0]:  # lima.intent_lag: the frame the Refiner's intent is computed from
+        views["intent_views"] = (
+            latents("intent_views", False) if "latents" in items[0] else imgs("intent_views", False)
+        )
+        views["intent_state"] = torch.from_numpy(
+            np.stack([st.normalize(it["intent_state"]) for it in items])
+        ).float()
+        views["intent_lag"] = torch.tensor([it["intent_lag"] for it in items], dtype=torch.long)
     return {
         **views,
         "state": torch.from_numpy(np.stack([st.normalize(it["state"]) for it in items])).float(),

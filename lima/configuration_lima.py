@@ -51,6 +51,12 @@ class LimaConfig:
     # from pure noise (detached; what inference hands over), "training_sample" = its x0 prediction at
     # the Dreamer's training time t, which near t = 0 is almost the ground truth the Refiner must produce
     refiner_intent: str = "preliminary"
+    # the Refiner trains on an intent up to this many control steps old, with the Dreamer's coarse
+    # action prior shifted by that age (lima.intent_lag). At run time, with 8 of each 32-step chunk
+    # executed and delta_t = 4, the cached intent is 8, 16 or 24 steps old, and 32 (clipped to 31) at
+    # a refresh, whose new intent is not ready yet. Trained on fresh intents only, the Refiner followed
+    # the stale prior back in time (Stack Cup, 3846 steps: 0.8 rad off the demonstrated path in 1 s)
+    intent_lag: int = 31
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---
@@ -83,6 +89,10 @@ class LimaConfig:
             bad("refiner_prior", "expected 'bridge' or 'gaussian_crossattn'")
         if self.refiner_intent not in ("preliminary", "training_sample"):
             bad("refiner_intent", "expected 'preliminary' or 'training_sample'")
+        if not 0 <= self.intent_lag < self.chunk:
+            bad("intent_lag", f"must be in [0, chunk {self.chunk})")
+        if self.intent_lag and self.refiner_intent != "preliminary":
+            bad("intent_lag", "needs refiner_intent='preliminary' (a lagged intent is a Dreamer pass)")
         if self.dreamer_steps < 1:
             bad("dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):

@@ -128,7 +128,8 @@ def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
     # 2. train
     t0 = time.perf_counter()
     log(f"[demo] 2/4 training LiMA tiny for up to {cfg.train_minutes:g} min")
-    model_cfg = preset("tiny", image_size=cfg.image_size, chunk=cfg.chunk)
+    # the cached intent is up to 32 control steps old (8 of each chunk executed, delta_t = 4)
+    model_cfg = preset("tiny", image_size=cfg.image_size, chunk=cfg.chunk, intent_lag=cfg.chunk - 1)
     tc = TrainConfig(
         steps=cfg.train_steps,
         batch_size=cfg.batch_size,

@@ -76,7 +76,9 @@ class LimaEvalPolicy(EvalPolicy):
     def timing(self) -> dict[str, float]:
         st = self.policy.runtime.stats
         dt = self.policy.config.delta_t
-        out = {"amortized_s": st.amortized_latency_s(dt), "chunks": float(st.refiner_calls)}
+        out = {"amortized_s": st.amortized_latency_s(dt), "chunks": float(st.refiner_calls),
+               # Refiner calls whose intent was older than the run was trained on (clipped to that age)
+               "intent_lag_clipped": float(self.policy.lag_clipped)}  # fmt: skip
         if st.dreamer_s:
             out["dreamer_s"] = float(np.mean(st.dreamer_s))
         if st.refiner_s:

@@ -84,18 +84,24 @@ class LimaModel(nn.Module):
 
         # Refiner: the latent bridge from the intent prior to the execution latent
         x0 = self.processor.refiner_target(views, fut, chunk)
+        lag = batch.get("intent_lag")  # (B,) control steps, with LimaConfig.intent_lag
         if c.refiner_intent == "preliminary":  # the intent inference hands over, not a near-clean one
             with torch.no_grad():
-                z_int = self._denoise(z0, text, tmask, generator, c.dreamer_steps)
+                if lag is None:
+                    cond = z0
+                else:  # the intent of an older frame, as the runtime's cached intent is (lima.intent_lag)
+                    iv = batch["intent_views"] if "latents" in batch else self.encode(batch["intent_views"])
+                    cond = self.processor.dreamer_condition(iv, batch["intent_state"])
+                z_int = self._denoise(cond, text, tmask, generator, c.dreamer_steps)
         else:
             z_int = z0_hat.detach()
         z_int = self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path
         r = _mask(REFINE_TARGET, x0)
         if c.refiner_prior == "bridge" and c.objective == "bridge":
-            x1 = self.processor.bridge_prior(z_int, views)
+            x1 = self.processor.bridge_prior(z_int, views, lag)
             x_t, tb = self.bridge.training_pair(x0, x1, generator)
         else:  # ablations: Gaussian source (cross-attention variant) or flow matching from the prior
-            src = self.processor.bridge_prior(z_int, views) if c.objective == "flow_matching" else None
+            src = self.processor.bridge_prior(z_int, views, lag) if c.objective == "flow_matching" else None
             tb = torch.rand(b, generator=generator, device=x0.device)
             noise = torch.randn(x0.shape, generator=generator, device=x0.device)
             src = noise if src is None else src
@@ -133,11 +139,14 @@ class LimaModel(nn.Module):
         return x0
 
     @torch.no_grad()
-    def refine(self, z_int, views, state, generator=None, steps: int | None = None) -> torch.Tensor:
-        """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler."""
+    def refine(
+        self, z_int, views, state, generator=None, steps: int | None = None, lag: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler; ``lag``
+        (B,) is the intent's age in control steps (None: fresh)."""
         c = self.config
         steps = steps or c.bridge.sampling_steps
-        x1 = self.processor.bridge_prior(z_int, views)
+        x1 = self.processor.bridge_prior(z_int, views, lag)
         r = _mask(REFINE_TARGET, x1)
 
         def predict(x_t, t):

@@ -68,7 +68,7 @@ def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: 
     try:
         for i in picks:
             item = dataset[int(i)]
-            policy.reset(seed=int(i))
+            policy.reset(item["instruction"], seed=int(i))  # the instruction it was trained with
             chunk = policy.act({"images": item["images"], "q": item["state"]})
             recorded, state = np.asarray(item["action"]), np.asarray(item["state"])
             for part, sl in PARTS.items():

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import torch
 
+from lima.intent_lag import lag_steps
 from lima.runtime import AsyncRuntime
 from lima.trainer import load_model
 
@@ -32,6 +33,8 @@ class Policy:
         self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.config.asynchronous)
         self.generator = torch.Generator().manual_seed(0)
         self._prev: np.ndarray | None = None
+        self.fps = float(state.get("fps", 30.0))  # runs saved before it was stored were all 30 fps
+        self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:
@@ -44,6 +47,7 @@ class Policy:
         self.runtime.reset()
         self.generator = torch.Generator().manual_seed(seed)
         self._prev = None
+        self.lag_clipped = 0
 
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
@@ -51,7 +55,13 @@ class Policy:
         return self.model.dream(obs["views"], obs["state"], text, mask, self.generator)
 
     def _refine(self, obs: dict, z_int: torch.Tensor) -> torch.Tensor:
-        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator)
+        lag = None
+        if self.config.intent_lag:  # the cached intent's age in control steps (lima.intent_lag)
+            src = self.runtime.intent_obs or obs
+            steps, clipped = lag_steps(obs["time"], src["time"], self.fps, self.config.intent_lag)
+            self.lag_clipped += clipped
+            lag = torch.tensor([steps])
+        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag)
         chunk = self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
         return chunk + obs["q"] if self.config.relative_actions else chunk
 
@@ -75,7 +85,7 @@ class Policy:
         if q.shape != (self.config.action_dim,):
             raise ValueError(f"observation q must be ({self.config.action_dim},), got {q.shape}")
         state = torch.from_numpy(((q - self.state_mean) / self.state_std)[None])
-        obs = {"views": views, "state": state, "q": torch.from_numpy(q)}
+        obs = {"views": views, "state": state, "q": torch.from_numpy(q), "time": _obs_time(observation)}
         chunk = self.runtime.step(obs).numpy().astype(np.float64)
         return self._blend(chunk)
 
@@ -94,3 +104,13 @@ class Policy:
 
     def close(self) -> None:
         self.runtime.close()
+
+
+def _obs_time(observation) -> float | None:
+    """Seconds of an observation: simulated time on the sim rig, the host clock on hardware, None for
+    a bare dict (then each intent counts as fresh)."""
+    sim = getattr(observation, "sim_time", None)
+    if sim is not None:
+        return float(sim)
+    t_ns = getattr(observation, "t_ns", None)
+    return None if t_ns is None else t_ns * 1e-9

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from lima.configuration_lima import LimaConfig
+from lima.intent_lag import shift_prior
 from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS, LatentLayout
 from robots.layout import ARMS, LEFT_HAND, RIGHT_HAND
 
@@ -89,8 +90,9 @@ class LimaProcessor:
         else:
             self.refine.write_vector(z, "arm_action", chunk_norm.reshape(b, -1))
 
-    def bridge_prior(self, z_int: torch.Tensor, views) -> torch.Tensor:
-        """X1 in the Refiner layout from the Dreamer's intent latent."""
+    def bridge_prior(self, z_int: torch.Tensor, views, lag: torch.Tensor | None = None) -> torch.Tensor:
+        """X1 in the Refiner layout from the Dreamer's intent latent; ``lag`` (B,) is the intent's age in
+        control steps, by which its coarse prior is moved on (:func:`lima.intent_lag.shift_prior`)."""
         c, b = self.config, z_int.shape[0]
         coarse = self.dream.read_vector(z_int, "action", c.coarse_steps * c.action_dim).reshape(
             b, c.coarse_steps, -1
@@ -98,6 +100,7 @@ class LimaProcessor:
         replicated = coarse.repeat_interleave(
             self.stride, dim=1
         )  # (B, K, 56): the coarse prior along the horizon
+        replicated = shift_prior(replicated, lag)  # (B, K, 56), step k at the chunk's instant k
         x1 = self.refine.empty(b, device=z_int.device, dtype=z_int.dtype)
         self._views(self.refine, x1, views)
         self._write_chunk(x1, replicated)

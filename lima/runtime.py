@@ -4,7 +4,8 @@ Every control step the Refiner runs on the newest observation with the cached in
 ``delta_t`` steps a Dreamer refresh is started on its own worker thread (and CUDA stream on a GPU);
 while it runs, the Refiner keeps using the previous intent, and the new one replaces it when ready.
 The very first step waits for the first intent. ``asynchronous=False`` (the ablation) runs the Dreamer
-inline every step. Counters say exactly when each system ran.
+inline every step. Counters say exactly when each system ran, and ``intent_obs`` which observation
+the intent in use came from (its age shifts the Refiner's prior, :mod:`lima.intent_lag`).
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ class AsyncRuntime:
         self.stats = RuntimeStats()
         self._z_int: torch.Tensor | None = None
         self._pending: Future | None = None
+        self._pending_obs: dict | None = None
+        self.intent_obs: dict | None = None  # the observation the intent in use was computed from
 
     def _run_dreamer(self, obs: dict) -> torch.Tensor:
         t0 = time.perf_counter()
@@ -74,25 +77,28 @@ class AsyncRuntime:
         k = self.stats.steps
         if not self.asynchronous:
             self.stats.dreamer_started_at.append(k)
-            self._z_int = self._run_dreamer(obs)
+            self._z_int, self.intent_obs = self._run_dreamer(obs), obs
         else:
             if self._pending is not None and self._pending.done():
-                self._z_int = self._pending.result()
-                self._pending = None
+                self._take_pending()
             if k % self.delta_t == 0:
                 if self._pending is not None:  # the previous refresh is late: wait, never skip one
-                    self._z_int = self._pending.result()
+                    self._take_pending()
                 self.stats.dreamer_started_at.append(k)
                 self._pending = self._pool.submit(self._run_dreamer, obs)  # type: ignore[union-attr]
+                self._pending_obs = obs
             if self._z_int is None:  # the first step has no intent yet
-                self._z_int = self._pending.result()  # type: ignore[union-attr]
-                self._pending = None
+                self._take_pending()
         t0 = time.perf_counter()
         chunk = self.refine_fn(obs, self._z_int)
         self.stats.refiner_s.append(time.perf_counter() - t0)
         self.stats.refiner_calls += 1
         self.stats.steps += 1
         return chunk
+
+    def _take_pending(self) -> None:
+        self._z_int = self._pending.result()  # type: ignore[union-attr]
+        self.intent_obs, self._pending, self._pending_obs = self._pending_obs, None, None
 
     def close(self) -> None:
         if self._pool is not None:

@@ -28,6 +28,7 @@ from lima.batching import action_stats as output_stats
 from lima.batching import collate
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
+from lima.intent_lag import LaggedIntentWindows
 from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
 from lima.modeling_lima import LimaModel
 from lima.processor_lima import LimaProcessor
@@ -89,6 +90,7 @@ def config_from_json(d: dict) -> LimaConfig:
     d.setdefault("dreamer_state", False)
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
+    d.setdefault("intent_lag", 0)
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
@@ -235,6 +237,17 @@ def train(
             LatentCache(tok, dataset, progress=show) if resumed else standardized_cache(tok, dataset, show)
         )
         windows, workers = LatentWindows(dataset, cache), 0
+    if cfg.intent_lag:
+        if tok_info["frozen"]:
+
+            def views_at(e: int, t: int) -> dict:
+                return {c: cache.get(c, e, t) for c in dataset.cameras}
+        else:
+
+            def views_at(e: int, t: int) -> dict:
+                return {c: dataset.view(e, c, t) for c in dataset.cameras}
+
+        windows = LaggedIntentWindows(windows, dataset, cfg.intent_lag, views_at)
     ema = copy.deepcopy(model).eval()
     if resumed and (last / "ema.safetensors").is_file():
         _load_weights(ema, load_file(str(last / "ema.safetensors")))
@@ -268,6 +281,7 @@ def train(
         "cameras": list(dataset.cameras),
         "data": str(data),
         "tokenizer": tok_info,
+        "fps": dataset.episodes[0]["fps"],  # the control rate the chunks were recorded at (intent lag)
     }
     from tqdm import tqdm
 

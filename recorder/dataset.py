@@ -98,7 +98,8 @@ class EpisodeDataset:
                 ends = {c: f[f"{schema.CAMERAS}/{c}/end"][:n] for c in cams}
                 self.episodes.append(
                     {"path": p, "n": n, "state": state, "action": action, "ends": ends,
-                     "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"])}
+                     "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"]),
+                     "fps": float(f.attrs["fps"])}
                 )  # fmt: skip
         self.cameras = tuple(cams or ())
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["n"])]

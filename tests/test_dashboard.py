@@ -258,7 +258,7 @@ def test_rollout_panel_runs_a_policy_on_the_sim_rig_and_replays_it(episodes_64, 
     from lima.configuration_lima import preset
     from lima.trainer import TrainConfig, train
 
-    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4, intent_lag=8)
     tc = TrainConfig(steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, log_every=1,
                      checkpoint_every=100, tokenizer_steps=2)  # fmt: skip
     run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)

@@ -83,7 +83,7 @@ def test_replaying_a_recorded_success_succeeds_again(demonstration, tmp_path):
 
 
 def test_a_tiny_checkpoint_evaluates_to_a_well_formed_report(episodes_64, tmp_path):
-    cfg = preset("tiny", image_size=64, chunk=16)
+    cfg = preset("tiny", image_size=64, chunk=16, intent_lag=8)
     tc = TrainConfig(
         steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, log_every=1, tokenizer_steps=2
     )

@@ -88,7 +88,7 @@ def test_the_dreamer_is_given_the_state_and_never_the_answer():
     from lima.processor_lima import LimaProcessor
 
     torch.manual_seed(0)
-    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4, intent_lag=8)
     model = LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), np.ones(56)))
     cams = ("head", "left_wrist", "right_wrist")
     views = {c: torch.randn(2, 16, cfg.latent_hw, cfg.latent_hw) for c in cams}
@@ -120,6 +120,6 @@ def test_the_dreamer_is_given_the_state_and_never_the_answer():
     torch.testing.assert_close(same[0], same[1])
     # the other switch shows what the check detects: the x0 prediction at the Dreamer's own noise level
     # carries the recorded chunk through to the Refiner
-    leak_cfg = cfg.replace(refiner_intent="training_sample")
+    leak_cfg = cfg.replace(refiner_intent="training_sample", intent_lag=0)
     leaky = intents(LimaModel(leak_cfg, LimaProcessor(leak_cfg, np.zeros(56), np.ones(56))))
     assert not torch.allclose(leaky[0], leaky[1])

@@ -48,7 +48,7 @@ def test_processor_round_trips_the_chunk(data, multi_action_tokens):
 def test_a_tiny_model_overfits_recorded_frames_and_gives_their_actions_back(episodes_64):
     """Tiny architecture at 64 px with 16-step chunks (so it fits in a test): 250 steps on two frames."""
     torch.manual_seed(0)
-    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4)
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4, intent_lag=8)
     ds = EpisodeDataset(
         episodes_64, WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=64)
     )

@@ -30,8 +30,20 @@ def run(episodes_128, tmp_path_factory):
     return train(episodes_128, tmp_path_factory.mktemp("check") / "run", "tiny", tc, progress=False)
 
 
-def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episodes_128):
+def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episodes_128, monkeypatch):
+    from lima.policy import Policy
+
+    told: list[str | None] = []
+    reset = Policy.reset
+
+    def spy(self, instruction=None, seed=0):
+        told.append(instruction)
+        reset(self, instruction, seed)
+
+    monkeypatch.setattr(Policy, "reset", spy)
     report = open_loop_check(run, episodes_128, samples=5, seed=3)
+    # each frame is judged under the instruction it was recorded with (an empty one changes the chunks)
+    assert told == ["Use the right hand to grasp the red cup and stack it into the blue cup."] * 5
     assert report.samples == 5 and set(report.policy_error) == set(PARTS)
     # the hold-still figure, recomputed from the same frames by hand
     ds = EpisodeDataset(episodes_128, WindowConfig(chunk=32, future_offsets=(32,), image_size=128))
