@@ -64,6 +64,32 @@ class CameraRenderer:
         self._pert = mujoco.MjvPerturb()
 
     def render(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of ``camera``."""
+        self._draw(data, camera)
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self._viewport, self._ctx)
+        return rgb[::-1].copy()  # OpenGL rows run bottom-up
+
+    def render_geom_ids(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
+        """(H, W) int32: the model geom seen at each pixel of ``camera``, -1 where none is (background,
+        or decoration that is not a model geom). For checking what a camera sees."""
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            self._draw(data, camera)
+            rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+            mujoco.mjr_readPixels(rgb, None, self._viewport, self._ctx)
+        finally:
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
+        code = rgb[::-1].astype(np.int64) @ np.array([1, 1 << 8, 1 << 16])  # segid + 1, 0 = background
+        table = np.full(self._scene.ngeom + 1, -1, dtype=np.int32)  # segid + 1 -> model geom id
+        for g in self._scene.geoms[: self._scene.ngeom]:
+            if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                table[g.segid + 1] = g.objid
+        inside = (code > 0) & (code <= self._scene.ngeom)
+        return np.where(inside, table[np.clip(code, 0, self._scene.ngeom)], -1).astype(np.int32)
+
+    def _draw(self, data: mujoco.MjData, camera: str | int) -> None:
         if self._ctx is None:
             raise RuntimeError("renderer is closed")
         cam_id = (
@@ -79,9 +105,6 @@ class CameraRenderer:
             self.model, data, self.option, self._pert, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
         )
         mujoco.mjr_render(self._viewport, self._scene, self._ctx)
-        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(rgb, None, self._viewport, self._ctx)
-        return rgb[::-1].copy()  # OpenGL rows run bottom-up
 
     def close(self) -> None:
         if self._ctx is not None:
