@@ -33,7 +33,11 @@ class Policy:
         self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.config.asynchronous)
         self.generator = torch.Generator().manual_seed(0)
         self._prev: np.ndarray | None = None
-        self.fps = float(state.get("fps", 30.0))  # runs saved before it was stored were all 30 fps
+        # the data's control rate, which turns the intent's age into steps; every run trained with an
+        # intent lag has it saved (runs without one never need it)
+        self.fps = state.get("fps")
+        if self.config.intent_lag and self.fps is None:
+            raise ValueError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
 
     @classmethod

@@ -281,7 +281,7 @@ def train(
         "cameras": list(dataset.cameras),
         "data": str(data),
         "tokenizer": tok_info,
-        "fps": dataset.episodes[0]["fps"],  # the control rate the chunks were recorded at (intent lag)
+        "fps": _data_fps(dataset),  # the control rate the chunks were recorded at (intent lag)
     }
     from tqdm import tqdm
 
@@ -341,6 +341,13 @@ def train(
     if distributed:
         torch.distributed.destroy_process_group()
     return run
+
+
+def _data_fps(dataset: EpisodeDataset) -> float:
+    rates = sorted({ep["fps"] for ep in dataset.episodes})
+    if len(rates) != 1:
+        raise ValueError(f"{dataset.directory}: episodes recorded at different rates {rates} fps")
+    return rates[0]
 
 
 def _save_all(run: Path, model, ema, opt, step: int, extra: dict, history: list[dict]) -> None:

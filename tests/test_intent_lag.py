@@ -94,6 +94,8 @@ def test_the_policy_hands_the_refiner_the_age_of_its_cached_intent(monkeypatch):
     model = LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), np.ones(56))).eval()
     state = {"cameras": CAMERAS, "state_mean": np.zeros(56).tolist(), "state_std": np.ones(56).tolist(),
              "fps": 30.0}  # fmt: skip
+    with pytest.raises(ValueError, match="fps"):  # the age in steps needs the data's rate
+        Policy(model, {k: v for k, v in state.items() if k != "fps"}, "stack")
     policy = Policy(model, state, "stack")
     gate, calls, lags = threading.Event(), [], []
     dream, refine = model.dream, model.refine
