@@ -150,11 +150,11 @@ def _smoothing_options(episodes: Path) -> dict:
     out = {}
     for blend in (0, 2, 4, 8):
         p = Policy.__new__(Policy)  # only the blending is exercised here
-        p.blend_steps, p._prev = blend, None
+        p.blend_steps, p._prev, p._prev_time, p.fps, p.blend_skipped = blend, None, None, 30.0, 0
         executed = []
         for t in range(len(actions) - 33):
             chunk = actions[t : t + 32] + rng.normal(0, 0.02, (1, 56))  # one offset per chunk
-            executed.append(p._blend(chunk)[0])
+            executed.append(p._blend(chunk, t / 30.0)[0])  # one step executed per chunk
         ex = np.array(executed)
         jumps = np.abs(np.diff(ex, axis=0)).max(axis=1)
         out[str(blend)] = {

@@ -78,7 +78,9 @@ class LimaEvalPolicy(EvalPolicy):
         dt = self.policy.config.delta_t
         out = {"amortized_s": st.amortized_latency_s(dt), "chunks": float(st.refiner_calls),
                # Refiner calls whose intent was older than the run was trained on (clipped to that age)
-               "intent_lag_clipped": float(self.policy.lag_clipped)}  # fmt: skip
+               "intent_lag_clipped": float(self.policy.lag_clipped),
+               # chunks taken without the crossfade (no time stamps to place the previous chunk)
+               "blend_skipped": float(self.policy.blend_skipped)}  # fmt: skip
         if st.dreamer_s:
             out["dreamer_s"] = float(np.mean(st.dreamer_s))
         if st.refiner_s:

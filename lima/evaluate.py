@@ -151,7 +151,8 @@ def rollout(
     max_steps = round(config.max_seconds * rig.fps)
     settle = round(config.settle_seconds * rig.fps)
     writer = _VideoWriter(video_path, rig.fps) if video_path is not None else None
-    log: dict[str, list] = {"t": [], "state": [], "action": [], "stages": []}
+    log: dict[str, list] = {"t": [], "state": [], "action": [], "stages": [], "objects": []}
+    object_names = list(rig.object_poses())
     queue: list[np.ndarray] = []
     success_since: int | None = None
     k = 0
@@ -174,6 +175,9 @@ def rollout(
             log["state"].append(rig.data.qpos[rig._qadr].copy())
             log["action"].append(report.target)
             log["stages"].append([rig.tracker.reached[s] for s in rig.tracker.stages])
+            # the task's objects (xyz + wxyz each): where a cup was dropped is read from here
+            poses = rig.object_poses()
+            log["objects"].append(np.concatenate([poses[n] for n in object_names]) if poses else [])
             if rig.tracker.success and success_since is None:
                 success_since = k
             if success_since is not None and k - success_since >= settle:
@@ -190,7 +194,8 @@ def rollout(
     if log_path is not None:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(log_path, **{key: np.asarray(v) for key, v in log.items()},
-                            stage_names=np.array(rig.tracker.stages))  # fmt: skip
+                            stage_names=np.array(rig.tracker.stages),
+                            object_names=np.array(object_names, dtype=str))  # fmt: skip
     return TrialResult(
         trial=-1,
         seed=seed,

@@ -5,7 +5,8 @@ and the real rig alike.
 and returns the next action chunk, (K, 56) absolute joint targets, de-normalized (a run trained on
 relative chunks gets the measured q added back). Calls go through the asynchronous runtime (Dreamer
 every ``delta_t`` calls, Refiner every call). Consecutive chunks are blended over ``blend_steps`` so the
-commanded trajectory stays continuous at chunk boundaries.
+commanded trajectory stays continuous at chunk boundaries: the new chunk fades in from where the previous
+one would be now, which is as many steps on as the observations' time stamps say were executed.
 """
 
 from __future__ import annotations
@@ -33,12 +34,14 @@ class Policy:
         self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.config.asynchronous)
         self.generator = torch.Generator().manual_seed(0)
         self._prev: np.ndarray | None = None
+        self._prev_time: float | None = None
         # the data's control rate, which turns the intent's age into steps; every run trained with an
         # intent lag has it saved (runs without one never need it)
         self.fps = state.get("fps")
         if self.config.intent_lag and self.fps is None:
             raise ValueError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
+        self.blend_skipped = 0  # chunks not blended: no time stamps (or no fps) to place the previous one
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:
@@ -50,8 +53,8 @@ class Policy:
             self.instruction = instruction
         self.runtime.reset()
         self.generator = torch.Generator().manual_seed(seed)
-        self._prev = None
-        self.lag_clipped = 0
+        self._prev, self._prev_time = None, None
+        self.lag_clipped = self.blend_skipped = 0
 
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
@@ -91,15 +94,23 @@ class Policy:
         state = torch.from_numpy(((q - self.state_mean) / self.state_std)[None])
         obs = {"views": views, "state": state, "q": torch.from_numpy(q), "time": _obs_time(observation)}
         chunk = self.runtime.step(obs).numpy().astype(np.float64)
-        return self._blend(chunk)
+        return self._blend(chunk, obs["time"])
 
-    def _blend(self, chunk: np.ndarray) -> np.ndarray:
-        """Crossfade the start of the new chunk from the previous chunk's continuation."""
-        prev, self._prev = self._prev, chunk
-        n = min(self.blend_steps, len(chunk) - 1)
-        if prev is None or n < 1:
+    def _blend(self, chunk: np.ndarray, t_now: float | None) -> np.ndarray:
+        """Crossfade the start of the new chunk from the previous chunk's continuation: the previous
+        chunk advanced by the steps executed since it was issued (the caller may run 1 or 8 of them)."""
+        prev, t_prev = self._prev, self._prev_time
+        self._prev, self._prev_time = chunk, t_now
+        if prev is None:
             return chunk
-        continuation = prev[1 : 1 + n]  # the previous chunk one step on
+        if t_now is None or t_prev is None or not self.fps:
+            self.blend_skipped += 1  # nowhere to place the previous chunk in time: take the new one
+            return chunk
+        executed = max(1, round((t_now - t_prev) * self.fps))
+        n = min(self.blend_steps, len(chunk) - 1, len(prev) - executed)
+        if n < 1:  # the previous chunk has run out
+            return chunk
+        continuation = prev[executed : executed + n]  # (n, 56) where the previous chunk is now
         w = np.linspace(0.0, 1.0, n + 2)[1:-1, None]  # (n, 1) weights of the new chunk
         out = chunk.copy()
         out[:n] = (1 - w) * continuation + w * chunk[:n]

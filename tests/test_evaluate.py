@@ -49,6 +49,9 @@ def test_scripted_expert_succeeds_and_the_trial_is_logged_and_filmed(tmp_path):
     assert doc["summary"]["stage_rates"] == {"grasp_cup": 1.0, "stack_cup": 1.0}
     log = np.load(tmp_path / "trials" / "trial_000.npz")
     assert log["action"].shape == (t.steps, 56) and log["state"].shape == (t.steps, 56)
+    assert list(log["object_names"]) == ["cup_red", "cup_blue"] and log["objects"].shape == (t.steps, 14)
+    red_xy, blue_xy = log["objects"][-1, :2], log["objects"][-1, 7:9]
+    assert np.linalg.norm(red_xy - blue_xy) <= 0.015  # the expert left the red cup in the blue one
     stages = log["stages"]  # latched: once reached, a stage stays reached
     assert stages.shape == (t.steps, 2) and np.all(np.diff(stages.astype(int), axis=0) >= 0)
     cap = cv2.VideoCapture(t.video)
