@@ -32,6 +32,9 @@ class BridgeConfig:
     symmetric: bool = True  # I2SB: beta rises to the middle and falls back; False: monotone
     sampling_steps: int = 10  # the paper's N (5 coarse, 15 slow)
     sigma1: float = 0.0  # std of the noise added to X1 when sampling starts
+    # scale of each sampling step's posterior noise: 1 draws from q(X_s | X0_hat, X_t) as trained,
+    # 0 takes its mean (deterministic, I2SB's OT-ODE-like sampler), between the two scales the std
+    sampling_noise: float = 1.0
     p_bni: float = 0.1  # Boundary Noise Injection probability (training; the paper: "small")
     bni_gamma: float = 0.05  # Boundary Noise Injection scale (the paper: gamma << 1)
 
@@ -41,6 +44,8 @@ class BridgeConfig:
             raise ValueError(f"n_timesteps >= 2 and sampling_steps >= 1 required, got {got}")
         if not 0 < self.beta_min < self.beta_max:
             raise ValueError(f"need 0 < beta_min < beta_max, got {self.beta_min}, {self.beta_max}")
+        if not 0 <= self.sampling_noise <= 1:
+            raise ValueError(f"sampling_noise must be in [0, 1], got {self.sampling_noise}")
         if not 0 <= self.p_bni <= 1 or self.bni_gamma < 0 or self.sigma1 < 0:
             got = (self.p_bni, self.bni_gamma, self.sigma1)
             raise ValueError(f"p_bni in [0, 1], bni_gamma >= 0 and sigma1 >= 0 required, got {got}")
@@ -140,6 +145,9 @@ class LatentBridge:
             # q(X_s | X0, X_t) on the bridge from 0: mean X0 + (ss2/st2)(X_t - X0), var ss2 (st2 - ss2) / st2
             mean = x0_hat + (ss2 / st2) * (x - x0_hat)
             var = ss2 * (st2 - ss2) / st2
+            if self.config.sampling_noise == 0:
+                x = mean
+                continue
             eps = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-            x = mean + (var**0.5) * eps
+            x = mean + self.config.sampling_noise * (var**0.5) * eps
         return x

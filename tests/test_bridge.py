@@ -65,3 +65,22 @@ def test_boundary_noise_injection_and_training_pairs():
     assert xt.shape == (16, 8) and bool(((t > 0) & (t <= 1)).all())
     with pytest.raises(ValueError, match="p_bni"):
         BridgeConfig(p_bni=2.0)
+
+
+def test_sampling_noise_zero_is_deterministic_and_one_draws_the_posterior():
+    x1 = torch.randn(2, 8)
+    x0_hat = torch.zeros(2, 8)
+
+    def predictor(xt, t):  # an imperfect network: its x0 guess follows x_t a little
+        return x0_hat + 0.3 * xt
+
+    det = LatentBridge(BridgeConfig(sampling_noise=0.0))
+    a = det.sample(x1, predictor, steps=6, generator=torch.Generator().manual_seed(1))
+    b = det.sample(x1, predictor, steps=6, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(a, b)  # no draw at all: the generator does not matter
+    sto = LatentBridge(BridgeConfig(sampling_noise=1.0))
+    c = sto.sample(x1, predictor, steps=6, generator=torch.Generator().manual_seed(1))
+    d = sto.sample(x1, predictor, steps=6, generator=torch.Generator().manual_seed(2))
+    assert not torch.allclose(c, d)
+    with pytest.raises(ValueError, match="sampling_noise"):
+        BridgeConfig(sampling_noise=1.5)
