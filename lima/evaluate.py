@@ -8,9 +8,10 @@ stages are latched by the task's tracker, as the paper's PSR counts them.
 
 The report (``report.json``) holds per-trial results and the paper's figures: SR, PSR, per-stage
 success rates and the inference time (for LiMA the amortized time per Refiner update,
-``(T_D + dT * T_R) / dT``). Per-trial logs (``trials/trial_XXX.npz``: per-step time, state, action,
-stages) and rollout videos of the first trials (``videos/trial_XXX.mp4``, the head camera beside the
-right wrist camera) are written next to it.
+``(T_D + dT * T_R) / dT``) and, per trial, how close it came (:attr:`TrialResult.measures`).
+Per-trial logs (``trials/trial_XXX.npz``: per-step time, state, action, stages, the objects' poses)
+and rollout videos of the first trials (``videos/trial_XXX.mp4``, the head camera beside the right
+wrist camera) are written next to it.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from lima.eval_policies import EvalPolicy
+from robots.layout import ARMS, HANDS
 from robots.sim_rig import SimRig, SimRigConfig
 
 
@@ -64,6 +66,10 @@ class TrialResult:
     timing: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     video: str | None = None
+    # how close a failure came: each task measure's min, max and final value over the trial (e.g.
+    # ``cup_offset_m_min``), and how much the commanded targets move per step, mean over the joints of
+    # |target_k+1 - target_k| in rad: a policy that dithers moves its targets more than it gets anywhere
+    measures: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -95,6 +101,11 @@ class EvalReport:
                 return float(np.mean(vals))
         return float("nan")
 
+    def measures_mean(self) -> dict[str, float]:
+        """Each per-trial measure averaged over the trials that have it."""
+        keys = sorted({k for t in self.trials for k in t.measures})
+        return {k: float(np.mean([t.measures[k] for t in self.trials if k in t.measures])) for k in keys}
+
     def to_json(self) -> dict:
         return {
             "policy": self.policy,
@@ -109,6 +120,7 @@ class EvalReport:
                 "PSR": self.progress_success_rate,
                 "stage_rates": self.stage_rates(),
                 "inference_time_ms": self.inference_time_s() * 1e3,
+                "measures_mean": self.measures_mean(),
             },
             "trials": [asdict(t) for t in self.trials],
         }
@@ -153,6 +165,7 @@ def rollout(
     writer = _VideoWriter(video_path, rig.fps) if video_path is not None else None
     log: dict[str, list] = {"t": [], "state": [], "action": [], "stages": [], "objects": []}
     object_names = list(rig.object_poses())
+    measures: dict[str, list[float]] = {}
     queue: list[np.ndarray] = []
     success_since: int | None = None
     k = 0
@@ -178,6 +191,8 @@ def rollout(
             # the task's objects (xyz + wxyz each): where a cup was dropped is read from here
             poses = rig.object_poses()
             log["objects"].append(np.concatenate([poses[n] for n in object_names]) if poses else [])
+            for name, value in rig.task_measures().items():
+                measures.setdefault(name, []).append(value)
             if rig.tracker.success and success_since is None:
                 success_since = k
             if success_since is not None and k - success_since >= settle:
@@ -198,6 +213,7 @@ def rollout(
                             object_names=np.array(object_names, dtype=str))  # fmt: skip
     return TrialResult(
         trial=-1,
+        measures=_summarize(measures, np.asarray(log["action"])),
         seed=seed,
         success=success,
         stages=reached,
@@ -209,6 +225,18 @@ def rollout(
         notes=policy.trial_notes(),
         video=str(video_path) if video_path is not None else None,
     )
+
+
+def _summarize(measures: dict[str, list[float]], actions: np.ndarray) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for name, values in measures.items():
+        v = np.asarray(values)
+        out |= {f"{name}_min": float(v.min()), f"{name}_max": float(v.max()), f"{name}_final": float(v[-1])}
+    if len(actions) > 1:
+        step = np.abs(np.diff(actions, axis=0))  # (T-1, 56)
+        out["arm_target_step_rad"] = float(step[:, ARMS].mean())
+        out["hand_target_step_rad"] = float(step[:, HANDS].mean())
+    return out
 
 
 def evaluate(

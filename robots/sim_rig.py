@@ -183,6 +183,10 @@ class SimRig(Rig):
             return TaskStatus({}, False)
         return self.task.evaluate(self.model, self.data)
 
+    def task_measures(self) -> dict[str, float]:
+        """The task's continuous measures of this state (:meth:`Task.measures`); none without a task."""
+        return {} if self.task is None else self.task.measures(self.model, self.data)
+
     def object_poses(self) -> dict[str, np.ndarray]:
         """The free bodies' poses (the task's objects), xyz + wxyz in the world frame."""
         m, out = self.model, {}

@@ -119,3 +119,11 @@ def test_progress_tracker_latches_in_order():
     assert tr.progress == 1.0 and tr.success
     tr.reset()
     assert tr.progress == 0.0 and not tr.success
+
+
+def test_measures_give_the_cup_height_and_its_offset_from_the_blue_axis(rig):
+    blue = np.array([0.55, -0.05, 0.0])
+    _status(rig, red=blue + [0.03, -0.04, 0.12], blue=blue)  # hovering 5 cm off the axis, 12 cm up
+    m = rig.task_measures()
+    assert m["cup_offset_m"] == pytest.approx(0.05, abs=1e-9)
+    assert m["red_height_m"] == pytest.approx(0.12, abs=1e-9)

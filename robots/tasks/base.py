@@ -44,6 +44,11 @@ class Task(abc.ABC):
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
         """Stages and success computed from the simulator state (needs an up-to-date mj_forward)."""
 
+    def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """Continuous quantities behind the stages (how high, how far off), so a failed trial says how
+        close it came; none by default."""
+        return {}
+
 
 class ProgressTracker:
     """Latches a task's stages over one episode; a stage counts only after all earlier ones."""

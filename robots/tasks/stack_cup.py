@@ -100,8 +100,21 @@ class StackCup(Task):
             out.add(tuple(sorted(tags)))  # type: ignore[arg-type]
         return out
 
-    def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
+    def _red_in_blue(self, data: mujoco.MjData) -> np.ndarray:
+        """The red cup's bottom centre in the blue cup's frame."""
         red_p, blue_p = data.xpos[self._ids[PICK]], data.xpos[self._ids[BASE]]
+        return data.xmat[self._ids[BASE]].reshape(3, 3).T @ (red_p - blue_p)
+
+    def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """``red_height_m``: the red cup's bottom above the table (P1 needs ``lift_height``, carrying it
+        over the blue cup's rim about ``cup.height``); ``cup_offset_m``: horizontal offset of the red
+        cup from the blue cup's axis (P2 needs ``align_tol``)."""
+        rel = self._red_in_blue(data)
+        red_z = float(data.xpos[self._ids[PICK]][2])
+        return {"red_height_m": red_z, "cup_offset_m": float(np.hypot(rel[0], rel[1]))}
+
+    def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
+        red_p = data.xpos[self._ids[PICK]]
         red_R = data.xmat[self._ids[PICK]].reshape(3, 3)
         blue_R = data.xmat[self._ids[BASE]].reshape(3, 3)
         contacts = self._contacts(model, data)
@@ -115,8 +128,7 @@ class StackCup(Task):
 
         cos_tilt = np.cos(np.deg2rad(self.max_tilt_deg))
         upright = red_R[2, 2] >= cos_tilt and blue_R[2, 2] >= cos_tilt
-        # red bottom centre expressed along the blue cup's axis
-        rel = blue_R.T @ (red_p - blue_p)
+        rel = self._red_in_blue(data)  # red bottom centre along the blue cup's axis
         offset = float(np.hypot(rel[0], rel[1]))
         nested = self.cup.wall * 0.5 <= rel[2] <= self.cup.height
         stacked = bool(upright and offset <= self.align_tol and nested)
