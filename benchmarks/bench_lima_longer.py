@@ -86,7 +86,13 @@ def main() -> None:
         "train_config": dataclasses.asdict(tc),
         "init_from": None if a.init_from is None else str(a.init_from),
         "tokenizer": json.loads((ckpt / "state.json").read_text())["tokenizer"],
-        "open_loop": {"samples": check.samples, "policy_error": check.policy_error, "hold": check.hold_error},
+        "open_loop": {
+            "samples": check.samples,
+            "policy_error": check.policy_error,
+            "hold": check.hold_error,
+            "wrist_error_cm": check.wrist_error_cm,
+            "wrist_hold_cm": check.wrist_hold_cm,
+        },
         "loss_first_last_100_steps": [
             float(sum(h["loss"] for h in history[:10]) / len(history[:10])),
             float(sum(h["loss"] for h in history[-10:]) / len(history[-10:])),

@@ -58,6 +58,10 @@ def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episod
     # Stack Cup leaves the left arm where it is: nothing to predict there, so no ratio
     assert report.hold_error["left_arm"] == 0.0 and np.isnan(report.ratio("left_arm"))
     assert "| left_arm |" in report.format_table() and "does not move" in report.format_table()
+    # in Cartesian terms too: the left wrist stays put, the right one moves while the policy is judged
+    assert report.wrist_hold_cm["left"] == pytest.approx(0.0, abs=1e-6)
+    assert report.wrist_hold_cm["right"] > 0 and np.isfinite(report.wrist_error_cm["right"])
+    assert "| right | " in report.format_table()
     with pytest.raises(ValueError, match="samples"):
         open_loop_check(run, episodes_128, samples=0)
 
