@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
+    e.add_argument("--sampling-noise", type=float, default=None,
+                   help="LiMA: bridge sampling noise scale, 0 = deterministic (default 1)")  # fmt: skip
+    e.add_argument("--sync", action="store_true", help="LiMA: run the Dreamer on every Refiner call")
     e.add_argument("--rig", choices=["sim", "real"], default="sim", help="real: operator-judged trials")
     e.add_argument("--rig-file", type=Path, default=None, help="the lab's rig file (--rig real)")
     k = sub.add_parser("check", help="open-loop check: a run's chunks on recorded frames vs holding still")
@@ -180,7 +183,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
         disturbances = Disturbances.human()
     try:
-        choice = choose_policy(args.policy, args.task, disturbances)
+        choice = choose_policy(args.policy, args.task, disturbances, sampling_noise=args.sampling_noise,
+                               asynchronous=False if args.sync else None)  # fmt: skip
         size = args.image_size or choice.image_size or 128
         config = EvalConfig(
             task=args.task, trials=args.trials, seed=args.seed, max_seconds=args.max_seconds,

@@ -58,12 +58,22 @@ class EvalPolicy(abc.ABC):
 class LimaEvalPolicy(EvalPolicy):
     """A trained LiMA run (a folder written by ``lima train``)."""
 
-    def __init__(self, run: str | Path, blend_steps: int = 4):
+    def __init__(
+        self,
+        run: str | Path,
+        blend_steps: int = 4,
+        sampling_noise: float | None = None,
+        asynchronous: bool | None = None,
+    ):
         from lima.policy import Policy
 
         self.run = Path(run)
-        self.policy = Policy.load(self.run, blend_steps=blend_steps)
-        self.name = f"lima:{self.run.name}"
+        self.policy = Policy.load(
+            self.run, blend_steps=blend_steps, sampling_noise=sampling_noise, asynchronous=asynchronous
+        )
+        overrides = [f"sampling_noise={sampling_noise:g}"] if sampling_noise is not None else []
+        overrides += [] if asynchronous is None else [f"asynchronous={asynchronous}"]
+        self.name = f"lima:{self.run.name}" + (f" ({', '.join(overrides)})" if overrides else "")
         self.cameras = self.policy.cameras
         self.chunk = self.policy.config.chunk
 
@@ -75,7 +85,7 @@ class LimaEvalPolicy(EvalPolicy):
 
     def timing(self) -> dict[str, float]:
         st = self.policy.runtime.stats
-        dt = self.policy.config.delta_t
+        dt = self.policy.config.delta_t if self.policy.asynchronous else 1  # sync: a Dreamer run per call
         out = {"amortized_s": st.amortized_latency_s(dt), "chunks": float(st.refiner_calls),
                # Refiner calls whose intent was older than the run was trained on (clipped to that age)
                "intent_lag_clipped": float(self.policy.lag_clipped),
@@ -191,8 +201,13 @@ class PolicyChoice:
     image_size: int | None = None  # the camera resolution it was trained on, if it has one
 
 
-def choose_policy(spec: str, task: str, disturbances=None) -> PolicyChoice:
-    """``RUN`` (a ``lima train`` folder) | ``scripted`` | ``replay:DIR`` | ``lerobot:RUN``."""
+def choose_policy(spec: str, task: str, disturbances=None, **lima_options) -> PolicyChoice:
+    """``RUN`` (a ``lima train`` folder) | ``scripted`` | ``replay:DIR`` | ``lerobot:RUN``.
+    ``lima_options`` (``sampling_noise``, ``asynchronous``) go to :class:`LimaEvalPolicy` and are an
+    error for the other kinds."""
+    given = {k: v for k, v in lima_options.items() if v is not None}
+    if given and (spec == "scripted" or spec.startswith(("replay:", "lerobot:"))):
+        raise ValueError(f"{sorted(given)} apply to LiMA runs only, not to --policy {spec!r}")
     if spec == "scripted":
         return PolicyChoice(lambda rig: ScriptedEvalPolicy(rig, task, disturbances))
     if spec.startswith("replay:"):
@@ -218,4 +233,4 @@ def choose_policy(spec: str, task: str, disturbances=None) -> PolicyChoice:
             f"--policy {spec!r} is none of 'scripted', 'replay:DIR', 'lerobot:RUN' or a lima train run folder"
         )
     size = int(json.loads(config.read_text())["image_size"])
-    return PolicyChoice(lambda rig: LimaEvalPolicy(run), image_size=size)
+    return PolicyChoice(lambda rig: LimaEvalPolicy(run, **given), image_size=size)

@@ -23,15 +23,30 @@ from lima.trainer import load_model
 
 
 class Policy:
-    def __init__(self, model, state: dict, instruction: str | None = None, blend_steps: int = 4):
+    def __init__(
+        self,
+        model,
+        state: dict,
+        instruction: str | None = None,
+        blend_steps: int = 4,
+        sampling_noise: float | None = None,
+        asynchronous: bool | None = None,
+    ):
+        """``sampling_noise`` (the bridge sampler's noise scale, 0 = deterministic) and ``asynchronous``
+        (False: the Dreamer on every call) override the run's inference settings; None keeps them."""
+        import dataclasses
+
         self.model, self.state_info = model, state
+        if sampling_noise is not None:  # BridgeConfig validates the value
+            model.bridge.config = dataclasses.replace(model.bridge.config, sampling_noise=sampling_noise)
         self.config = model.config
+        self.asynchronous = self.config.asynchronous if asynchronous is None else asynchronous
         self.cameras = tuple(state["cameras"])
         self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
         self.instruction = instruction or ""
         self.blend_steps = blend_steps
-        self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.config.asynchronous)
+        self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.asynchronous)
         self.generator = torch.Generator().manual_seed(0)
         self._prev: np.ndarray | None = None
         self._prev_time: float | None = None

@@ -115,5 +115,18 @@ def test_a_tiny_checkpoint_evaluates_to_a_well_formed_report(episodes_64, tmp_pa
     policy = LimaEvalPolicy(run)
     try:
         assert policy.chunk == 16 and policy.needs_images
+        assert policy.policy.model.bridge.config.sampling_noise == 1.0 and policy.policy.runtime.asynchronous
+        assert t["timing"]["blend_skipped"] == 0  # sim time stamps place every previous chunk
     finally:
         policy.close()
+    # inference overrides: deterministic bridge sampling, the Dreamer on every call
+    ec1 = EvalConfig(trials=1, max_seconds=0.5, image_size=64, video_trials=0, execute_steps=4)
+    choice = choose_policy(str(run), "stack_cup", sampling_noise=0.0, asynchronous=False)
+    rep = evaluate(choice.make, tmp_path / "eval_det", ec1, log=lambda m: None)
+    assert rep.policy == "lima:run (sampling_noise=0, asynchronous=False)"
+    timing = rep.trials[0].timing  # 15 steps at 4 per chunk: 4 Refiner calls, each with a Dreamer run
+    assert timing["chunks"] == 4 and timing["amortized_s"] == pytest.approx(
+        timing["dreamer_s"] + timing["refiner_s"]
+    )
+    with pytest.raises(ValueError, match="LiMA runs only"):
+        choose_policy("scripted", "stack_cup", sampling_noise=0.0)
