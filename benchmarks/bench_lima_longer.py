@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -69,6 +70,12 @@ def main() -> None:
         shutil.copytree(a.init_from / "checkpoints" / "last", a.out / "run" / "checkpoints" / "last")
         for name in ("history.json", "tokenizer_history.json"):
             shutil.copy2(a.init_from / name, a.out / "run" / name)
+        cache = a.init_from / "latent_cache.pt"  # the encoded views (same data, same frozen tokenizer)
+        if cache.is_file() and not (a.out / "run" / cache.name).exists():
+            try:
+                os.link(cache, a.out / "run" / cache.name)  # ~1 GB: share it where the filesystem can
+            except OSError:
+                shutil.copy2(cache, a.out / "run" / cache.name)
     train(a.data, a.out / "run", cfg, tc, resume=a.init_from is not None)
     minutes = (time.perf_counter() - t0) / 60
     history = json.loads((a.out / "run" / "history.json").read_text())

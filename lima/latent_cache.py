@@ -7,11 +7,18 @@ its latents per channel, and encodes every recorded view once (:class:`LatentCac
 trains on the cached latents (:class:`LatentWindows`): the views stop being a moving target under the
 diffusion models, and a training step no longer encodes six views and decodes three per sample, nor
 decodes any JPEG.
+
+Encoding every view takes minutes (100 Stack Cup demonstrations: about 7 on two CPU cores), so the
+cache is also kept on disk in the run folder (:meth:`LatentCache.save`) under a key of the tokenizer's
+weights and standardization and of the episodes it was built from; a resumed run whose key matches
+loads it instead of encoding again, any other key is rebuilt.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -94,6 +101,40 @@ class LatentCache:
                         bar.update(len(frames))
                 self.latents[cam] = torch.cat(rows)  # (N_total, C, h, w)
         bar.close()
+
+    @staticmethod
+    def key(tokenizer: ConvAutoencoder, dataset: EpisodeDataset) -> str:
+        """What the cached latents depend on: every tokenizer tensor (weights and standardization), the
+        episode files with their frame counts, the cameras and the view size."""
+        h = hashlib.sha256()
+        for name, tensor in sorted(tokenizer.state_dict().items()):
+            h.update(name.encode())
+            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+        for ep in dataset.episodes:
+            p = Path(ep["path"])
+            h.update(f"{p.resolve()}:{p.stat().st_size}:{ep['n']}".encode())
+        h.update(f"{','.join(dataset.cameras)}:{dataset.config.image_size}".encode())
+        return h.hexdigest()
+
+    def save(self, path: str | Path, key: str) -> None:
+        """Write the cache (written to a temporary name first, so a crash leaves no partial file)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save({"key": key, "start": torch.from_numpy(self.start), "latents": self.latents}, tmp)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path, key: str) -> LatentCache | None:
+        """The cache saved at ``path`` if its key is ``key``; None if there is none or it is stale."""
+        path = Path(path)
+        if not path.is_file():
+            return None
+        saved = torch.load(path, weights_only=True)
+        if saved.get("key") != key:
+            return None
+        cache = cls.__new__(cls)
+        cache.start, cache.latents = saved["start"].numpy(), saved["latents"]
+        return cache
 
     def get(self, cam: str, e: int, t: int) -> torch.Tensor:
         return self.latents[cam][int(self.start[e]) + t]  # (C, h, w)

@@ -57,6 +57,9 @@ class TrainConfig:
     tokenizer_batch: int = 16  # views per tokenizer step (300 x 16 took 4.8 min on 2 CPU cores)
     tokenizer_lr: float = 1e-3
     joint_tokenizer: bool = False  # True: no freezing, the tokenizer trains with the policy (no cache)
+    # keep the encoded views in the run folder (latent_cache.pt, ~1 GB per 100 Stack Cup demos) so a
+    # resumed run loads them instead of encoding every view again
+    cache_on_disk: bool = True
 
     def __post_init__(self) -> None:
         if self.tokenizer_steps < 0:
@@ -233,9 +236,17 @@ def train(
     if tok_info["frozen"]:  # every view encoded once; items are cheap, so no worker processes
         tok = model.tokenizer  # a resumed run keeps its saved standardization
         show = progress and rank == 0
-        cache = (
-            LatentCache(tok, dataset, progress=show) if resumed else standardized_cache(tok, dataset, show)
-        )
+        cache_file = run / "latent_cache.pt"
+        cache = None
+        if resumed and tc.cache_on_disk:  # the key includes the saved standardization
+            cache = LatentCache.load(cache_file, LatentCache.key(tok, dataset))
+        if cache is None:
+            if resumed:
+                cache = LatentCache(tok, dataset, progress=show)
+            else:
+                cache = standardized_cache(tok, dataset, show)
+            if tc.cache_on_disk and rank == 0:
+                cache.save(cache_file, LatentCache.key(tok, dataset))
         windows, workers = LatentWindows(dataset, cache), 0
     if cfg.intent_lag:
         if tok_info["frozen"]:

@@ -11,7 +11,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from lima.batching import collate
-from lima.latent_cache import LatentWindows, freeze, pretrain_tokenizer, standardized_cache
+from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
 from lima.tokenizers import ConvAutoencoder
 from lima.trainer import TrainConfig, load_model, train
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -82,8 +82,17 @@ def _tc(steps: int, **kw) -> TrainConfig:
                        log_every=1, checkpoint_every=100, **kw)  # fmt: skip
 
 
-def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_128, tmp_path):
+def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_128, tmp_path, monkeypatch):
     run = train(episodes_128, tmp_path / "run", "tiny", _tc(2, tokenizer_steps=3), progress=False)
+    assert (run / "latent_cache.pt").is_file()
+    encoded: list[int] = []
+    init = LatentCache.__init__
+
+    def spy(self, *a, **kw):
+        encoded.append(1)
+        init(self, *a, **kw)
+
+    monkeypatch.setattr(LatentCache, "__init__", spy)
     state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
     assert state["tokenizer"]["frozen"] and state["tokenizer"]["pretrain_steps"] == 3
     assert len(json.loads((run / "tokenizer_history.json").read_text())) == 3
@@ -96,6 +105,7 @@ def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_1
     assert not torch.equal(before["dreamer.final.linear.weight"], after["dreamer.final.linear.weight"])
     hist = json.loads((run / "history.json").read_text())
     assert [h["step"] for h in hist] == [1, 2, 3, 4] and all(h["recon"] == 0 for h in hist)
+    assert not encoded  # the resume loaded the views encoded by the first run from the run folder
     with pytest.raises(ValueError, match="joint_tokenizer"):
         train(episodes_128, tmp_path / "run", "tiny", _tc(6, joint_tokenizer=True), resume=True,
               progress=False)  # fmt: skip
@@ -122,3 +132,20 @@ def test_a_run_saved_before_latent_standardization_loads_with_identity_stats(epi
     save_file(w, str(ckpt / "ema.safetensors"))
     with pytest.raises(RuntimeError, match=r"unexpected.*not\.a\.weight"):
         load_model(run)
+
+
+def test_the_disk_cache_round_trips_and_a_stale_key_is_refused(dataset, tmp_path):
+    tok = ConvAutoencoder()
+    freeze(tok)
+    cache = standardized_cache(tok, dataset)
+    key = LatentCache.key(tok, dataset)
+    cache.save(tmp_path / "latents.pt", key)
+    back = LatentCache.load(tmp_path / "latents.pt", key)
+    assert back is not None and np.array_equal(back.start, cache.start)
+    assert all(torch.equal(back.latents[c], cache.latents[c]) for c in dataset.cameras)
+    assert torch.equal(back.get("head", 1, 5), cache.get("head", 1, 5))
+    with torch.no_grad():  # other tokenizer weights, other key: the saved latents are not theirs
+        next(tok.parameters()).add_(0.01)
+    assert LatentCache.key(tok, dataset) != key
+    assert LatentCache.load(tmp_path / "latents.pt", LatentCache.key(tok, dataset)) is None
+    assert LatentCache.load(tmp_path / "missing.pt", key) is None
