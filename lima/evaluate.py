@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from lima.eval_policies import EvalPolicy
-from robots.layout import ARMS, HANDS
+from robots.layout import ARM_SLICES, HAND_SLICES
 from robots.sim_rig import SimRig, SimRigConfig
 
 
@@ -234,8 +234,9 @@ def _summarize(measures: dict[str, list[float]], actions: np.ndarray) -> dict[st
         out |= {f"{name}_min": float(v.min()), f"{name}_max": float(v.max()), f"{name}_final": float(v[-1])}
     if len(actions) > 1:
         step = np.abs(np.diff(actions, axis=0))  # (T-1, 56)
-        out["arm_target_step_rad"] = float(step[:, ARMS].mean())
-        out["hand_target_step_rad"] = float(step[:, HANDS].mean())
+        for side in ("left", "right"):
+            out[f"{side}_arm_target_step_rad"] = float(step[:, ARM_SLICES[side]].mean())
+            out[f"{side}_hand_target_step_rad"] = float(step[:, HAND_SLICES[side]].mean())
     return out
 
 

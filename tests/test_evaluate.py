@@ -54,7 +54,8 @@ def test_scripted_expert_succeeds_and_the_trial_is_logged_and_filmed(tmp_path):
     assert np.linalg.norm(red_xy - blue_xy) <= 0.015  # the expert left the red cup in the blue one
     m = t.measures  # the expert carries the cup over the blue one's rim and leaves it in its axis
     assert m["red_height_m_max"] > 0.085 and m["cup_offset_m_final"] <= 0.015 <= m["cup_offset_m_max"]
-    assert 0 < m["arm_target_step_rad"] < 0.05 and 0 < m["hand_target_step_rad"] < 0.05
+    assert 0 < m["right_arm_target_step_rad"] < 0.05 and 0 < m["right_hand_target_step_rad"] < 0.05
+    assert m["left_arm_target_step_rad"] == 0.0  # Stack Cup is one-handed: the left side holds still
     assert doc["summary"]["measures_mean"]["cup_offset_m_final"] == m["cup_offset_m_final"]
     stages = log["stages"]  # latched: once reached, a stage stays reached
     assert stages.shape == (t.steps, 2) and np.all(np.diff(stages.astype(int), axis=0) >= 0)
