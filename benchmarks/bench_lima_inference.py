@@ -53,10 +53,12 @@ def main() -> None:
               "variants": {n: VARIANTS[n] for n in names}, "summary": rows}  # fmt: skip
     a.results.parent.mkdir(parents=True, exist_ok=True)
     a.results.with_suffix(".json").write_text(json.dumps(result, indent=2, default=str))
+    machine = result["machine"]
     lines = [
         f"# LiMA inference settings on `stack_cup`: {a.run}",
         "",
-        f"Machine: {result['machine']}",
+        f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs; Python {machine['python']}, "
+        f"torch {machine.get('torch', '?')}, MuJoCo {machine.get('mujoco', '?')}.",
         f"Evaluation: {a.trials} trials on seeds {a.seed}..{a.seed + a.trials - 1}, 25 s limit, 8 actions "
         "executed per chunk.",
         f"Command: `python -m benchmarks.bench_lima_inference --run {a.run} --variants {','.join(names)} "
