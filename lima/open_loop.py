@@ -6,7 +6,7 @@ did than simply holding still cannot work in closed loop, whatever its training 
 takes seconds and needs no simulation, so it is the first thing to run on a new run (``lima check``).
 Each sampled frame goes through :class:`~lima.policy.Policy` exactly as a live observation would (fresh
 runtime, so the Dreamer runs on that frame); errors are mean absolute joint errors over the chunk, rad,
-and, for the arms, the distance between the wrist flanges the two chunks put the arm at, cm (forward
+and, for the arms, the distance between the wrist sites the two chunks put the arm at, cm (forward
 kinematics of the simulated rig), which says whether the policy is precise enough for the task.
 """
 
@@ -27,7 +27,7 @@ class OpenLoopReport:
     samples: int
     policy_error: dict[str, float]  # part -> mean |chunk - recorded chunk|, rad
     hold_error: dict[str, float]  # part -> mean |current state - recorded chunk|, rad
-    # arm side -> mean distance between the wrist flanges of the chunk and the recorded chunk, cm
+    # arm side -> mean distance between the wrist sites of the chunk and the recorded chunk, cm
     wrist_error_cm: dict[str, float] = field(default_factory=dict)
     wrist_hold_cm: dict[str, float] = field(default_factory=dict)  # the same for holding still
 
@@ -50,7 +50,7 @@ class OpenLoopReport:
             shown = "- (does not move)" if np.isnan(r) else f"{r:.2f}"
             lines.append(f"| {part} | {p:.4f} | {h:.4f} | {shown} |")
         if self.wrist_error_cm:
-            lines += ["", "| wrist flange | policy (cm) | hold still (cm) |", "|---|---|---|"]
+            lines += ["", "| wrist | policy (cm) | hold still (cm) |", "|---|---|---|"]
             for side, cm in self.wrist_error_cm.items():
                 lines.append(f"| {side} | {cm:.2f} | {self.wrist_hold_cm[side]:.2f} |")
         return "\n".join(lines)
@@ -72,7 +72,7 @@ class _Wrists:
         self.flange = {s: self.model.site(wrist_site(s)).id for s in ("left", "right")}
 
     def positions(self, qs: np.ndarray) -> dict[str, np.ndarray]:
-        """(K, 56) joint vectors -> side -> (K, 3) flange positions, m."""
+        """(K, 56) joint vectors -> side -> (K, 3) wrist-site positions, m."""
         out = {s: np.empty((len(qs), 3)) for s in self.flange}
         for k, q in enumerate(qs):
             self.data.qpos[self.qadr] = q
