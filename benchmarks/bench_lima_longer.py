@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import shutil
 import time
 from pathlib import Path
@@ -47,6 +46,7 @@ def main() -> None:
     from lima.configuration_lima import preset
     from lima.eval_policies import LimaEvalPolicy
     from lima.evaluate import EvalConfig, evaluate
+    from lima.latent_cache import link_cache_file
     from lima.open_loop import open_loop_check
     from lima.trainer import TrainConfig, train
 
@@ -72,10 +72,7 @@ def main() -> None:
             shutil.copy2(a.init_from / name, a.out / "run" / name)
         cache = a.init_from / "latent_cache.pt"  # the encoded views (same data, same frozen tokenizer)
         if cache.is_file() and not (a.out / "run" / cache.name).exists():
-            try:
-                os.link(cache, a.out / "run" / cache.name)  # ~1 GB: share it where the filesystem can
-            except OSError:
-                shutil.copy2(cache, a.out / "run" / cache.name)
+            link_cache_file(cache, a.out / "run" / cache.name)
     train(a.data, a.out / "run", cfg, tc, resume=a.init_from is not None)
     minutes = (time.perf_counter() - t0) / 60
     history = json.loads((a.out / "run" / "history.json").read_text())

@@ -66,6 +66,7 @@ def main() -> None:
         task=args.task, trials=args.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
     rows: dict[str, dict] = {}
+    tokenizer_run: Path | None = None  # the first LiMA variant's frozen tokenizer, adopted by the others
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
         t_train, steps = 0.0, 0
@@ -76,10 +77,11 @@ def main() -> None:
                 tc = TrainConfig(
                     steps=n, batch_size=args.batch_size, warmup_steps=min(100, n), decay_steps=n,
                     checkpoint_every=n, peak_lr=args.lr, tokenizer_steps=args.tokenizer_steps,
-                    tokenizer_batch=16,
+                    tokenizer_batch=16, tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
                 )  # fmt: skip
                 train(args.data, run, preset("tiny", **VARIANTS[m]), tc)
                 t_train = time.perf_counter() - t0
+            tokenizer_run = tokenizer_run or run
             hist = json.loads((run / "history.json").read_text())
             steps = int(hist[-1]["step"])
             make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
@@ -117,6 +119,15 @@ def main() -> None:
         _write(args, rows, describe(), len(episodes), ec)
 
 
+# task measures reported per method (the trial's extreme, averaged over trials), in cm
+_MEASURES = (("red_height_m_max", "red cup highest (cm)"), ("cup_offset_m_min", "closest offset (cm)"))
+
+
+def _measure(summary: dict, key: str) -> str:
+    v = summary.get("measures_mean", {}).get(key)
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
 def _seed(path: Path) -> int:
     import h5py
 
@@ -145,8 +156,10 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         "",
         "| Method | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
-        + " | Time (ms) | train steps | train min |",
-        "|---|---|---|" + "---|" * len(stages) + "---|---|---|",
+        + " | Time (ms) | train steps | train min | "
+        + " | ".join(h for _, h in _MEASURES)
+        + " |",
+        "|---|---|---|" + "---|" * len(stages) + "---|---|---|" + "---|" * len(_MEASURES),
     ]
     for m, r in rows.items():
         s = r["summary"]
@@ -154,12 +167,19 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         lines.append(
             f"| {m} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
-            + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} |"
+            + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} | "
+            + " | ".join(_measure(s, key) for key, _ in _MEASURES)
+            + " |"
         )
     lines += [
         "",
         "Time: LiMA's amortized inference time per Refiner update, (T_D + dT T_R) / dT, on this CPU; the "
         "LeRobot policy's mean time per chunk; the scripted expert's retarget time per step.",
+        "How close the trials came (means over the trials; Stack Cup): the red cup bottom's greatest height "
+        "above the table, and the closest horizontal offset between the two cups' axes (P2 needs 1.5 cm).",
+        "The LiMA variants share one visual tokenizer: the first one trained pretrains it (its minutes "
+        "include that and encoding the views), the others adopt it frozen with its encoded views "
+        "(`TrainConfig.tokenizer_from`), as the paper's variants share one frozen VAE.",
     ]
     args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
 

@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--joint-tokenizer", action="store_true", help="train the tokenizer with the policy instead"
     )
+    t.add_argument(
+        "--tokenizer-from", type=Path, default=None, metavar="RUN",
+        help="adopt RUN's frozen tokenizer and its encoded views instead of pretraining one (ablations)",
+    )  # fmt: skip
     t.add_argument("--resume", action="store_true")
     e = sub.add_parser("eval", help="roll a policy out in closed loop on the simulated rig; SR, PSR, stages")
     e.add_argument(
@@ -99,14 +103,16 @@ def main(argv: list[str] | None = None) -> int:
         from recorder.errors import EpisodeFormatError
 
         warmup = args.warmup if args.warmup is not None else min(2500, max(1, args.steps // 20))
+        adopt = None if args.tokenizer_from is None else str(args.tokenizer_from)
         decay = min(40_000, max(warmup + 1, args.steps))
         tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, peak_lr=args.lr, warmup_steps=warmup,
                          decay_steps=decay, num_workers=args.workers, seed=args.seed,
                          tokenizer_steps=args.tokenizer_steps,
-                         joint_tokenizer=args.joint_tokenizer)  # fmt: skip
+                         joint_tokenizer=args.joint_tokenizer,
+                         tokenizer_from=adopt)  # fmt: skip
         try:
             run = train(args.data, args.out, args.preset, tc, resume=args.resume)
-        except (EpisodeFormatError, ValueError) as exc:
+        except (EpisodeFormatError, ValueError, FileNotFoundError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         print(f"trained: {run}")

@@ -157,6 +157,19 @@ class LatentCache:
             self.latents[cam] = ((lat.float() - m) / s).half()
 
 
+def link_cache_file(src: str | Path, dst: str | Path) -> None:
+    """``dst`` as a hard link to the saved cache ``src`` (about 1 GB per 100 Stack Cup demonstrations),
+    or a copy where the two are on different file systems."""
+    import shutil
+
+    src, dst = Path(src), Path(dst)
+    dst.unlink(missing_ok=True)
+    try:
+        dst.hardlink_to(src)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def standardized_cache(
     tokenizer: ConvAutoencoder, dataset: EpisodeDataset, progress: bool = False
 ) -> LatentCache:

@@ -29,7 +29,14 @@ from lima.batching import collate
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
 from lima.intent_lag import LaggedIntentWindows
-from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
+from lima.latent_cache import (
+    LatentCache,
+    LatentWindows,
+    freeze,
+    link_cache_file,
+    pretrain_tokenizer,
+    standardized_cache,
+)
 from lima.modeling_lima import LimaModel
 from lima.processor_lima import LimaProcessor
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -60,6 +67,10 @@ class TrainConfig:
     # keep the encoded views in the run folder (latent_cache.pt, ~1 GB per 100 Stack Cup demos) so a
     # resumed run loads them instead of encoding every view again
     cache_on_disk: bool = True
+    # a run folder whose pretrained, frozen tokenizer this run adopts instead of pretraining its own,
+    # with its encoded views when they match (linked, not copied): ablations share one visual
+    # tokenizer, as the paper's variants share one frozen VAE
+    tokenizer_from: str | None = None
 
     def __post_init__(self) -> None:
         if self.tokenizer_steps < 0:
@@ -71,6 +82,11 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"TrainConfig.max_minutes must be > 0 or None, got {self.max_minutes}")
+        if self.tokenizer_from is not None and self.joint_tokenizer:
+            raise ValueError(
+                f"TrainConfig.tokenizer_from = {self.tokenizer_from!r} adopts a frozen tokenizer; "
+                "it cannot be combined with joint_tokenizer=True"
+            )
 
 
 def lr_at(step: int, tc: TrainConfig) -> float:
@@ -210,6 +226,10 @@ def train(
         raise ValueError(
             f"{run}: cannot resume with joint_tokenizer={tc.joint_tokenizer}; its tokenizer: {tok_info}"
         )
+    shared_cache: Path | None = None
+    if tc.tokenizer_from is not None and not resumed:
+        tok_info = adopt_tokenizer(model, Path(tc.tokenizer_from))
+        shared_cache = Path(tc.tokenizer_from) / "latent_cache.pt"
     if not tc.joint_tokenizer and not tok_info["frozen"]:
         tok_history = pretrain_tokenizer(
             model.tokenizer, dataset, tc.tokenizer_steps, tc.tokenizer_batch, tc.tokenizer_lr, tc.seed,
@@ -240,8 +260,12 @@ def train(
         cache = None
         if resumed and tc.cache_on_disk:  # the key includes the saved standardization
             cache = LatentCache.load(cache_file, LatentCache.key(tok, dataset))
+        if shared_cache is not None:  # the adopted tokenizer's views, if they are of this data
+            cache = LatentCache.load(shared_cache, LatentCache.key(tok, dataset))
+            if cache is not None and tc.cache_on_disk and rank == 0:
+                link_cache_file(shared_cache, cache_file)
         if cache is None:
-            if resumed:
+            if resumed or shared_cache is not None:  # the standardization comes with the tokenizer
                 cache = LatentCache(tok, dataset, progress=show)
             else:
                 cache = standardized_cache(tok, dataset, show)
@@ -352,6 +376,24 @@ def train(
     if distributed:
         torch.distributed.destroy_process_group()
     return run
+
+
+def adopt_tokenizer(model: LimaModel, source: Path) -> dict:
+    """Load the frozen, pretrained tokenizer of the run in ``source`` into ``model``; returns its
+    tokenizer record (as saved in ``state.json``) with ``adopted_from`` added."""
+    last = source / "checkpoints" / "last"
+    if not (last / "state.json").is_file() or not (last / "model.safetensors").is_file():
+        raise FileNotFoundError(f"tokenizer_from: no LiMA run at {source} (no {last}/model.safetensors)")
+    info = json.loads((last / "state.json").read_text()).get("tokenizer", {"frozen": False})
+    if not info.get("frozen"):
+        raise ValueError(f"tokenizer_from: the run at {source} trained its tokenizer jointly; none is frozen")
+    weights = {k.removeprefix("tokenizer."): v for k, v in load_file(str(last / "model.safetensors")).items()
+               if k.startswith("tokenizer.")}  # fmt: skip
+    try:
+        model.tokenizer.load_state_dict(weights)
+    except RuntimeError as err:
+        raise ValueError(f"tokenizer_from: the tokenizer of {source} does not fit this model: {err}") from err
+    return {**info, "adopted_from": str(source)}
 
 
 def _data_fps(dataset: EpisodeDataset) -> float:

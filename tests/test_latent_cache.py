@@ -11,6 +11,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from lima.batching import collate
+from lima.configuration_lima import preset
 from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
 from lima.tokenizers import ConvAutoencoder
 from lima.trainer import TrainConfig, load_model, train
@@ -149,3 +150,44 @@ def test_the_disk_cache_round_trips_and_a_stale_key_is_refused(dataset, tmp_path
     assert LatentCache.key(tok, dataset) != key
     assert LatentCache.load(tmp_path / "latents.pt", LatentCache.key(tok, dataset)) is None
     assert LatentCache.load(tmp_path / "missing.pt", key) is None
+
+
+def test_a_run_adopts_another_runs_frozen_tokenizer_and_encoded_views(episodes_128, tmp_path, monkeypatch):
+    source = train(episodes_128, tmp_path / "source", "tiny", _tc(1, tokenizer_steps=2), progress=False)
+    encoded: list[int] = []
+    init = LatentCache.__init__
+
+    def spy(self, *a, **kw):
+        encoded.append(1)
+        init(self, *a, **kw)
+
+    monkeypatch.setattr(LatentCache, "__init__", spy)
+    run = train(episodes_128, tmp_path / "ablation", preset("tiny", future_visual_intent=False),
+                _tc(2, tokenizer_steps=50, tokenizer_from=str(source)), progress=False)  # fmt: skip
+    assert not encoded and not (run / "tokenizer_history.json").exists()  # no pretraining, no encoding
+    state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
+    assert state["tokenizer"]["adopted_from"] == str(source) and state["tokenizer"]["pretrain_steps"] == 2
+    a = load_file(str(source / "checkpoints" / "last" / "model.safetensors"))
+    b = load_file(str(run / "checkpoints" / "last" / "model.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a if k.startswith("tokenizer."))
+    assert (run / "latent_cache.pt").stat().st_ino == (source / "latent_cache.pt").stat().st_ino
+
+    (source / "latent_cache.pt").unlink()  # without the source's views, they are encoded again
+    train(episodes_128, tmp_path / "again", "tiny", _tc(1, tokenizer_from=str(source)), progress=False)
+    assert encoded == [1]
+
+
+def test_adopting_a_tokenizer_names_what_is_wrong(episodes_128, tmp_path):
+    with pytest.raises(FileNotFoundError, match="no LiMA run"):
+        train(
+            episodes_128,
+            tmp_path / "r",
+            "tiny",
+            _tc(1, tokenizer_from=str(tmp_path / "nope")),
+            progress=False,
+        )
+    joint = train(episodes_128, tmp_path / "joint", "tiny", _tc(1, joint_tokenizer=True), progress=False)
+    with pytest.raises(ValueError, match="jointly"):
+        train(episodes_128, tmp_path / "r2", "tiny", _tc(1, tokenizer_from=str(joint)), progress=False)
+    with pytest.raises(ValueError, match="joint_tokenizer"):
+        TrainConfig(tokenizer_from=str(joint), joint_tokenizer=True)
