@@ -37,6 +37,12 @@ def main() -> None:
         default=None,
         help="a lima train run to continue (its checkpoint, optimizer and history are copied)",
     )
+    ap.add_argument(
+        "--tokenizer-from",
+        type=Path,
+        default=None,
+        help="adopt this run's frozen tokenizer and encoded views (TrainConfig.tokenizer_from)",
+    )
     ap.add_argument("--intent-lag", type=int, default=None, help="LimaConfig.intent_lag (default: preset's)")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality_lima_longer"))
@@ -63,6 +69,7 @@ def main() -> None:
         tokenizer_steps=a.tokenizer_steps,
         tokenizer_batch=a.tokenizer_batch,
         joint_tokenizer=a.joint_tokenizer,
+        tokenizer_from=None if a.tokenizer_from is None else str(a.tokenizer_from),
     )
     cfg = preset("tiny") if a.intent_lag is None else preset("tiny", intent_lag=a.intent_lag)
     if a.init_from is not None:  # continue an earlier run (same data, tokenizer and weights) in a new folder
