@@ -50,6 +50,10 @@ def main() -> None:
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
+    ap.add_argument(
+        "--tokenizer-from", type=Path, default=None, metavar="RUN",
+        help="every LiMA variant adopts RUN's frozen tokenizer (default: the first variant pretrains one)",
+    )  # fmt: skip
     args = ap.parse_args()
 
     from benchmarks.machine import describe
@@ -66,7 +70,7 @@ def main() -> None:
         task=args.task, trials=args.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
     )
     rows: dict[str, dict] = {}
-    tokenizer_run: Path | None = None  # the first LiMA variant's frozen tokenizer, adopted by the others
+    tokenizer_run: Path | None = args.tokenizer_from  # else the first LiMA variant's, adopted by the others
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
         t_train, steps = 0.0, 0
@@ -128,6 +132,21 @@ def _measure(summary: dict, key: str) -> str:
     return "-" if v is None else f"{100 * v:.1f}"
 
 
+def _tokenizer_line(source: Path | None) -> str:
+    shared = (
+        "with its encoded views (`TrainConfig.tokenizer_from`), as the paper's variants share one frozen VAE."
+    )
+    if source is not None:
+        return (
+            f"Every LiMA variant adopts the frozen tokenizer of `{source}` {shared} "
+            "No minutes include pretraining it."
+        )
+    return (
+        "The LiMA variants share one visual tokenizer: the first one trained pretrains it (its minutes "
+        f"include that and encoding the views), the others adopt it frozen {shared}"
+    )
+
+
 def _seed(path: Path) -> int:
     import h5py
 
@@ -177,9 +196,7 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         "LeRobot policy's mean time per chunk; the scripted expert's retarget time per step.",
         "How close the trials came (means over the trials; Stack Cup): the red cup bottom's greatest height "
         "above the table, and the closest horizontal offset between the two cups' axes (P2 needs 1.5 cm).",
-        "The LiMA variants share one visual tokenizer: the first one trained pretrains it (its minutes "
-        "include that and encoding the views), the others adopt it frozen with its encoded views "
-        "(`TrainConfig.tokenizer_from`), as the paper's variants share one frozen VAE.",
+        _tokenizer_line(args.tokenizer_from),
     ]
     args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
 

@@ -83,9 +83,8 @@ def _tc(steps: int, **kw) -> TrainConfig:
                        log_every=1, checkpoint_every=100, **kw)  # fmt: skip
 
 
-def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_128, tmp_path, monkeypatch):
-    run = train(episodes_128, tmp_path / "run", "tiny", _tc(2, tokenizer_steps=3), progress=False)
-    assert (run / "latent_cache.pt").is_file()
+def _count_encodings(monkeypatch) -> list[int]:
+    """From now on, every time the views are encoded (a LatentCache built) appends to the list."""
     encoded: list[int] = []
     init = LatentCache.__init__
 
@@ -94,6 +93,13 @@ def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_1
         init(self, *a, **kw)
 
     monkeypatch.setattr(LatentCache, "__init__", spy)
+    return encoded
+
+
+def test_training_keeps_the_pretrained_tokenizer_frozen_across_resume(episodes_128, tmp_path, monkeypatch):
+    run = train(episodes_128, tmp_path / "run", "tiny", _tc(2, tokenizer_steps=3), progress=False)
+    assert (run / "latent_cache.pt").is_file()
+    encoded = _count_encodings(monkeypatch)
     state = json.loads((run / "checkpoints" / "last" / "state.json").read_text())
     assert state["tokenizer"]["frozen"] and state["tokenizer"]["pretrain_steps"] == 3
     assert len(json.loads((run / "tokenizer_history.json").read_text())) == 3
@@ -154,14 +160,7 @@ def test_the_disk_cache_round_trips_and_a_stale_key_is_refused(dataset, tmp_path
 
 def test_a_run_adopts_another_runs_frozen_tokenizer_and_encoded_views(episodes_128, tmp_path, monkeypatch):
     source = train(episodes_128, tmp_path / "source", "tiny", _tc(1, tokenizer_steps=2), progress=False)
-    encoded: list[int] = []
-    init = LatentCache.__init__
-
-    def spy(self, *a, **kw):
-        encoded.append(1)
-        init(self, *a, **kw)
-
-    monkeypatch.setattr(LatentCache, "__init__", spy)
+    encoded = _count_encodings(monkeypatch)
     run = train(episodes_128, tmp_path / "ablation", preset("tiny", future_visual_intent=False),
                 _tc(2, tokenizer_steps=50, tokenizer_from=str(source)), progress=False)  # fmt: skip
     assert not encoded and not (run / "tokenizer_history.json").exists()  # no pretraining, no encoding
