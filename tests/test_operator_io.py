@@ -114,11 +114,13 @@ def test_receiver_counts_malformed_gaps_and_reordering():
         send(4)  # 2 and 3 lost
         send(3)  # late: discarded
         tx.sendto(b"garbage", ("127.0.0.1", rx.port))
-        deadline = time.monotonic() + 2.0
-        while sum(rx.counts.values()) < 5 and time.monotonic() < deadline:
+        expected = {"received": 3, "malformed": 1, "dropped": 2, "out_of_order": 1}
+        deadline = time.monotonic() + 5.0
+        # wait for every datagram: the counts reach 5 (3 received + 2 dropped) before the last two arrive
+        while sum(rx.counts.values()) < sum(expected.values()) and time.monotonic() < deadline:
             time.sleep(0.01)
         tx.close()
-        assert rx.counts == {"received": 3, "malformed": 1, "dropped": 2, "out_of_order": 1}
+        assert rx.counts == expected
 
 
 def test_sender_cli_reports_bad_files(tmp_path, capsys):
