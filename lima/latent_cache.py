@@ -163,6 +163,8 @@ def link_cache_file(src: str | Path, dst: str | Path) -> None:
     import shutil
 
     src, dst = Path(src), Path(dst)
+    if dst.exists() and dst.samefile(src):  # already the same file: unlinking dst would delete it
+        return
     dst.unlink(missing_ok=True)
     try:
         dst.hardlink_to(src)

@@ -12,7 +12,14 @@ from safetensors.torch import load_file, save_file
 
 from lima.batching import collate
 from lima.configuration_lima import preset
-from lima.latent_cache import LatentCache, LatentWindows, freeze, pretrain_tokenizer, standardized_cache
+from lima.latent_cache import (
+    LatentCache,
+    LatentWindows,
+    freeze,
+    link_cache_file,
+    pretrain_tokenizer,
+    standardized_cache,
+)
 from lima.tokenizers import ConvAutoencoder
 from lima.trainer import TrainConfig, load_model, train
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -190,3 +197,13 @@ def test_adopting_a_tokenizer_names_what_is_wrong(episodes_128, tmp_path):
         train(episodes_128, tmp_path / "r2", "tiny", _tc(1, tokenizer_from=str(joint)), progress=False)
     with pytest.raises(ValueError, match="joint_tokenizer"):
         TrainConfig(tokenizer_from=str(joint), joint_tokenizer=True)
+
+
+def test_linking_a_cache_file_to_itself_keeps_it(tmp_path):
+    src = tmp_path / "latent_cache.pt"
+    src.write_bytes(b"cached views")
+    link_cache_file(src, tmp_path / "link.pt")
+    link_cache_file(src, src)  # e.g. --tokenizer-from naming the run's own folder
+    link_cache_file(tmp_path / "link.pt", src)  # or a link back to its source
+    assert src.read_bytes() == b"cached views" == (tmp_path / "link.pt").read_bytes()
+    assert src.stat().st_ino == (tmp_path / "link.pt").stat().st_ino
