@@ -27,7 +27,7 @@ def main() -> None:
     ap.add_argument("--train-steps", type=int, default=4000)
     ap.add_argument("--max-minutes", type=float, default=None, help="stop training at this budget")
     ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=1e-4, help="peak learning rate")
+    ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=500, help="tokenizer-only steps before freezing")
     ap.add_argument("--tokenizer-batch", type=int, default=16, help="views per tokenizer step")
     ap.add_argument("--joint-tokenizer", action="store_true", help="the tokenizer trains with the policy")

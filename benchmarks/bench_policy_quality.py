@@ -44,7 +44,7 @@ def main() -> None:
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
     ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=1e-4, help="LiMA's peak learning rate")
+    ap.add_argument("--lr", type=float, default=None, help="LiMA's peak learning rate (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")

@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", type=Path, required=True, help="run folder (checkpoints, logs, curves)")
     t.add_argument("--steps", type=int, default=2000)
     t.add_argument("--batch-size", type=int, default=8)
-    t.add_argument("--lr", type=float, default=1e-4, help="peak learning rate")
+    t.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     t.add_argument(
         "--warmup",
         type=int,

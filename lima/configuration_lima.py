@@ -58,6 +58,11 @@ class LimaConfig:
     # the stale prior back in time (Stack Cup, 3846 steps: 0.8 rad off the demonstrated path in 1 s)
     intent_lag: int = 31
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
+    # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
+    # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
+    # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;
+    # benchmarks/results/policy_quality_lr.md)
+    optimizer_lr: float = 1e-3
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---
     future_visual_intent: bool = True  # False: the Dreamer's imagined views are not passed on
@@ -93,6 +98,8 @@ class LimaConfig:
             bad("intent_lag", f"must be in [0, chunk {self.chunk})")
         if self.intent_lag and self.refiner_intent != "preliminary":
             bad("intent_lag", "needs refiner_intent='preliminary' (a lagged intent is a Dreamer pass)")
+        if not self.optimizer_lr > 0:
+            bad("optimizer_lr", "must be > 0")
         if self.dreamer_steps < 1:
             bad("dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):
@@ -126,6 +133,7 @@ PRESETS = {
         refiner_heads=16,
         text_dim=4096,
         dreamer_steps=4,
+        optimizer_lr=1e-4,  # the paper's peak learning rate
     ),
 }
 

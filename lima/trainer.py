@@ -46,7 +46,7 @@ from recorder.dataset import EpisodeDataset, WindowConfig
 class TrainConfig:
     steps: int = 2000  # optimizer steps
     batch_size: int = 8
-    peak_lr: float = 1e-4  # the paper's peak learning rate
+    peak_lr: float | None = None  # None: the model preset's ``LimaConfig.optimizer_lr``
     warmup_steps: int = 2500  # linear warm-up (paper: 2.5K)
     decay_steps: int = 40_000  # reach 0.3x here (paper: 40K), then 0.06x
     weight_decay: float = 0.01
@@ -78,7 +78,7 @@ class TrainConfig:
         for name in ("steps", "batch_size", "log_every", "checkpoint_every", "tokenizer_batch"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if not self.peak_lr > 0:
+        if self.peak_lr is not None and not self.peak_lr > 0:
             raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"TrainConfig.max_minutes must be > 0 or None, got {self.max_minutes}")
@@ -91,6 +91,8 @@ class TrainConfig:
 
 def lr_at(step: int, tc: TrainConfig) -> float:
     """The paper's schedule: warm-up, linear decay to 0.3x by decay_steps, then 0.06x."""
+    if tc.peak_lr is None:
+        raise ValueError("lr_at needs TrainConfig.peak_lr; train() sets it from the preset's optimizer_lr")
     if step < tc.warmup_steps:
         return tc.peak_lr * (step + 1) / tc.warmup_steps
     if step < tc.decay_steps:
@@ -110,6 +112,7 @@ def config_from_json(d: dict) -> LimaConfig:
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
     d.setdefault("intent_lag", 0)
+    d.setdefault("optimizer_lr", 1e-4)
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
@@ -194,6 +197,8 @@ def train(
     """Train on the episodes in ``data``; writes checkpoints, logs and curves into ``out``."""
     tc = train_config or TrainConfig()
     cfg = preset(config) if isinstance(config, str) else config
+    if tc.peak_lr is None:  # the learning rate that suits the model's size
+        tc = dataclasses.replace(tc, peak_lr=cfg.optimizer_lr)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     rank = 0
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")

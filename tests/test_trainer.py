@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import socket
 import subprocess
@@ -26,13 +27,25 @@ def episodes(episodes_128):
 
 
 def test_paper_learning_rate_schedule():
-    tc = TrainConfig()
+    tc = TrainConfig(peak_lr=1e-4)
     assert lr_at(0, tc) == pytest.approx(1e-4 / 2500)
     assert lr_at(2499, tc) == pytest.approx(1e-4)
     assert lr_at(40_000, tc) == pytest.approx(0.06e-4)
     assert lr_at(39_999, tc) == pytest.approx(0.3e-4, rel=1e-3)
     with pytest.raises(ValueError, match="steps"):
         TrainConfig(steps=0)
+    with pytest.raises(ValueError, match="peak_lr"):
+        lr_at(0, TrainConfig())  # unresolved: train() takes it from the preset
+
+
+def test_learning_rate_comes_from_the_preset(episodes, tmp_path):
+    assert preset("tiny").optimizer_lr == 1e-3 and preset("paper").optimizer_lr == 1e-4
+    with pytest.raises(ValueError, match="optimizer_lr"):
+        preset("tiny", optimizer_lr=0.0)
+    tc = dataclasses.replace(_tc(2), peak_lr=None)
+    run = train(episodes, tmp_path / "r", preset("tiny", optimizer_lr=3e-3), tc, progress=False)
+    history = json.loads((run / "history.json").read_text())
+    assert history[-1]["step"] == 2 and history[-1]["lr"] == pytest.approx(3e-3)  # end of warm-up
 
 
 def _tc(steps: int) -> TrainConfig:
