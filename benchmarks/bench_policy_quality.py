@@ -44,7 +44,7 @@ def main() -> None:
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
     ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=None, help="LiMA's peak learning rate (default: the preset's)")
+    ap.add_argument("--lr", type=float, default=None, help="LiMA's peak lr (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
@@ -157,8 +157,18 @@ def _seed(path: Path) -> int:
 def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
     seeds = sorted(_seed(p) for p in args.data.glob("episode_*.h5"))
     args.results.parent.mkdir(parents=True, exist_ok=True)
+    from lima.configuration_lima import preset
+
+    lima_lr = args.lr if args.lr is not None else preset("tiny").optimizer_lr
     cmd = "python -m benchmarks.bench_policy_quality " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    doc = {"command": cmd, "machine": machine, "episodes": n_episodes, "eval": ec.__dict__, "methods": rows}
+    doc = {
+        "command": cmd,
+        "lima_peak_lr": lima_lr,
+        "machine": machine,
+        "episodes": n_episodes,
+        "eval": ec.__dict__,
+        "methods": rows,
+    }
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
     stages = next(iter(rows.values()))["summary"]["stage_rates"].keys() if rows else []
     lines = [
@@ -172,6 +182,9 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         f"Evaluation: {ec.trials} trials per method on seeds 0..{ec.trials - 1}, "
         f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk.",
         f"Command: `{cmd}`",
+        f"Training: {args.batch_size} samples a step; LiMA at a peak learning rate of {lima_lr:g} "
+        f"({'--lr' if args.lr is not None else 'the tiny preset'}), 100 warm-up steps, linear decay over "
+        "the run; ACT with LeRobot's own optimizer settings.",
         "",
         "| Method | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
