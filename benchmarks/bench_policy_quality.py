@@ -155,10 +155,10 @@ def _seed(path: Path) -> int:
 
 
 def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
-    seeds = sorted(_seed(p) for p in args.data.glob("episode_*.h5"))
-    args.results.parent.mkdir(parents=True, exist_ok=True)
     from lima.configuration_lima import preset
 
+    seeds = sorted(_seed(p) for p in args.data.glob("episode_*.h5"))
+    args.results.parent.mkdir(parents=True, exist_ok=True)
     lima_lr = args.lr if args.lr is not None else preset("tiny").optimizer_lr
     cmd = "python -m benchmarks.bench_policy_quality " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     doc = {

@@ -112,7 +112,7 @@ def config_from_json(d: dict) -> LimaConfig:
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
     d.setdefault("intent_lag", 0)
-    d.setdefault("optimizer_lr", 1e-4)
+    d.setdefault("optimizer_lr", 1e-4)  # the default then; the rate a run used is in its history.json
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
