@@ -75,8 +75,10 @@ def main() -> None:
     if a.init_from is not None:  # continue an earlier run (same data, tokenizer and weights) in a new folder
         (a.out / "run").mkdir(parents=True, exist_ok=True)
         shutil.copytree(a.init_from / "checkpoints" / "last", a.out / "run" / "checkpoints" / "last")
-        for name in ("history.json", "tokenizer_history.json"):
-            shutil.copy2(a.init_from / name, a.out / "run" / name)
+        shutil.copy2(a.init_from / "history.json", a.out / "run" / "history.json")
+        tok_history = a.init_from / "tokenizer_history.json"  # absent where the tokenizer was adopted
+        if tok_history.is_file():
+            shutil.copy2(tok_history, a.out / "run" / tok_history.name)
         cache = a.init_from / "latent_cache.pt"  # the encoded views (same data, same frozen tokenizer)
         if cache.is_file() and not (a.out / "run" / cache.name).exists():
             link_cache_file(cache, a.out / "run" / cache.name)
