@@ -1,0 +1,155 @@
+"""What happened to the red cup in each Stack Cup trial of an evaluation, read from its trial logs.
+
+    .venv/bin/python -m benchmarks.stack_cup_grasps runs/pq/lr1e3_12000/eval [--demos runs/pq/demos]
+
+For every trial that grasped (P1), the table gives:
+- when the cup was first lifted;
+- when the commanded right hand opened again (its 22 finger targets summed under ``--open-below`` rad);
+- how high the cup was and how far it was from the blue cup's axis at those two moments;
+- the cup's highest lift and its closest offset after the grasp.
+
+With ``--demos`` it prints the same for the recorded expert episodes, which shows how long the
+demonstrator keeps the hand closed. SR and PSR do not say why a grasped cup never got stacked; this does.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robots.layout import RIGHT_HAND
+
+LIFT_M = 0.02  # the task's P1 lift height
+
+
+@dataclass
+class Grasp:
+    name: str
+    t_grasp: float  # s, first step with the cup lifted (P1 reached, or the lift height for demos)
+    t_open: float | None  # s, first step after it with the hand commanded open; None: kept closed
+    height_grasp_cm: float
+    offset_grasp_cm: float
+    height_open_cm: float | None
+    offset_open_cm: float | None
+    highest_cm: float
+    closest_cm: float  # closest horizontal offset between the cup axes after the grasp
+
+
+def grasp_of(name: str, t, action, red_xyz, blue_xyz, lifted, open_below: float) -> Grasp | None:
+    """The grasp in one trial or episode: (N,) times, (N, 56) actions, (N, 3) cup positions, (N,) mask."""
+    if not lifted.any():
+        return None
+    i = int(np.argmax(lifted))
+    offset = np.linalg.norm(red_xyz[:, :2] - blue_xyz[:, :2], axis=1)
+    z0 = red_xyz[0, 2]
+    opened = np.flatnonzero(action[i:, RIGHT_HAND].sum(axis=1) < open_below)
+    j = i + int(opened[0]) if len(opened) else None
+    return Grasp(
+        name=name,
+        t_grasp=float(t[i] - t[0]),
+        t_open=None if j is None else float(t[j] - t[0]),
+        height_grasp_cm=100 * float(red_xyz[i, 2] - z0),
+        offset_grasp_cm=100 * float(offset[i]),
+        height_open_cm=None if j is None else 100 * float(red_xyz[j, 2] - z0),
+        offset_open_cm=None if j is None else 100 * float(offset[j]),
+        highest_cm=100 * float(red_xyz[:, 2].max() - z0),
+        closest_cm=100 * float(offset[i:].min()),
+    )
+
+
+def trial_grasps(eval_dir: Path, open_below: float) -> tuple[int, list[Grasp]]:
+    """(number of trials, the grasps) of an evaluation folder's ``trials/trial_NNN.npz``."""
+    files = sorted((eval_dir / "trials").glob("trial_*.npz"))
+    if not files:
+        raise FileNotFoundError(f"no trial logs under {eval_dir / 'trials'}")
+    out = []
+    for f in files:
+        d = np.load(f)
+        names = [str(n) for n in d["object_names"]]
+        if "cup_red" not in names or "cup_blue" not in names:
+            raise ValueError(f"{f} holds no Stack Cup objects (has {names})")
+        red = d["objects"][:, 7 * names.index("cup_red") : 7 * names.index("cup_red") + 3]
+        blue = d["objects"][:, 7 * names.index("cup_blue") : 7 * names.index("cup_blue") + 3]
+        stage = [str(s) for s in d["stage_names"]].index("grasp_cup")
+        g = grasp_of(f.stem, d["t"], d["action"], red, blue, d["stages"][:, stage], open_below)
+        if g is not None:
+            out.append(g)
+    return len(files), out
+
+
+def demo_grasps(demos: Path, open_below: float) -> list[Grasp]:
+    """The same for recorded episodes (their object poses, in the file's ``object_names`` order)."""
+    import json
+
+    import h5py
+
+    out = []
+    for f in sorted(demos.glob("*.h5")):
+        with h5py.File(f, "r") as h:
+            if "object_poses" not in h["frames"]:
+                raise ValueError(f"{f} has no /frames/object_poses (recorded off the simulated rig?)")
+            names = json.loads(h.attrs["object_names"])
+            action, poses, t_ns = h["frames/action"][:], h["frames/object_poses"][:], h["frames/t_ns"][:]
+        red, blue = poses[:, names.index("cup_red"), :3], poses[:, names.index("cup_blue"), :3]
+        t = (t_ns - t_ns[0]) * 1e-9
+        g = grasp_of(f.stem, t, action, red, blue, red[:, 2] - red[0, 2] >= LIFT_M, open_below)
+        if g is not None:
+            out.append(g)
+    return out
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
+def format_table(grasps: list[Grasp]) -> str:
+    lines = [
+        "| trial | grasp (s) | opened (s) | held (s) | height at open (cm) | offset at open (cm) "
+        "| highest (cm) | closest (cm) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for g in grasps:
+        held = None if g.t_open is None else g.t_open - g.t_grasp
+        lines.append(
+            f"| {g.name} | {g.t_grasp:.1f} | {_fmt(g.t_open)} | {_fmt(held)} | {_fmt(g.height_open_cm)} "
+            f"| {_fmt(g.offset_open_cm)} | {g.highest_cm:.1f} | {g.closest_cm:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def summary(grasps: list[Grasp]) -> str:
+    held = [g.t_open - g.t_grasp for g in grasps if g.t_open is not None]
+    high = [g.highest_cm for g in grasps]
+    parts = [f"{len(grasps)} grasped"]
+    if high:
+        parts.append(f"highest lift {min(high):.1f}-{max(high):.1f} cm")
+    if held:
+        off = [g.offset_open_cm for g in grasps if g.offset_open_cm is not None]
+        parts.append(
+            f"hand opened after {min(held):.1f}-{max(held):.1f} s in {len(held)}, "
+            f"{min(off):.1f}-{max(off):.1f} cm from the blue cup's axis"
+        )
+    return ", ".join(parts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("eval_dir", type=Path, help="a lima eval output folder (with trials/)")
+    ap.add_argument("--demos", type=Path, default=None, help="recorded Stack Cup episodes to compare")
+    ap.add_argument(
+        "--open-below", type=float, default=6.0, help="right-hand targets summed under this = open"
+    )
+    a = ap.parse_args()
+    n, grasps = trial_grasps(a.eval_dir, a.open_below)
+    print(f"{a.eval_dir}: {n} trials; {summary(grasps)}\n")
+    print(format_table(grasps))
+    if a.demos is not None:
+        demos = demo_grasps(a.demos, a.open_below)
+        print(f"\n{a.demos}: {summary(demos)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""The Stack Cup grasp timeline read from trial logs: a hand-made trial with known grasp and release."""
+
+import numpy as np
+import pytest
+
+from benchmarks.stack_cup_grasps import format_table, grasp_of, summary, trial_grasps
+from robots.layout import RIGHT_HAND
+
+
+def _trial(n=90, lift_at=30, open_at=60):
+    """A 3 s trial at 30 fps: hand closes at step 20, cup up 10 cm from step 30, hand opens at 60."""
+    t = np.arange(n) / 30.0
+    action = np.zeros((n, 56))
+    action[20:open_at, RIGHT_HAND] = 0.6  # 22 joints x 0.6 = 13.2 rad summed: closed
+    red = np.tile([0.40, -0.25, 0.0], (n, 1))
+    red[lift_at:, 2] = 0.10
+    red[lift_at:, 0] = np.linspace(0.40, 0.54, n - lift_at)  # carried towards the blue cup
+    blue = np.tile([0.55, -0.25, 0.0], (n, 1))
+    return t, action, red, blue, red[:, 2] >= 0.02
+
+
+def test_grasp_times_heights_and_offsets():
+    t, action, red, blue, lifted = _trial()
+    g = grasp_of("trial_000", t, action, red, blue, lifted, open_below=6.0)
+    assert g.t_grasp == pytest.approx(1.0)
+    assert g.t_open == pytest.approx(2.0)
+    assert g.height_grasp_cm == pytest.approx(10.0)
+    assert g.offset_grasp_cm == pytest.approx(15.0)
+    assert g.height_open_cm == pytest.approx(10.0)
+    assert 1.0 < g.closest_cm < g.offset_open_cm < g.offset_grasp_cm
+    assert "trial_000" in format_table([g])
+    assert summary([g]).startswith("1 grasped")
+
+
+def test_no_grasp_and_hand_kept_closed():
+    t, action, red, blue, lifted = _trial()
+    assert grasp_of("x", t, action, red, blue, np.zeros_like(lifted), 6.0) is None
+    action[:, RIGHT_HAND] = 0.6
+    g = grasp_of("x", t, action, red, blue, lifted, 6.0)
+    assert g.t_open is None and g.offset_open_cm is None
+
+
+def test_reads_eval_trial_logs(tmp_path):
+    t, action, red, blue, lifted = _trial()
+    unit = np.tile([1.0, 0, 0, 0], (len(t), 1))  # upright
+    objects = np.concatenate([red, unit, blue, unit], axis=1)  # (N, 14): red pose, blue pose
+    (tmp_path / "trials").mkdir()
+    np.savez(
+        tmp_path / "trials" / "trial_000.npz",
+        t=t,
+        state=action,
+        action=action,
+        stages=np.stack([lifted, np.zeros_like(lifted)], axis=1),
+        objects=objects,
+        stage_names=np.array(["grasp_cup", "stack_cup"]),
+        object_names=np.array(["cup_red", "cup_blue"]),
+    )
+    n, grasps = trial_grasps(tmp_path, 6.0)
+    assert n == 1 and grasps[0].t_open == pytest.approx(2.0)
+    with pytest.raises(FileNotFoundError, match="no trial logs"):
+        trial_grasps(tmp_path / "missing", 6.0)
