@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from robots.layout import RIGHT_HAND
-
-LIFT_M = 0.02  # the task's P1 lift height
+from robots.tasks.stack_cup import BASE, PICK, StackCup
 
 
 @dataclass
@@ -69,10 +68,10 @@ def trial_grasps(eval_dir: Path, open_below: float) -> tuple[int, list[Grasp]]:
     for f in files:
         d = np.load(f)
         names = [str(n) for n in d["object_names"]]
-        if "cup_red" not in names or "cup_blue" not in names:
+        if PICK not in names or BASE not in names:
             raise ValueError(f"{f} holds no Stack Cup objects (has {names})")
-        red = d["objects"][:, 7 * names.index("cup_red") : 7 * names.index("cup_red") + 3]
-        blue = d["objects"][:, 7 * names.index("cup_blue") : 7 * names.index("cup_blue") + 3]
+        poses = d["objects"].reshape(len(d["t"]), len(names), 7)  # (N, K, 7) as in the episode files
+        red, blue = poses[:, names.index(PICK), :3], poses[:, names.index(BASE), :3]
         stage = [str(s) for s in d["stage_names"]].index("grasp_cup")
         g = grasp_of(f.stem, d["t"], d["action"], red, blue, d["stages"][:, stage], open_below)
         if g is not None:
@@ -93,9 +92,10 @@ def demo_grasps(demos: Path, open_below: float) -> list[Grasp]:
                 raise ValueError(f"{f} has no /frames/object_poses (recorded off the simulated rig?)")
             names = json.loads(h.attrs["object_names"])
             action, poses, t_ns = h["frames/action"][:], h["frames/object_poses"][:], h["frames/t_ns"][:]
-        red, blue = poses[:, names.index("cup_red"), :3], poses[:, names.index("cup_blue"), :3]
+        red, blue = poses[:, names.index(PICK), :3], poses[:, names.index(BASE), :3]
         t = (t_ns - t_ns[0]) * 1e-9
-        g = grasp_of(f.stem, t, action, red, blue, red[:, 2] - red[0, 2] >= LIFT_M, open_below)
+        lifted = red[:, 2] - red[0, 2] >= StackCup.lift_height  # P1's height (no contacts recorded)
+        g = grasp_of(f.stem, t, action, red, blue, lifted, open_below)
         if g is not None:
             out.append(g)
     return out
@@ -140,7 +140,7 @@ def main() -> None:
     ap.add_argument("eval_dir", type=Path, help="a lima eval output folder (with trials/)")
     ap.add_argument("--demos", type=Path, default=None, help="recorded Stack Cup episodes to compare")
     ap.add_argument(
-        "--open-below", type=float, default=6.0, help="right-hand targets summed under this = open"
+        "--open-below", type=float, default=6.0, help="right-hand targets summed under this, rad: open"
     )
     a = ap.parse_args()
     n, grasps = trial_grasps(a.eval_dir, a.open_below)
