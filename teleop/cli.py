@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     r.add_argument(
         "--disturbances", choices=["none", "human"], default="none",
-        help="scripted expert: add human-like tremor, delay, glove noise and re-grasps",
+        help="scripted expert: add human-like tremor, delay, glove noise, re-grasps, aim errors, pace",
     )  # fmt: skip
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--fps", type=float, default=30.0)

@@ -103,8 +103,50 @@ def test_disturbances_validate_their_ranges():
         Disturbances(tremor_m=0.5)
     with pytest.raises(ValueError, match="regrasp_prob"):
         Disturbances(regrasp_prob=1.5)
+    with pytest.raises(ValueError, match="aim_m"):
+        Disturbances(aim_m=0.05)
+    with pytest.raises(ValueError, match="pace"):
+        Disturbances(pace=-0.1)
     d = Disturbances.human()
-    assert 0 < d.tremor_m < 0.002 and d.delay_s > 0
+    assert 0 < d.tremor_m < 0.002 and d.delay_s > 0 and 0 < d.aim_m <= 0.02 and 0 < d.pace < 0.5
+
+
+def test_a_script_at_another_pace_stretches_every_duration():
+    T0 = np.eye(4)
+    T1 = np.eye(4)
+    T1[:3, 3] = [0.1, 0.0, 0.0]
+    slow = SideScript(T0, np.zeros(20), time_scale=1.5)
+    slow.add(2.0, T1)
+    slow.add(1.0)
+    assert slow.end_time == pytest.approx(4.5)
+    np.testing.assert_allclose(slow.sample(1.5)[0][:3, 3], [0.05, 0.0, 0.0], atol=1e-12)  # mid-segment
+    with pytest.raises(ValueError, match="time_scale"):
+        SideScript(T0, np.zeros(20), time_scale=0.0)
+
+
+def test_aim_errors_are_horizontal_and_a_steady_operator_draws_none(sim_rig):
+    steady = make_expert("stack_cup", sim_rig, seed=3)
+    before = steady.rng.bit_generator.state
+    np.testing.assert_array_equal(steady.aim_error(), np.zeros(3))
+    assert steady.rng.bit_generator.state == before  # steady seeds plan exactly as without the option
+    shaky = make_expert("stack_cup", sim_rig, disturbances=Disturbances(aim_m=0.01), seed=3)
+    errs = np.array([shaky.aim_error() for _ in range(400)])
+    assert np.all(errs[:, 2] == 0.0)
+    assert 0.008 < errs[:, :2].std() < 0.012  # the configured spread, per horizontal axis
+
+
+def test_an_operators_pace_is_drawn_once_per_episode_within_its_range(sim_rig):
+    scales = []
+    for seed in range(12):
+        expert = make_expert("stack_cup", sim_rig, disturbances=Disturbances(pace=0.2), seed=seed)
+        expert.start()
+        left, right = expert.script["left"].time_scale, expert.script["right"].time_scale
+        assert left == right  # one operator, one pace for both hands
+        scales.append(left)
+    assert min(scales) >= 0.8 and max(scales) <= 1.2 and np.std(scales) > 0.03
+    expert = make_expert("stack_cup", sim_rig, seed=0)
+    expert.start()
+    assert expert.script["right"].time_scale == 1.0
 
 
 def test_an_expert_refuses_a_rig_running_another_task(sim_rig):

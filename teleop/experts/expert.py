@@ -95,7 +95,9 @@ class TaskExpert(abc.ABC):
             T[:3, 3] = WRIST_HOME[s]
             trackers[s] = T
         self.clutch = ClutchMap(self.profile, T0, trackers)
-        self.script = {s: SideScript(T0[s], OPEN_HAND) for s in SIDES}
+        pace = self.disturbances.pace
+        scale = 1.0 + self.rng.uniform(-pace, pace) if pace else 1.0  # no draw: steady seeds stay the same
+        self.script = {s: SideScript(T0[s], OPEN_HAND, time_scale=scale) for s in SIDES}
         self._plan = self.plan()
         self.finished = False
 
@@ -137,6 +139,15 @@ class TaskExpert(abc.ABC):
         return deg
 
     # --- small planning helpers -------------------------------------------------------------
+    def aim_error(self) -> np.ndarray:
+        """(3,) where the operator's hand ends up off the spot it aimed at, m (``Disturbances.aim_m``),
+        horizontal only: a hand lower on a cup runs its fingers into the rim it is lowered into. Zero,
+        without a random draw, for a steady operator."""
+        aim = self.disturbances.aim_m
+        if not aim:
+            return np.zeros(3)
+        return np.array([*self.rng.normal(0.0, aim, 2), 0.0])
+
     def hold(self, seconds: float, *sides: Side) -> None:
         for s in sides or SIDES:
             self.script[s].add(seconds)

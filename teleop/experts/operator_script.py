@@ -37,6 +37,16 @@ class Disturbances:
     delay_s: float = 0.0  # the operator's motion lags the plan by this much, s
     glove_noise_deg: float = 0.0  # per-angle glove noise (std), deg
     regrasp_prob: float = 0.0  # chance that a grasp is released and made again (experts use it)
+    # std of the error in where the operator puts the hand for a grasp or a carry, per horizontal axis,
+    # m; the Stack Cup expert looks again and corrects what it sees (a missed grasp, a cup off the other's
+    # axis). A steady script grasps every cup at the same spot of the hand, so a policy trained on it has
+    # never seen a grasp even 1 cm off, nor a correction above the target. The other experts ignore it:
+    # they combine and pour from where the hand is, not from where the part sits in it (assemble_package
+    # with it: 7 of 12 seeds)
+    aim_m: float = 0.0
+    # the operator's speed varies between episodes: every waypoint duration of an episode is scaled by
+    # one factor drawn from [1 - pace, 1 + pace]
+    pace: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.tremor_m <= 0.01:
@@ -49,11 +59,17 @@ class Disturbances:
             raise ValueError(f"glove_noise_deg must be in [0, 10], got {self.glove_noise_deg}")
         if not 0 <= self.regrasp_prob <= 1:
             raise ValueError(f"regrasp_prob must be in [0, 1], got {self.regrasp_prob}")
+        if not 0 <= self.aim_m <= 0.03:
+            raise ValueError(f"aim_m must be in [0, 0.03] m, got {self.aim_m}")
+        if not 0 <= self.pace <= 0.5:
+            raise ValueError(f"pace must be in [0, 0.5], got {self.pace}")
 
     @classmethod
     def human(cls) -> Disturbances:
         """A plausible, slightly imperfect operator."""
-        return cls(tremor_m=0.0008, delay_s=0.12, glove_noise_deg=1.0, regrasp_prob=0.2)
+        return cls(
+            tremor_m=0.0008, delay_s=0.12, glove_noise_deg=1.0, regrasp_prob=0.2, aim_m=0.01, pace=0.15
+        )
 
 
 class ClutchMap:
@@ -113,7 +129,11 @@ def min_jerk(s: float) -> float:
 class SideScript:
     """One side's plan: a start, then waypoints (wrist pose, hand shape) reached after given durations."""
 
-    def __init__(self, T_base_wrist: np.ndarray, hand: np.ndarray, t0: float = 0.0):
+    def __init__(self, T_base_wrist: np.ndarray, hand: np.ndarray, t0: float = 0.0, time_scale: float = 1.0):
+        """``time_scale`` multiplies every duration given to :meth:`add` (an operator's pace)."""
+        if not time_scale > 0:
+            raise ValueError(f"time_scale must be > 0, got {time_scale}")
+        self.time_scale = time_scale
         self._knots: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = [
             (t0, np.asarray(T_base_wrist[:3, 3], float), matrix_to_quat(T_base_wrist[:3, :3]), hand.copy())
         ]
@@ -131,9 +151,11 @@ class SideScript:
     def add(
         self, duration: float, T_base_wrist: np.ndarray | None = None, hand: np.ndarray | None = None
     ) -> None:
-        """Move to ``T_base_wrist`` (None: stay) with ``hand`` (None: keep) over ``duration`` seconds."""
+        """Move to ``T_base_wrist`` (None: stay) with ``hand`` (None: keep) over ``duration`` seconds
+        (times ``time_scale``)."""
         if not duration > 0:
             raise ValueError(f"waypoint duration must be > 0 s, got {duration}")
+        duration *= self.time_scale
         t, p, q, h = self._knots[-1]
         if T_base_wrist is not None:
             p, q = np.asarray(T_base_wrist[:3, 3], float), matrix_to_quat(T_base_wrist[:3, :3])

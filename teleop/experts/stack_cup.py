@@ -3,7 +3,8 @@ lowers it in and lets go.
 
 Closed loop, like an operator watching the scene: it aims at the red cup where it actually stands;
 if the cup is not in the hand after lifting it opens, backs off and grasps again where the cup now is;
-before lowering it compares the cup's axis to the blue cup's and corrects the wrist by the difference.
+before lowering it compares the cup's axis to the blue cup's and corrects the wrist by the difference
+(with ``Disturbances.aim_m`` its grasps and its carry land off the spot it aimed at, as a person's do).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class StackCupExpert(TaskExpert):
             R.add(1.5 if attempt == 0 else 1.0, self._beside(red, dx=-0.08, dz=0.10), OPEN_HAND)
             R.add(1.0, self._beside(red, dx=-0.07))
             yield
-            red = self.body_pos(PICK)  # look again before the final approach
+            red = self.body_pos(PICK) + self.aim_error()  # look again before the final approach
             R.add(0.8, self._beside(red))
             R.add(0.2)
             R.add(0.8, hand=grip)
@@ -87,7 +88,7 @@ class StackCupExpert(TaskExpert):
         T_w, _ = R.last
         offset = self.body_pos(PICK) - self.T_base_wrist("right")[:3, 3]
         blue = self.body_pos(BASE)
-        R.add(1.8, self._wrist_at(blue + [0, 0, nest + 0.10] - offset))
+        R.add(1.8, self._wrist_at(blue + [0, 0, nest + 0.10] - offset + self.aim_error()))
         R.add(0.3)
         yield
         for _ in range(self.max_corrections):
