@@ -6,7 +6,9 @@ For every trial that grasped (P1), the table gives:
 - when the cup was first lifted;
 - when the commanded right hand opened again (its 22 finger targets summed under ``--open-below`` rad);
 - how high the cup was and how far it was from the blue cup's axis at those two moments;
-- the cup's highest lift and its closest offset after the grasp.
+- the cup's highest lift and its closest offset after the grasp;
+- where the right wrist was relative to the cup when it lifted (forward kinematics of the logged state),
+  whose spread over the trials says how varied the grasps were (the steady expert's hardly vary).
 
 With ``--demos`` it prints the same for the recorded expert episodes, which shows how long the
 demonstrator keeps the hand closed. SR and PSR do not say why a grasped cup never got stacked; this does.
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lima.open_loop import WristPositions
 from robots.layout import RIGHT_HAND
 from robots.tasks.stack_cup import BASE, PICK, StackCup
 
@@ -35,10 +38,14 @@ class Grasp:
     offset_open_cm: float | None
     highest_cm: float
     closest_cm: float  # closest horizontal offset between the cup axes after the grasp
+    wrist_cup_cm: tuple[float, float, float] | None = None  # right wrist site - cup, at the grasp
 
 
-def grasp_of(name: str, t, action, red_xyz, blue_xyz, lifted, open_below: float) -> Grasp | None:
-    """The grasp in one trial or episode: (N,) times, (N, 56) actions, (N, 3) cup positions, (N,) mask."""
+def grasp_of(
+    name: str, t, action, red_xyz, blue_xyz, lifted, open_below: float, wrist_xyz=None
+) -> Grasp | None:
+    """The grasp in one trial or episode: (N,) times, (N, 56) actions, (N, 3) cup positions, (N,) mask,
+    and optionally (N, 3) right wrist-site positions."""
     if not lifted.any():
         return None
     i = int(np.argmax(lifted))
@@ -56,6 +63,7 @@ def grasp_of(name: str, t, action, red_xyz, blue_xyz, lifted, open_below: float)
         offset_open_cm=None if j is None else 100 * float(offset[j]),
         highest_cm=100 * float(red_xyz[:, 2].max() - z0),
         closest_cm=100 * float(offset[i:].min()),
+        wrist_cup_cm=None if wrist_xyz is None else tuple(100 * (wrist_xyz[i] - red_xyz[i])),
     )
 
 
@@ -64,6 +72,7 @@ def trial_grasps(eval_dir: Path, open_below: float) -> tuple[int, list[Grasp]]:
     files = sorted((eval_dir / "trials").glob("trial_*.npz"))
     if not files:
         raise FileNotFoundError(f"no trial logs under {eval_dir / 'trials'}")
+    wrists = WristPositions()
     out = []
     for f in files:
         d = np.load(f)
@@ -73,7 +82,8 @@ def trial_grasps(eval_dir: Path, open_below: float) -> tuple[int, list[Grasp]]:
         poses = d["objects"].reshape(len(d["t"]), len(names), 7)  # (N, K, 7) as in the episode files
         red, blue = poses[:, names.index(PICK), :3], poses[:, names.index(BASE), :3]
         stage = [str(s) for s in d["stage_names"]].index("grasp_cup")
-        g = grasp_of(f.stem, d["t"], d["action"], red, blue, d["stages"][:, stage], open_below)
+        wrist = wrists.positions(d["state"])["right"]
+        g = grasp_of(f.stem, d["t"], d["action"], red, blue, d["stages"][:, stage], open_below, wrist)
         if g is not None:
             out.append(g)
     return len(files), out
@@ -85,6 +95,7 @@ def demo_grasps(demos: Path, open_below: float) -> list[Grasp]:
 
     import h5py
 
+    wrists = WristPositions()
     out = []
     for f in sorted(demos.glob("*.h5")):
         with h5py.File(f, "r") as h:
@@ -92,10 +103,11 @@ def demo_grasps(demos: Path, open_below: float) -> list[Grasp]:
                 raise ValueError(f"{f} has no /frames/object_poses (recorded off the simulated rig?)")
             names = json.loads(h.attrs["object_names"])
             action, poses, t_ns = h["frames/action"][:], h["frames/object_poses"][:], h["frames/t_ns"][:]
+            state = h["frames/state"][:]
         red, blue = poses[:, names.index(PICK), :3], poses[:, names.index(BASE), :3]
         t = (t_ns - t_ns[0]) * 1e-9
         lifted = red[:, 2] - red[0, 2] >= StackCup.lift_height  # P1's height (no contacts recorded)
-        g = grasp_of(f.stem, t, action, red, blue, lifted, open_below)
+        g = grasp_of(f.stem, t, action, red, blue, lifted, open_below, wrists.positions(state)["right"])
         if g is not None:
             out.append(g)
     return out
@@ -105,17 +117,22 @@ def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.1f}"
 
 
+def _fmt_xyz(v: tuple[float, float, float] | None) -> str:
+    return "-" if v is None else ", ".join(f"{x:.1f}" for x in v)
+
+
 def format_table(grasps: list[Grasp]) -> str:
     lines = [
         "| trial | grasp (s) | opened (s) | held (s) | height at open (cm) | offset at open (cm) "
-        "| highest (cm) | closest (cm) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| highest (cm) | closest (cm) | wrist - cup at grasp (cm) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for g in grasps:
         held = None if g.t_open is None else g.t_open - g.t_grasp
         lines.append(
             f"| {g.name} | {g.t_grasp:.1f} | {_fmt(g.t_open)} | {_fmt(held)} | {_fmt(g.height_open_cm)} "
-            f"| {_fmt(g.offset_open_cm)} | {g.highest_cm:.1f} | {g.closest_cm:.1f} |"
+            f"| {_fmt(g.offset_open_cm)} | {g.highest_cm:.1f} | {g.closest_cm:.1f} "
+            f"| {_fmt_xyz(g.wrist_cup_cm)} |"
         )
     return "\n".join(lines)
 
@@ -132,6 +149,10 @@ def summary(grasps: list[Grasp]) -> str:
             f"hand opened after {min(held):.1f}-{max(held):.1f} s in {len(held)}, "
             f"{min(off):.1f}-{max(off):.1f} cm from the blue cup's axis"
         )
+    offsets = np.array([g.wrist_cup_cm for g in grasps if g.wrist_cup_cm is not None])
+    if len(offsets) > 1:
+        sx, sy, sz = offsets.std(axis=0)
+        parts.append(f"wrist - cup at the grasp spread (std) x {sx:.2f}, y {sy:.2f}, z {sz:.2f} cm")
     return ", ".join(parts)
 
 

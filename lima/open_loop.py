@@ -56,7 +56,7 @@ class OpenLoopReport:
         return "\n".join(lines)
 
 
-class _Wrists:
+class WristPositions:
     """Wrist positions (the rig's wrist sites, the frame retargeting steers) of 56-vectors, by forward
     kinematics of the simulated rig's model."""
 
@@ -100,7 +100,7 @@ def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: 
     picks = rng.choice(len(dataset), size=min(samples, len(dataset)), replace=False)
     pol: dict[str, list[float]] = {p: [] for p in PARTS}
     hold: dict[str, list[float]] = {p: [] for p in PARTS}
-    wrists = _Wrists()
+    wrists = WristPositions()
     w_pol: dict[str, list[float]] = {s: [] for s in wrists.flange}
     w_hold: dict[str, list[float]] = {s: [] for s in wrists.flange}
     try:

@@ -28,8 +28,21 @@ def test_grasp_times_heights_and_offsets():
     assert g.offset_grasp_cm == pytest.approx(15.0)
     assert g.height_open_cm == pytest.approx(10.0)
     assert 1.0 < g.closest_cm < g.offset_open_cm < g.offset_grasp_cm
+    assert g.wrist_cup_cm is None
     assert "trial_000" in format_table([g])
     assert summary([g]).startswith("1 grasped")
+
+
+def test_wrist_offsets_at_the_grasp_and_their_spread():
+    t, action, red, blue, lifted = _trial()
+    grasps = []
+    for dy in (0.0, 0.02):  # two grasps, the second 2 cm further along y on the cup
+        wrist = red + [-0.06, 0.11 + dy, 0.07]
+        grasps.append(grasp_of("t", t, action, red, blue, lifted, 6.0, wrist))
+    np.testing.assert_allclose(grasps[0].wrist_cup_cm, [-6.0, 11.0, 7.0])
+    np.testing.assert_allclose(grasps[1].wrist_cup_cm, [-6.0, 13.0, 7.0])
+    assert "y 1.00" in summary(grasps) and "x 0.00" in summary(grasps)  # std of (11, 13) is 1
+    assert "-6.0, 13.0, 7.0" in format_table(grasps)
 
 
 def test_no_grasp_and_hand_kept_closed():
