@@ -13,7 +13,13 @@ import torch
 
 from recorder.dataset import EpisodeDataset, NormStats
 
-STD_FLOOR = 1e-6  # a joint that never moves in the data keeps (almost) exactly its recorded value
+# rad: the least std a joint is normalized by, inputs and outputs alike. A joint whose recorded motion is
+# smaller (it never moves, or only by tremor and glove noise, as the idle hand of a one-handed task) is not
+# blown up into unit-variance noise for the network to predict or to read: with 1e-6, 100 human-like
+# Stack Cup demonstrations (left arm std 2e-4 rad, left hand 5e-3 rad) took a trained run's loss from
+# 0.05 to 0.38, the idle side's noise now half the targets. An output error of 0.1 on such a joint is
+# 1 mrad.
+STD_FLOOR = 0.01
 
 
 def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormStats:
@@ -21,9 +27,9 @@ def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormSta
     ``action[t + k] - state[t]`` over every window (k < chunk, padded as the dataset pads: past the end
     the last action repeats).
 
-    Unlike the input statistics, a constant joint keeps a tiny std instead of 1: de-normalizing maps
-    the network's small errors on it to nothing, so a hand that never moved in the demonstrations is
-    not set wandering by a tenth of a radian of output noise."""
+    A joint that hardly moves keeps the std ``STD_FLOOR``: de-normalizing maps the network's small
+    errors on it to milliradians, so a hand that never moved in the demonstrations is not set wandering
+    by a tenth of a radian of output noise."""
     total, total2, n = np.zeros(56), np.zeros(56), 0
     lo, hi = np.full(56, np.inf), np.full(56, -np.inf)
     for ep in dataset.episodes:
@@ -43,15 +49,27 @@ def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormSta
     return NormStats(mean, np.maximum(std, STD_FLOOR), lo, hi)
 
 
+def input_stats(dataset: EpisodeDataset) -> NormStats:
+    """Normalization of the policy's state input: the recorded states' mean and std, the std floored
+    at ``STD_FLOOR`` (the dataset's own statistics give a constant joint a std of 1, and a joint that
+    only trembles its tremor's std)."""
+    states = np.concatenate([ep["state"] for ep in dataset.episodes]).astype(np.float64)
+    return NormStats(states.mean(0), np.maximum(states.std(0), STD_FLOOR), states.min(0), states.max(0))
+
+
 def collate(
-    items: list[dict], dataset: EpisodeDataset, action_stats: NormStats | None = None, relative: bool = False
+    items: list[dict],
+    dataset: EpisodeDataset,
+    action_stats: NormStats | None = None,
+    relative: bool = False,
+    state_stats: NormStats | None = None,
 ) -> dict:
     """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera (or, for items from
     :class:`lima.latent_cache.LatentWindows`, cached view latents as (B, C, h, w) float32 per camera);
     state and action normalized (with ``relative``, the action relative to the item's state,
     normalized by ``action_stats``). Items from :class:`lima.intent_lag.LaggedIntentWindows` also give
     ``intent_views`` (as the views), ``intent_state`` (normalized) and ``intent_lag`` (B,) long."""
-    st = dataset.state_stats
+    st = state_stats or input_stats(dataset)  # the trainer passes it once instead of per batch
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
         raise ValueError("relative actions need their own statistics (action_stats(..., relative=True))")

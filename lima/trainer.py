@@ -25,7 +25,7 @@ from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
 from lima.batching import action_stats as output_stats
-from lima.batching import collate
+from lima.batching import collate, input_stats
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
 from lima.intent_lag import LaggedIntentWindows
@@ -213,6 +213,7 @@ def train(
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
+    state_stats = input_stats(dataset)
     proc = LimaProcessor(cfg, action_stats.mean, action_stats.std)
     model = LimaModel(cfg, proc).to(device)
     deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
@@ -302,7 +303,11 @@ def train(
         sampler=sampler,
         num_workers=workers,
         collate_fn=functools.partial(
-            collate, dataset=dataset, action_stats=action_stats, relative=cfg.relative_actions
+            collate,
+            dataset=dataset,
+            action_stats=action_stats,
+            relative=cfg.relative_actions,
+            state_stats=state_stats,
         ),
         drop_last=len(dataset) >= tc.batch_size,
         generator=g,
@@ -316,8 +321,8 @@ def train(
     extra = {
         "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
         "action_std": action_stats.std.tolist(),
-        "state_mean": dataset.state_stats.mean.tolist(),
-        "state_std": dataset.state_stats.std.tolist(),
+        "state_mean": state_stats.mean.tolist(),
+        "state_std": state_stats.std.tolist(),
         "cameras": list(dataset.cameras),
         "data": str(data),
         "tokenizer": tok_info,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lima.batching import STD_FLOOR, action_stats, collate
+from lima.batching import STD_FLOOR, action_stats, collate, input_stats
 from recorder.dataset import EpisodeDataset, WindowConfig
 
 
@@ -47,3 +47,22 @@ def test_a_joint_that_never_moves_is_not_set_wandering(dataset):
     moved = np.abs(stats.unnormalize(noise) - stats.unnormalize(np.zeros(56)))
     assert moved[frozen].max() <= 0.2 * STD_FLOOR * (1 + 1e-6)
     np.testing.assert_allclose(stats.std[frozen], STD_FLOOR)
+
+
+def test_state_inputs_of_an_idle_or_trembling_joint_stay_near_zero(dataset):
+    """The input std is floored too: a joint that never moves normalizes to 0, and one that only
+    trembles (here 1e-4 rad of noise added to a still joint) to a small fraction of its tremor's
+    size in radians, not to unit-variance noise."""
+    stats = input_stats(dataset)
+    states = np.concatenate([ep["state"] for ep in dataset.episodes])
+    still = np.flatnonzero(np.ptp(states, axis=0) == 0)
+    assert len(still) > 0
+    np.testing.assert_allclose(stats.std[still], STD_FLOOR)
+    moving = np.flatnonzero(states.std(0) > STD_FLOOR)
+    np.testing.assert_allclose(stats.std[moving], states.std(0)[moving], rtol=1e-6)
+    tremor = states[:, still[0]] + np.random.default_rng(0).normal(0, 1e-4, len(states))
+    x = np.tile(stats.mean, (len(states), 1))
+    x[:, still[0]] = tremor
+    assert np.abs(stats.normalize(x)[:, still[0]]).max() < 0.1
+    batch = collate([dataset[0], dataset[5]], dataset)  # the default is these statistics
+    np.testing.assert_allclose(batch["state"][0].numpy(), stats.normalize(dataset[0]["state"]), atol=1e-5)
