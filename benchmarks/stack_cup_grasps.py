@@ -149,6 +149,13 @@ def summary(grasps: list[Grasp]) -> str:
             f"hand opened after {min(held):.1f}-{max(held):.1f} s in {len(held)}, "
             f"{min(off):.1f}-{max(off):.1f} cm from the blue cup's axis"
         )
+    if grasps:
+        closest = np.array([g.closest_cm for g in grasps])
+        tol = 100 * StackCup.align_tol
+        parts.append(
+            f"closest offset median {np.median(closest):.1f} cm, {int((closest < tol).sum())} within "
+            f"{tol:.1f} cm (P2's tolerance)"
+        )
     offsets = np.array([g.wrist_cup_cm for g in grasps if g.wrist_cup_cm is not None])
     if len(offsets) > 1:
         sx, sy, sz = offsets.std(axis=0)

@@ -31,6 +31,7 @@ def test_grasp_times_heights_and_offsets():
     assert g.wrist_cup_cm is None
     assert "trial_000" in format_table([g])
     assert summary([g]).startswith("1 grasped")
+    assert f"closest offset median {g.closest_cm:.1f} cm, 1 within 1.5 cm" in summary([g])  # 1.0 cm
 
 
 def test_wrist_offsets_at_the_grasp_and_their_spread():
