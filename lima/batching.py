@@ -14,12 +14,13 @@ import torch
 from recorder.dataset import EpisodeDataset, NormStats
 
 # rad: the least std a joint is normalized by, inputs and outputs alike. A joint whose recorded motion is
-# smaller (it never moves, or only by tremor and glove noise, as the idle hand of a one-handed task) is not
-# blown up into unit-variance noise for the network to predict or to read: with 1e-6, 100 human-like
-# Stack Cup demonstrations (left arm std 2e-4 rad, left hand 5e-3 rad) took a trained run's loss from
-# 0.05 to 0.38, the idle side's noise now half the targets. An output error of 0.1 on such a joint is
-# 1 mrad.
+# smaller (only tremor and glove noise, as on the idle hand of a one-handed task) is not blown up into
+# unit-variance noise for the network to predict or to read: with 1e-6, 100 human-like Stack Cup
+# demonstrations (left arm std 2e-4 rad, left hand 5e-3 rad) took a trained run's loss from 0.05 to 0.38,
+# the idle side's noise now half the targets. An output error of 0.1 on such a joint is 1 mrad.
 STD_FLOOR = 0.01
+# rad: the output std of a joint the demonstrations never moved at all, so that it is held exactly
+CONSTANT_STD = 1e-6
 
 
 def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormStats:
@@ -27,9 +28,10 @@ def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormSta
     ``action[t + k] - state[t]`` over every window (k < chunk, padded as the dataset pads: past the end
     the last action repeats).
 
-    A joint that hardly moves keeps the std ``STD_FLOOR``: de-normalizing maps the network's small
-    errors on it to milliradians, so a hand that never moved in the demonstrations is not set wandering
-    by a tenth of a radian of output noise."""
+    A joint that hardly moves keeps the std ``STD_FLOOR``, one that never moved ``CONSTANT_STD``:
+    de-normalizing maps the network's small errors on them to milliradians or to nothing, so a hand
+    that stayed still in the demonstrations is not set wandering by a tenth of a radian of output
+    noise."""
     total, total2, n = np.zeros(56), np.zeros(56), 0
     lo, hi = np.full(56, np.inf), np.full(56, -np.inf)
     for ep in dataset.episodes:
@@ -46,7 +48,8 @@ def action_stats(dataset: EpisodeDataset, chunk: int, relative: bool) -> NormSta
         lo, hi = np.minimum(lo, flat.min(0)), np.maximum(hi, flat.max(0))
     mean = total / n
     std = np.sqrt(np.maximum(total2 / n - mean**2, 0.0))
-    return NormStats(mean, np.maximum(std, STD_FLOOR), lo, hi)
+    std = np.where(hi > lo, np.maximum(std, STD_FLOOR), CONSTANT_STD)
+    return NormStats(mean, std, lo, hi)
 
 
 def input_stats(dataset: EpisodeDataset) -> NormStats:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lima.batching import STD_FLOOR, action_stats, collate, input_stats
+from lima.batching import CONSTANT_STD, STD_FLOOR, action_stats, collate, input_stats
 from recorder.dataset import EpisodeDataset, WindowConfig
 
 
@@ -19,7 +19,8 @@ def test_relative_statistics_are_those_of_every_window(dataset):
     stats = action_stats(dataset, 16, relative=True)
     deltas = np.concatenate([dataset[i]["action"] - dataset[i]["state"][None] for i in range(len(dataset))])
     np.testing.assert_allclose(stats.mean, deltas.mean(0), atol=1e-9)
-    np.testing.assert_allclose(stats.std, np.maximum(deltas.std(0), STD_FLOOR), atol=1e-9)
+    want = np.where(np.ptp(deltas, axis=0) > 0, np.maximum(deltas.std(0), STD_FLOOR), CONSTANT_STD)
+    np.testing.assert_allclose(stats.std, want, atol=1e-9)
     np.testing.assert_allclose(stats.min, deltas.min(0), atol=0)
     np.testing.assert_allclose(stats.max, deltas.max(0), atol=0)
 
@@ -45,8 +46,14 @@ def test_a_joint_that_never_moves_is_not_set_wandering(dataset):
     assert len(frozen) > 0  # the left arm and hand do not move in Stack Cup
     noise = np.full(56, 0.2)  # a plausible output error, in normalized units
     moved = np.abs(stats.unnormalize(noise) - stats.unnormalize(np.zeros(56)))
-    assert moved[frozen].max() <= 0.2 * STD_FLOOR * (1 + 1e-6)
-    np.testing.assert_allclose(stats.std[frozen], STD_FLOOR)
+    assert moved[frozen].max() <= 0.2 * CONSTANT_STD * (1 + 1e-6)
+    np.testing.assert_allclose(stats.std[frozen], CONSTANT_STD)
+    trembling = [ep | {"action": ep["action"].copy()} for ep in dataset.episodes]
+    rng = np.random.default_rng(0)
+    for ep in trembling:  # the idle joints now tremble by 2e-4 rad, as with human-like disturbances
+        ep["action"][:, frozen] += rng.normal(0.0, 2e-4, (len(ep["action"]), len(frozen)))
+    shaky = action_stats(type("D", (), {"episodes": trembling})(), 16, relative=False)
+    np.testing.assert_allclose(shaky.std[frozen], STD_FLOOR)  # floored, not 2e-4: no blown-up noise
 
 
 def test_state_inputs_of_an_idle_or_trembling_joint_stay_near_zero(dataset):
