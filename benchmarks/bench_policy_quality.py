@@ -41,20 +41,31 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True, help="recorded demonstrations")
     ap.add_argument("--out", type=Path, required=True, help="runs and evaluation reports")
-    ap.add_argument("--task", default="stack_cup")
+    ap.add_argument("--task", default="stack_cup", choices=sorted(_MEASURES))
+    ap.add_argument(
+        "--max-seconds", type=float, default=None,
+        help="simulated time limit per trial (default: the task's, about twice its expert's duration)",
+    )  # fmt: skip
     ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--lr", type=float, default=None, help="LiMA's peak lr (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
-    ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality"))
+    ap.add_argument(
+        "--results", type=Path, default=None,
+        help="results stem (default: benchmarks/results/policy_quality, with _TASK for tasks but Stack Cup)",
+    )  # fmt: skip
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
     ap.add_argument(
         "--tokenizer-from", type=Path, default=None, metavar="RUN",
         help="every LiMA variant adopts RUN's frozen tokenizer (default: the first variant pretrains one)",
     )  # fmt: skip
     args = ap.parse_args()
+    if args.results is None:
+        stem = "policy_quality" if args.task == "stack_cup" else f"policy_quality_{args.task}"
+        args.results = Path("benchmarks/results") / stem
+    max_seconds = args.max_seconds if args.max_seconds is not None else _MAX_SECONDS[args.task]
 
     from benchmarks.machine import describe
     from lima.configuration_lima import preset
@@ -67,7 +78,7 @@ def main() -> None:
     if not episodes:
         sys.exit(f"no episodes in {args.data}")
     ec = EvalConfig(
-        task=args.task, trials=args.trials, seed=0, max_seconds=25.0, image_size=128, video_trials=2
+        task=args.task, trials=args.trials, seed=0, max_seconds=max_seconds, image_size=128, video_trials=2
     )
     rows: dict[str, dict] = {}
     tokenizer_run: Path | None = args.tokenizer_from  # else the first LiMA variant's, adopted by the others
@@ -123,13 +134,38 @@ def main() -> None:
         _write(args, rows, describe(), len(episodes), ec)
 
 
-# task measures reported per method (the trial's extreme, averaged over trials), in cm
-_MEASURES = (("red_height_m_max", "red cup highest (cm)"), ("cup_offset_m_min", "closest offset (cm)"))
+# Per task, the measures reported per method (each trial's extreme, averaged over the trials): the
+# summary key, the column header, the scale to the header's unit; then what they mean, for the notes.
+_MEASURES: dict[str, tuple[tuple[tuple[str, str, float], ...], str]] = {
+    "stack_cup": (
+        (("red_height_m_max", "red cup highest (cm)", 100.0),
+         ("cup_offset_m_min", "closest offset (cm)", 100.0)),
+        "the red cup bottom's greatest height above the table, and the closest horizontal offset between "
+        "the two cups' axes (P2 needs 1.5 cm)",
+    ),
+    "assemble_package": (
+        (("black_lift_m_max", "black part highest (cm)", 100.0),
+         ("clear_lift_m_max", "transparent part highest (cm)", 100.0),
+         ("part_offset_m_min", "closest offset (cm)", 100.0)),
+        "each part's lowest point's greatest height above the table (P1 and P2 need its bottom 2 cm up), "
+        "and the closest horizontal offset between the two parts' axes (P3 needs 0.8 cm)",
+    ),
+    "make_coffee": (
+        (("bag_tilt_deg_max", "bag most tilted (deg)", 1.0),
+         ("kettle_tilt_deg_max", "kettle most tilted (deg)", 1.0),
+         ("cup_zone_m_min", "cup nearest the zone (cm)", 100.0)),
+        "each container's greatest tilt from upright (a pour needs 75 deg, held over the cup for 1 s), "
+        "and how near the cup's bottom came to the hand-over zone (P3 needs 0)",
+    ),
+}  # fmt: skip
+# Per task, the evaluation's simulated time limit: about twice the scripted expert's duration (Stack Cup
+# 11 s, Assemble Package 16 s, Make Coffee 20 s on seed 0), so a slower policy is not cut off.
+_MAX_SECONDS = {"stack_cup": 25.0, "assemble_package": 35.0, "make_coffee": 45.0}
 
 
-def _measure(summary: dict, key: str) -> str:
+def _measure(summary: dict, key: str, scale: float) -> str:
     v = summary.get("measures_mean", {}).get(key)
-    return "-" if v is None else f"{100 * v:.1f}"
+    return "-" if v is None else f"{scale * v:.1f}"
 
 
 def _tokenizer_line(source: Path | None) -> str:
@@ -171,6 +207,7 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
     }
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
     stages = next(iter(rows.values()))["summary"]["stage_rates"].keys() if rows else []
+    measures, measures_text = _MEASURES[args.task]
     lines = [
         f"# Policy quality on `{args.task}` (simulation)",
         "",
@@ -189,9 +226,9 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         "| Method | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | Time (ms) | train steps | train min | "
-        + " | ".join(h for _, h in _MEASURES)
+        + " | ".join(h for _, h, _ in measures)
         + " |",
-        "|---|---|---|" + "---|" * len(stages) + "---|---|---|" + "---|" * len(_MEASURES),
+        "|---|---|---|" + "---|" * len(stages) + "---|---|---|" + "---|" * len(measures),
     ]
     for m, r in rows.items():
         s = r["summary"]
@@ -200,15 +237,14 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
             f"| {m} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} | "
-            + " | ".join(_measure(s, key) for key, _ in _MEASURES)
+            + " | ".join(_measure(s, key, scale) for key, _, scale in measures)
             + " |"
         )
     lines += [
         "",
         "Time: LiMA's amortized inference time per Refiner update, (T_D + dT T_R) / dT, on this CPU; the "
         "LeRobot policy's mean time per chunk; the scripted expert's retarget time per step.",
-        "How close the trials came (means over the trials; Stack Cup): the red cup bottom's greatest height "
-        "above the table, and the closest horizontal offset between the two cups' axes (P2 needs 1.5 cm).",
+        f"How close the trials came (means over the trials): {measures_text}.",
         _tokenizer_line(args.tokenizer_from),
     ]
     args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")

@@ -121,3 +121,25 @@ def test_seeded_initial_conditions_stay_in_their_regions():
 def test_place_rejects_an_unknown_part(rig):
     with pytest.raises(ValueError, match="unknown part"):
         rig.task.place(rig.data, "lid", np.zeros(3))  # type: ignore[union-attr]
+
+
+def test_measures_give_the_part_lifts_and_the_sleeves_offset_and_depth(rig):
+    black = np.array([0.45, -0.05, 0.10])
+    _status(rig, black=black, clear=black + [0.03, -0.04, 0.06])  # 5 cm off the axis, 6 cm above its bottom
+    m = rig.task_measures()
+    assert m["black_lift_m"] == pytest.approx(0.10, abs=1e-9)
+    assert m["clear_lift_m"] == pytest.approx(0.16, abs=1e-9)
+    assert m["part_offset_m"] == pytest.approx(0.05, abs=1e-9)
+    assert m["part_depth_m"] == pytest.approx(0.06, abs=1e-9)
+
+
+def test_a_part_knocked_over_on_the_table_is_not_lifted(rig):
+    task: AssemblePackage = rig.task  # type: ignore[assignment]
+    on_side = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # 90 deg about x: lying on its side
+    _status(rig, black=[0.45, -0.25, 0.0005], clear=[0.45, 0.25, 0.10], clear_quat=on_side)
+    for _ in range(400):  # let it fall and settle
+        mujoco.mj_step(rig.model, rig.data)
+    p_clear = rig.data.xpos[rig.model.body(CLEAR).id]
+    assert p_clear[2] > 0.02  # its bottom centre is about a radius up ...
+    assert abs(rig.task_measures()["clear_lift_m"]) < 0.003  # ... but it lies on the table
+    assert rig.task_measures()["clear_lift_m"] < task.lift_height

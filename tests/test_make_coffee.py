@@ -156,3 +156,21 @@ def test_seeded_initial_conditions_stay_in_their_regions():
 def test_place_rejects_an_unknown_object(rig):
     with pytest.raises(ValueError, match="unknown object"):
         rig.task.place(rig.data, "teapot", np.zeros(3))  # type: ignore[union-attr]
+
+
+def test_measures_give_each_containers_tilt_and_lip_offset_and_the_cups_distance_to_the_zone(rig):
+    rig.reset(0)
+    task = _pour_state(rig, BAG, "left", deg=100.0, cup_shift=(0.03, -0.04))
+    m = rig.task_measures()
+    assert m["bag_tilt_deg"] == pytest.approx(100.0, abs=1e-6)
+    assert m["bag_lip_offset_m"] == pytest.approx(0.05, abs=1e-6)
+    assert m["kettle_tilt_deg"] == pytest.approx(0.0, abs=1e-3)  # still standing where the reset put it
+    (x0, _), (y0, _), (z0, _) = task.target_zone
+    cup = rig.data.xpos[rig.model.body(CUP).id]
+    below_zone = np.maximum(0.0, [x0 - cup[0], y0 - cup[1], z0 - cup[2]])  # the reset's cup: short of it
+    assert m["cup_zone_m"] == pytest.approx(np.linalg.norm(below_zone))
+    assert m["cup_zone_m"] > 0.0
+    inside = np.array([np.mean(r) for r in task.target_zone])
+    task.place(rig.data, CUP, inside)
+    mujoco.mj_forward(rig.model, rig.data)
+    assert rig.task_measures()["cup_zone_m"] == 0.0

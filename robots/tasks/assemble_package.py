@@ -114,6 +114,23 @@ class AssemblePackage(Task):
         data.qpos[adr + 3 : adr + 7] = [1, 0, 0, 0] if quat is None else quat
         data.qvel[vadr : vadr + 6] = 0.0
 
+    def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """``black_lift_m`` / ``clear_lift_m``: each part's lowest point above the table (P1/P2 need its
+        bottom ``lift_height`` up, in a hand; a part knocked over lies at about 0, not a radius up);
+        ``part_offset_m``: the horizontal offset of the transparent part's axis from the black one's (P3
+        needs ``align_tol``); ``part_depth_m``: the transparent part's bottom above the black one's, in the
+        black part's frame (P3 needs at most the black part's height less ``min_depth``)."""
+        p_black, p_clear = data.xpos[self._ids[BLACK]], data.xpos[self._ids[CLEAR]]
+        R_black = data.xmat[self._ids[BLACK]].reshape(3, 3)
+        R_clear = data.xmat[self._ids[CLEAR]].reshape(3, 3)
+        rel = R_black.T @ (p_clear - p_black)
+        return {
+            "black_lift_m": self.black.lowest_z(p_black, R_black),
+            "clear_lift_m": self.clear.lowest_z(p_clear, R_clear),
+            "part_offset_m": float(np.hypot(rel[0], rel[1])),
+            "part_depth_m": float(rel[2]),
+        }
+
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
         assert self._tags is not None, "bind() the task to its compiled model first"
         contacts = self._tags.pairs(data)

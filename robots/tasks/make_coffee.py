@@ -126,6 +126,21 @@ class MakeCoffee(Task):
         rim_centre = p + axis * geom.height
         return rim_centre if n < 1e-9 else rim_centre + geom.top_radius * down / n
 
+    def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """``bag_tilt_deg`` / ``kettle_tilt_deg``: each container's tilt from upright (a pour needs
+        ``pour_tilt_deg``); ``bag_lip_offset_m`` / ``kettle_lip_offset_m``: the horizontal distance of its
+        lip from the cup's axis (a pour needs it inside the cup's rim); ``cup_zone_m``: how far the cup's
+        bottom centre is from the hand-over zone (0 inside it; P3 needs 0)."""
+        cup = data.xpos[self._ids[CUP]]
+        out: dict[str, float] = {}
+        for name, key in ((BAG, "bag"), (KETTLE, "kettle")):
+            cos_tilt = float(np.clip(data.xmat[self._ids[name]].reshape(3, 3)[2, 2], -1.0, 1.0))
+            out[f"{key}_tilt_deg"] = float(np.degrees(np.arccos(cos_tilt)))
+            out[f"{key}_lip_offset_m"] = float(np.hypot(*(self.lip(data, name) - cup)[:2]))
+        lo, hi = np.array(self.target_zone).T  # (3,) each
+        out["cup_zone_m"] = float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - cup, cup - hi))))
+        return out
+
     def _pouring(self, data: mujoco.MjData, name: str, hand: str, touch, cup_ok: bool) -> bool:
         R = data.xmat[self._ids[name]].reshape(3, 3)
         tilted = R[2, 2] <= np.cos(np.deg2rad(self.pour_tilt_deg))

@@ -37,6 +37,15 @@ class CupGeometry:
     def outer_radius_at(self, z: float) -> float:
         return self.bottom_radius + (self.top_radius - self.bottom_radius) * z / self.height
 
+    def lowest_z(self, p_world_bottom: np.ndarray, R_world_cup: np.ndarray) -> float:
+        """Height of the cup's lowest outer point: a tipped cup lying on its side has its bottom centre a
+        radius up, but its lowest point still on the table (how far a cup is *lifted* reads this)."""
+        axis = R_world_cup[:, 2]
+        spread = float(np.sqrt(max(0.0, 1.0 - axis[2] ** 2)))  # a rim circle's reach below its centre
+        bottom = p_world_bottom[2] - self.bottom_radius * spread
+        top = p_world_bottom[2] + self.height * axis[2] - self.top_radius * spread
+        return float(min(bottom, top))
+
     def nest_height(self) -> float:
         """Height of a nested copy's bottom above this cup's bottom (where the walls meet)."""
         slope = (self.top_radius - self.bottom_radius) / self.height
