@@ -138,10 +138,10 @@ def main() -> None:
 # summary key, the column header, the scale to the header's unit; then what they mean, for the notes.
 _MEASURES: dict[str, tuple[tuple[tuple[str, str, float], ...], str]] = {
     "stack_cup": (
-        (("red_height_m_max", "red cup highest (cm)", 100.0),
+        (("red_lift_m_max", "red cup highest (cm)", 100.0),
          ("cup_offset_m_min", "closest offset (cm)", 100.0)),
-        "the red cup bottom's greatest height above the table, and the closest horizontal offset between "
-        "the two cups' axes (P2 needs 1.5 cm)",
+        "the red cup's lowest point's greatest height above the table, and the closest horizontal offset "
+        "between the two cups' axes (P2 needs 1.5 cm)",
     ),
     "assemble_package": (
         (("black_lift_m_max", "black part highest (cm)", 100.0),

@@ -127,3 +127,14 @@ def test_measures_give_the_cup_height_and_its_offset_from_the_blue_axis(rig):
     m = rig.task_measures()
     assert m["cup_offset_m"] == pytest.approx(0.05, abs=1e-9)
     assert m["red_height_m"] == pytest.approx(0.12, abs=1e-9)
+    assert m["red_lift_m"] == pytest.approx(0.12, abs=1e-9)  # upright: the bottom is the lowest point
+
+
+def test_a_cup_knocked_over_reads_its_bottom_a_radius_up_but_not_lifted(rig):
+    blue = np.array([0.55, -0.05, 0.0])
+    on_side = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # 90 deg about x
+    _status(rig, red=blue + [0.0, -0.20, 0.10], blue=blue, red_quat=on_side)
+    for _ in range(400):  # let it fall and settle
+        mujoco.mj_step(rig.model, rig.data)
+    m = rig.task_measures()
+    assert m["red_height_m"] > 0.02 and abs(m["red_lift_m"]) < 0.003

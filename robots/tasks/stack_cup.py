@@ -107,11 +107,16 @@ class StackCup(Task):
 
     def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
         """``red_height_m``: the red cup's bottom above the table (P1 needs ``lift_height``, carrying it
-        over the blue cup's rim about ``cup.height``); ``cup_offset_m``: horizontal offset of the red
-        cup from the blue cup's axis (P2 needs ``align_tol``)."""
+        over the blue cup's rim about ``cup.height``); ``red_lift_m``: its lowest point above the table
+        (a cup knocked over has its bottom a radius up, but is not lifted); ``cup_offset_m``: horizontal
+        offset of the red cup from the blue cup's axis (P2 needs ``align_tol``)."""
         rel = self._red_in_blue(data)
-        red_z = float(data.xpos[self._ids[PICK]][2])
-        return {"red_height_m": red_z, "cup_offset_m": float(np.hypot(rel[0], rel[1]))}
+        red_p, red_R = data.xpos[self._ids[PICK]], data.xmat[self._ids[PICK]].reshape(3, 3)
+        return {
+            "red_height_m": float(red_p[2]),
+            "red_lift_m": self.cup.lowest_z(red_p, red_R),
+            "cup_offset_m": float(np.hypot(rel[0], rel[1])),
+        }
 
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
         red_p = data.xpos[self._ids[PICK]]
