@@ -69,6 +69,22 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--sync", action="store_true", help="LiMA: run the Dreamer on every Refiner call")
     e.add_argument("--rig", choices=["sim", "real"], default="sim", help="real: operator-judged trials")
     e.add_argument("--rig-file", type=Path, default=None, help="the lab's rig file (--rig real)")
+    tk = sub.add_parser(
+        "takeover", help="record corrections: a policy drives, then the scripted expert takes over (DAgger)"
+    )
+    tk.add_argument("--policy", required=True, help="RUN (a lima train folder) | lerobot:RUN")
+    tk.add_argument("--task", default="stack_cup", help="simulated task (its expert must support takeover)")
+    tk.add_argument("--episodes", type=int, default=10)
+    tk.add_argument("--seed", type=int, default=5000, help="episode i uses seed + i (apart from the eval's)")
+    tk.add_argument(
+        "--out", type=Path, required=True, help="folder of episode files (like lima-teleop record)"
+    )
+    tk.add_argument("--policy-seconds", type=float, nargs=2, default=(3.0, 9.0), metavar=("LO", "HI"),
+                    help="the policy drives for a uniform draw from [LO, HI] s, then the expert")  # fmt: skip
+    tk.add_argument("--max-seconds", type=float, default=40.0, help="longest episode, s")
+    tk.add_argument("--execute-steps", type=int, default=8, help="policy actions executed from each chunk")
+    tk.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
+    tk.add_argument("--disturbances", choices=["none", "human"], default="none", help="the expert's")
     k = sub.add_parser("check", help="open-loop check: a run's chunks on recorded frames vs holding still")
     k.add_argument("--policy", type=Path, required=True, help="lima train run folder")
     k.add_argument("--data", type=Path, required=True, help="folder of episode files (its training data)")
@@ -119,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "eval":
         return _cmd_eval(args)
+    if args.command == "takeover":
+        return _cmd_takeover(args)
     if args.command == "check":
         from lima.open_loop import open_loop_check
         from recorder.errors import EpisodeFormatError
@@ -177,6 +195,34 @@ def main(argv: list[str] | None = None) -> int:
                   policy=args.out / "run", task=config.task)  # fmt: skip
         return 0 if result.train_steps > 0 else 1
     return 2
+
+
+def _cmd_takeover(args: argparse.Namespace) -> int:
+    from lima.eval_policies import choose_policy
+    from lima.takeover import TakeoverConfig, record_takeovers
+
+    disturbances = None
+    if args.disturbances == "human":
+        from teleop.experts import Disturbances
+
+        disturbances = Disturbances.human()
+    if args.policy == "scripted" or args.policy.startswith("replay:"):
+        print("error: --policy must be a trained policy (RUN or lerobot:RUN)", file=sys.stderr)
+        return 2
+    try:
+        choice = choose_policy(args.policy, args.task)
+        config = TakeoverConfig(
+            task=args.task, episodes=args.episodes, seed=args.seed, policy_seconds=tuple(args.policy_seconds),
+            max_seconds=args.max_seconds, execute_steps=args.execute_steps,
+            image_size=args.image_size or choice.image_size or 128, disturbances=disturbances,
+        )  # fmt: skip
+        results = record_takeovers(choice.make, args.out, config)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    ok = sum(r.success for r in results)
+    print(f"[takeover] {len(results)} corrections in {args.out}, {ok} ending in success")
+    return 0
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:

@@ -106,7 +106,9 @@ class ScriptedEvalPolicy(EvalPolicy):
 
     needs_images = False
 
-    def __init__(self, rig: SimRig, task: str, disturbances=None, profile=None):
+    def __init__(self, rig: SimRig, task: str, disturbances=None, profile=None, takeover: bool = False):
+        """``takeover``: each ``reset`` hands the expert the robot as it is, mid-task
+        (:class:`~teleop.experts.expert.TaskExpert`'s ``takeover``), not at a trial's start."""
         from retarget.profile import CalibrationProfile
         from teleop.experts import expert_tasks
 
@@ -116,6 +118,7 @@ class ScriptedEvalPolicy(EvalPolicy):
         self.disturbances = disturbances
         self.profile = profile or CalibrationProfile.default("scripted")
         self.name = "scripted" if disturbances is None else "scripted+disturbances"
+        self.takeover = takeover
         self._expert = None
 
     def reset(self, seed: int, instruction: str) -> None:
@@ -123,8 +126,9 @@ class ScriptedEvalPolicy(EvalPolicy):
         from teleop.experts import ExpertOperator, make_expert
 
         self._expert = make_expert(
-            self.task, self.rig, profile=self.profile, disturbances=self.disturbances, seed=seed
-        )
+            self.task, self.rig, profile=self.profile, disturbances=self.disturbances, seed=seed,
+            takeover=self.takeover,
+        )  # fmt: skip
         self.source = ExpertOperator(self._expert)
         self.retargeter = Retargeter(self.profile, RetargetConfig(fps=self.rig.fps))
         self.retargeter.reset(self.rig.target)

@@ -3,8 +3,11 @@
 Each item is one time step ``t`` of one episode: the current camera views, the 56-vector state, the
 action chunk ``t .. t+K-1`` (padded past the episode's end by repeating its last action, with a mask,
 as LeRobot does), the future views at ``t + offset`` for each future offset (clamped to the last frame),
-and the language instruction. Normalization statistics (mean, std, min, max of state and action) come
-from all frames. Arrays are numpy; a training loop wraps the dataset in ``torch.utils.data.DataLoader``.
+and the language instruction. Items start at the episode's ``labels_from_frame``: in a correction
+recorded after a policy drove the rig, the earlier frames' actions are the policy's, not labels (their
+views and states still serve as context). Normalization statistics (mean, std, min, max of state and
+action) come from all frames. Arrays are numpy; a training loop wraps the dataset in
+``torch.utils.data.DataLoader``.
 
 Episodes are checked when the dataset is built, so bad data fails before training starts: missing
 streams, wrong dimensions, unfinished files and episodes shorter than one chunk are named.
@@ -96,13 +99,16 @@ class EpisodeDataset:
                         f"{p}: state/action must be (N, 56), got {state.shape}, {action.shape}"
                     )
                 ends = {c: f[f"{schema.CAMERAS}/{c}/end"][:n] for c in cams}
+                labels_from = int(f.attrs.get(schema.LABELS_FROM_FRAME, 0))
+                if not 0 <= labels_from <= n - 1:
+                    raise EpisodeFormatError(f"{p}: labels_from_frame {labels_from} outside its {n} frames")
                 self.episodes.append(
                     {"path": p, "n": n, "state": state, "action": action, "ends": ends,
                      "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"]),
-                     "fps": float(f.attrs["fps"])}
+                     "fps": float(f.attrs["fps"]), "labels_from": labels_from}
                 )  # fmt: skip
         self.cameras = tuple(cams or ())
-        self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["n"])]
+        self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["labels_from"], ep["n"])]
         self.state_stats = _stats(np.concatenate([ep["state"] for ep in self.episodes]))
         self.action_stats = _stats(np.concatenate([ep["action"] for ep in self.episodes]))
         self._files: dict[int, h5py.File] = {}

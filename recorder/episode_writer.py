@@ -63,6 +63,7 @@ class EpisodeMeta:
     rig: dict[str, Any] = field(default_factory=dict)
     seed: int | None = None  # the simulated task's initial-condition seed (replay needs it)
     object_names: tuple[str, ...] = ()  # task objects whose poses each frame records (simulation only)
+    labels_from_frame: int = 0  # first frame whose action is the demonstrator's (after a policy: > 0)
 
 
 def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
@@ -249,6 +250,7 @@ class EpisodeWriter:
             "success_known": False,
             "stages": "{}",
             "counts": "{}",
+            schema.LABELS_FROM_FRAME: int(m.labels_from_frame),
         }
         for k, v in attrs.items():
             f.attrs[k] = v

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from recorder import schema
 from recorder.episode_file import inspect_episode, load_episode
 from recorder.errors import EpisodeFormatError
 from robots.layout import JOINT_NAMES
@@ -80,13 +81,20 @@ def export_lerobot(
         if json.loads(ep["attrs"]["camera_names"]) != cams or ep["images"][cams[0]].shape[1:3] != hw:
             raise EpisodeFormatError(f"{p}: cameras or image size differ from the first episode")
         task = str(ep["attrs"]["instruction"]) or str(ep["attrs"]["task"])
-        for k in range(ep["state"].shape[0]):
+        # a correction recorded after a policy: the frames before the takeover hold the policy's actions,
+        # which LeRobot's trainers would take as labels, so the exported episode starts at the takeover
+        first_label = int(ep["attrs"].get(schema.LABELS_FROM_FRAME, 0))
+        for k in range(first_label, ep["state"].shape[0]):
             frame = {f"observation.images.{c}": ep["images"][c][k] for c in cams}
             frame["observation.state"] = ep["state"][k].astype(np.float32)
             frame["action"] = ep["action"][k].astype(np.float32)
             frame["task"] = task  # add_frame consumes "task": a new dict every frame
             ds.add_frame(frame)
         ds.save_episode()
-        log(f"[export] {p.name}: {ep['state'].shape[0]} frames")
+        kept = ep["state"].shape[0] - first_label
+        log(
+            f"[export] {p.name}: {kept} frames"
+            + (f" (from the takeover at {first_label})" if first_label else "")
+        )
     ds.finalize()
     return Path(out)

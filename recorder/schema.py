@@ -40,6 +40,9 @@ FRAME_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
 # object_poses (N, K, 7): the task objects' poses (xyz, wxyz, world frame) where the rig knows them (the
 # simulation); the root attribute object_names (JSON list) gives their order
 OBJECT_POSES, OBJECT_NAMES = "object_poses", "object_names"
+# First frame whose action is the demonstrator's (a correction recorded after a policy drove the rig:
+# the frames before it hold the policy's own actions, which are not labels). Absent: 0.
+LABELS_FROM_FRAME = "labels_from_frame"
 OPTIONAL_FRAME_DATASETS = (OBJECT_POSES,)
 
 

@@ -53,6 +53,27 @@ class SessionTick:
     stats: LoopStats
 
 
+def sim_episode_meta(rig: SimRig, operator: str, profile: CalibrationProfile | None) -> EpisodeMeta:
+    """What every episode recorded on the simulated rig says about itself (the seed is set per episode)."""
+    task = rig.task
+    return EpisodeMeta(
+        task=task.name if task else "none",
+        instruction=task.instruction if task else "",
+        fps=rig.fps,
+        camera_names=tuple(rig.camera_names),
+        operator=operator,
+        calibration_profile=profile.to_json() if profile is not None else None,
+        object_names=tuple(rig.object_poses()),
+        rig={
+            "kind": "sim",
+            "image_size": list(rig.config.image_size),
+            "physics_dt": rig.physics_dt,
+            "hand_model": str(rig.config.description.hand_model_dir or "generated"),
+            "description": repr(dataclasses.replace(rig.config.description, cameras=())),
+        },
+    )
+
+
 def record_episodes(
     rig: SimRig,
     make_source: Callable[[int], OperatorSource],
@@ -82,23 +103,7 @@ def record_episodes(
         raise ValueError(f"episodes must be >= 1 and seconds > 0, got {episodes}, {seconds}")
     profile = profile or CalibrationProfile.default(operator)
     retargeter = Retargeter(profile, RetargetConfig(fps=rig.fps))
-    task = rig.task
-    meta = EpisodeMeta(
-        task=task.name if task else "none",
-        instruction=task.instruction if task else "",
-        fps=rig.fps,
-        camera_names=tuple(rig.camera_names),
-        operator=operator,
-        calibration_profile=profile.to_json(),
-        object_names=tuple(rig.object_poses()),
-        rig={
-            "kind": "sim",
-            "image_size": list(rig.config.image_size),
-            "physics_dt": rig.physics_dt,
-            "hand_model": str(rig.config.description.hand_model_dir or "generated"),
-            "description": repr(dataclasses.replace(rig.config.description, cameras=())),
-        },
-    )
+    meta = sim_episode_meta(rig, operator, profile)
     ticks = round(seconds * rig.fps)
     control = control or AutoControl()
     kept: list[EpisodeResult] = []

@@ -20,6 +20,7 @@ import numpy as np
 
 from retarget.operator_frame import SIDES
 from retarget.profile import CalibrationProfile
+from robots.layout import HAND_SLICES
 from robots.mjcf_scene import wrist_site
 from robots.sharpa_wave import Side
 from robots.sim_rig import SimRig
@@ -41,6 +42,7 @@ class TaskExpert(abc.ABC):
     """A scripted operator for one simulated task (see the module docstring)."""
 
     task: str = ""  # the registered task name this expert solves
+    supports_takeover: bool = False  # its plan can start mid-task, from whatever a policy left behind
 
     def __init__(
         self,
@@ -48,10 +50,17 @@ class TaskExpert(abc.ABC):
         profile: CalibrationProfile | None = None,
         disturbances: Disturbances | None = None,
         seed: int = 0,
+        takeover: bool = False,
     ):
+        """``takeover``: the expert takes the robot over mid-task (a correction after a policy): its
+        operator's hands start in the robot hands' current shape, not flat, and its plan skips what is
+        already done (a cup already in the hand)."""
         if rig.task is None or rig.task.name != self.task:
             have = None if rig.task is None else rig.task.name
             raise ValueError(f"{type(self).__name__} solves {self.task!r}, but the rig runs task {have!r}")
+        if takeover and not self.supports_takeover:
+            raise ValueError(f"{type(self).__name__} cannot take over mid-task (task {self.task!r})")
+        self.takeover = takeover
         self.rig = rig
         self.profile = profile or CalibrationProfile.default("scripted")
         self.disturbances = disturbances or Disturbances()
@@ -97,7 +106,12 @@ class TaskExpert(abc.ABC):
         self.clutch = ClutchMap(self.profile, T0, trackers)
         pace = self.disturbances.pace
         scale = 1.0 + self.rng.uniform(-pace, pace) if pace else 1.0  # no draw: steady seeds stay the same
-        self.script = {s: SideScript(T0[s], OPEN_HAND, time_scale=scale) for s in SIDES}
+        target = self.rig.target
+        hands = {  # a takeover starts from the hands as they are: a grasp the policy made stays closed
+            s: self.gloves[s].shape_for_joints(target[HAND_SLICES[s]]) if self.takeover else OPEN_HAND
+            for s in SIDES
+        }
+        self.script = {s: SideScript(T0[s], hands[s], time_scale=scale) for s in SIDES}
         self._plan = self.plan()
         self.finished = False
 

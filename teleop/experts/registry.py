@@ -27,6 +27,11 @@ def expert_tasks() -> list[str]:
     return sorted(_EXPERTS)
 
 
+def expert_takeover_tasks() -> list[str]:
+    """Tasks whose expert can take the robot over mid-task (after a policy: ``TaskExpert.takeover``)."""
+    return sorted(t for t, cls in _EXPERTS.items() if getattr(cls, "supports_takeover", False))
+
+
 def make_expert(task: str, rig, **kwargs) -> TaskExpert:
     """The scripted expert for ``task`` on ``rig``; an unknown task lists the tasks that have one."""
     try:

@@ -31,6 +31,7 @@ def wrap_joints() -> np.ndarray:
 @register_expert("stack_cup")
 class StackCupExpert(TaskExpert):
     task = "stack_cup"
+    supports_takeover = True
     max_grasps = 3  # attempts before giving up on the cup
     max_corrections = 2  # aim corrections above the blue cup
 
@@ -51,10 +52,32 @@ class StackCupExpert(TaskExpert):
         return bool(status.stages["grasp_cup"])
 
     def plan(self) -> Iterator[None]:
-        R = self.script["right"]
         grip = self.gloves["right"].shape_for_joints(wrap_joints())
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
+        if self.takeover and self._cup_in_hand():  # a policy's grasp: close the hand on it, lift it clear
+            self.notes.append("takeover: the cup is in the hand")
+            yield from self._lift_held(grip)
+        else:
+            yield from self._grasp(grip, regrasp)
+            if not self._cup_in_hand():
+                return
+        yield from self._carry_and_place(nest)
+
+    def _lift_held(self, grip: np.ndarray) -> Iterator[None]:
+        """Take over a cup the hand already holds: close the hand to the expert's grip and lift the cup to
+        the expert's own lift height (its bottom 13 cm up), so the carry passes over the blue rim."""
+        R = self.script["right"]
+        R.add(0.5, hand=grip)
+        T_w, _ = R.last
+        T_w[2, 3] += max(0.0, 0.13 - self.body_pos(PICK)[2])
+        R.add(1.0, T_w)
+        R.add(0.3)
+        yield
+
+    def _grasp(self, grip: np.ndarray, regrasp: bool) -> Iterator[None]:
+        """Grasp the red cup from the side, up to ``max_grasps`` times (a missed grasp is tried again)."""
+        R = self.script["right"]
         for attempt in range(self.max_grasps):
             red = self.body_pos(PICK)
             R.add(1.5 if attempt == 0 else 1.0, self._beside(red, dx=-0.08, dz=0.10), OPEN_HAND)
@@ -83,7 +106,10 @@ class StackCupExpert(TaskExpert):
             yield
         else:
             self.notes.append("gave up: the cup is not in the hand")
-            return
+
+    def _carry_and_place(self, nest: float) -> Iterator[None]:
+        """Carry the held cup over the blue one, correct the aim, lower it in, let go and back off."""
+        R = self.script["right"]
         # carry: keep the cup where it sits in the hand, put its axis over the blue cup's
         T_w, _ = R.last
         offset = self.body_pos(PICK) - self.T_base_wrist("right")[:3, 3]

@@ -1,0 +1,127 @@
+"""Corrections recorded after a policy: the expert takes the simulated rig over mid-task."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from lima.eval_policies import EvalPolicy, ScriptedEvalPolicy
+from lima.takeover import TakeoverConfig, record_takeovers
+from recorder import schema
+from recorder.dataset import EpisodeDataset
+from recorder.episode_file import load_episode
+from recorder.errors import EpisodeFormatError
+
+
+class HoldStill(EvalPolicy):
+    """A policy that keeps the robot where it is (the plainest thing a policy hands over)."""
+
+    name = "hold"
+    needs_images = False
+
+    def __init__(self, rig):
+        self.rig = rig
+
+    def reset(self, seed: int, instruction: str) -> None:
+        pass
+
+    def act(self, observation) -> np.ndarray:
+        return self.rig.target[None]
+
+
+@pytest.fixture(scope="module")
+def held(tmp_path_factory):
+    out = tmp_path_factory.mktemp("takeover_hold")
+    cfg = TakeoverConfig(episodes=1, seed=3, policy_seconds=(1.0, 1.0), max_seconds=25.0, image_size=64)
+    return out, record_takeovers(HoldStill, out, cfg, log=lambda _: None)
+
+
+def test_the_expert_takes_over_and_the_labels_start_at_the_takeover(held):
+    out, (res,) = held
+    assert res.success and res.expert_finished and res.takeover_frame == 30
+    ep = load_episode(res.path, images=False)
+    attrs = ep["attrs"]
+    assert attrs["operator"] == "takeover:hold" and int(attrs["seed"]) == 3
+    assert int(attrs[schema.LABELS_FROM_FRAME]) == 30 and bool(attrs["success"])
+    assert ep["state"].shape == (res.frames, 56)
+    # the policy held still: its 30 actions are the robot's start target; the expert's then move it
+    np.testing.assert_array_equal(ep["action"][:30], np.repeat(ep["action"][:1], 30, axis=0))
+    assert np.abs(ep["action"][-1] - ep["action"][0]).max() > 0.1
+    ds = EpisodeDataset(out)
+    assert ds.index[0] == (0, 30) and len(ds) == res.frames - 30  # no item takes the policy's actions
+    np.testing.assert_array_equal(ds.arrays(0)["action"][0], ep["action"][30])
+
+
+def test_the_lerobot_export_starts_at_the_takeover(held, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from recorder.lerobot_export import export_lerobot
+
+    _, (res,) = held
+    out = export_lerobot([res.path], tmp_path / "lr", repo_id="local/takeover", log=lambda _: None)
+    ds = LeRobotDataset("local/takeover", root=out, video_backend="pyav")
+    ep = load_episode(res.path, images=False)
+    assert len(ds) == res.frames - 30
+    np.testing.assert_array_equal(ds[0]["action"].numpy(), ep["action"][30].astype(np.float32))
+    np.testing.assert_array_equal(ds[0]["observation.state"].numpy(), ep["state"][30].astype(np.float32))
+
+
+def test_a_cup_already_in_the_hand_is_carried_on_not_dropped(tmp_path):
+    # the expert itself as "the policy" until 6.2 s: by then it has lifted the cup and started the carry
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(6.2, 6.2), max_seconds=25.0, image_size=64)
+    (res,) = record_takeovers(
+        lambda rig: ScriptedEvalPolicy(rig, "stack_cup"), tmp_path, cfg, log=lambda _: None
+    )
+    assert "takeover: the cup is in the hand" in res.notes
+    assert res.success and res.takeover_frame == 186
+    with h5py.File(res.path, "r") as f:
+        stages = json.loads(f.attrs["stages"])
+        red_z = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][res.takeover_frame :, 0, 2]
+    assert stages == {"grasp_cup": True, "stack_cup": True}
+    assert red_z.min() > 0.02  # never back on the table: held, then resting nested in the blue cup
+
+
+def test_takeover_config_and_tasks_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="policy_seconds"):
+        TakeoverConfig(policy_seconds=(5.0, 2.0))
+    with pytest.raises(ValueError, match="max_seconds 8"):
+        TakeoverConfig(policy_seconds=(3.0, 9.0), max_seconds=8.0)
+    with pytest.raises(ValueError, match="episodes must be >= 1, got 0"):
+        TakeoverConfig(episodes=0)
+    with pytest.raises(ValueError, match=r"'make_coffee' mid-task.*stack_cup"):
+        record_takeovers(HoldStill, tmp_path, TakeoverConfig(task="make_coffee", episodes=1))
+
+
+def test_labels_from_frame_outside_the_episode_is_named(held, tmp_path):
+    _, (res,) = held
+    bad = tmp_path / "episode_000000.h5"
+    bad.write_bytes(res.path.read_bytes())
+    with h5py.File(bad, "r+") as f:
+        f.attrs[schema.LABELS_FROM_FRAME] = res.frames
+    with pytest.raises(EpisodeFormatError, match=f"labels_from_frame {res.frames} outside"):
+        EpisodeDataset(tmp_path)
+
+
+def test_lima_takeover_records_corrections_after_a_trained_run(episodes_64, tmp_path):
+    from lima.cli import main
+    from lima.configuration_lima import preset
+    from lima.trainer import TrainConfig, train
+
+    cfg = preset("tiny", image_size=64, chunk=16, intent_lag=8)
+    tc = TrainConfig(
+        steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, log_every=1, tokenizer_steps=2
+    )
+    run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)
+    out = tmp_path / "corrections"
+    argv = ["takeover", "--policy", str(run), "--episodes", "1", "--seed", "11", "--out", str(out)]
+    assert main([*argv, "--policy-seconds", "0.5", "0.5", "--max-seconds", "25"]) == 0
+    (path,) = sorted(out.glob("episode_*.h5"))
+    ep = load_episode(path, images=True)
+    assert ep["attrs"]["operator"] == "takeover:lima:run" and int(ep["attrs"]["seed"]) == 11
+    assert int(ep["attrs"][schema.LABELS_FROM_FRAME]) == 15
+    assert ep["images"]["head"].shape[1:] == (64, 64, 3)  # the run's view size, taken from its config
+    assert len(EpisodeDataset(out)) == ep["state"].shape[0] - 15
+    assert main(["takeover", "--policy", "scripted", "--out", str(out)]) == 2  # a policy must be trained
