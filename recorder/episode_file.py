@@ -33,6 +33,7 @@ class EpisodeSummary:
     stages: dict
     operator_samples: dict[str, int] = field(default_factory=dict)
     servo_samples: int = 0  # joint-state samples at the rig's servo rate
+    labels_from_frame: int = 0  # a correction after a policy: the first frame the demonstrator drove
 
     def format(self) -> str:
         ok = ("success" if self.success else "failure") if self.success_known else "outcome unknown"
@@ -43,6 +44,11 @@ class EpisodeSummary:
             f"{self.duration_s:.1f} s, {self.fps_achieved:.1f}/{self.fps_nominal:.0f} fps, "
             f"sync skew {self.max_sync_skew_ms:.1f} ms, dropped {dropped}, late {self.late_frames}, "
             f"{ok}; stages: {stages}; operator samples: {self.operator_samples}"
+            + (
+                f"; a correction: labels from frame {self.labels_from_frame}"
+                if self.labels_from_frame
+                else ""
+            )
         )
 
 
@@ -153,6 +159,7 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
             stages=json.loads(f.attrs.get("stages", "{}")),
             operator_samples=op,
             servo_samples=servo,
+            labels_from_frame=int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)),
         )
 
 

@@ -12,7 +12,7 @@ from lima.eval_policies import EvalPolicy, ScriptedEvalPolicy
 from lima.takeover import TakeoverConfig, record_takeovers
 from recorder import schema
 from recorder.dataset import EpisodeDataset
-from recorder.episode_file import load_episode
+from recorder.episode_file import inspect_episode, load_episode
 from recorder.errors import EpisodeFormatError
 
 
@@ -50,6 +50,8 @@ def test_the_expert_takes_over_and_the_labels_start_at_the_takeover(held):
     # the policy held still: its 30 actions are the robot's start target; the expert's then move it
     np.testing.assert_array_equal(ep["action"][:30], np.repeat(ep["action"][:1], 30, axis=0))
     assert np.abs(ep["action"][-1] - ep["action"][0]).max() > 0.1
+    summary = inspect_episode(res.path)  # what lima-teleop inspect prints
+    assert summary.labels_from_frame == 30 and "a correction: labels from frame 30" in summary.format()
     ds = EpisodeDataset(out)
     assert ds.index[0] == (0, 30) and len(ds) == res.frames - 30  # no item takes the policy's actions
     np.testing.assert_array_equal(ds.arrays(0)["action"][0], ep["action"][30])
