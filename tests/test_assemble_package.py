@@ -143,3 +143,30 @@ def test_a_part_knocked_over_on_the_table_is_not_lifted(rig):
     assert p_clear[2] > 0.02  # its bottom centre is about a radius up ...
     assert abs(rig.task_measures()["clear_lift_m"]) < 0.003  # ... but it lies on the table
     assert rig.task_measures()["clear_lift_m"] < task.lift_height
+
+
+def test_a_part_knocked_over_against_the_hand_is_not_picked(rig):
+    """The failure that once passed for P1: a part lying on its side, propped on the fingers just off the
+    table, has its bottom centre a radius (about 3 cm) up, above ``lift_height``; its lowest point is not."""
+    from robots.keyframe_ik import solve_wrist_pose
+    from teleop.experts.side_grasp import SideGrasp
+
+    rig.reset(0)
+    task: AssemblePackage = rig.task  # type: ignore[assignment]
+    T = SideGrasp("right").T_base_wrist(np.array([0.45, -0.20, 0.03]))
+    res = solve_wrist_pose(rig.model, rig.target, "right", T[:3, 3], T[:3, :3])
+    assert res.converged
+    rig.set_joint_positions(res.q)
+    tip = _tip(rig, "right")
+    c, sn = np.cos(np.deg2rad(84)), np.sin(np.deg2rad(84))  # 84 deg about x, as the trial logs had it
+    R = np.array([[1, 0, 0], [0, c, -sn], [0, sn, c]])
+    # its wall through the fingertip, 2 cm up its axis
+    p = tip - R[:, 0] * (task.black.outer_radius_at(0.02) - 0.002) - R[:, 2] * 0.02
+    p[2] += task.lift_height - task.black.lowest_z(p, R) - 0.01  # its lowest point 1 cm under lift_height
+    task.place(rig.data, BLACK, p, [np.cos(np.deg2rad(42)), np.sin(np.deg2rad(42)), 0.0, 0.0])
+    mujoco.mj_forward(rig.model, rig.data)
+    tags = task._tags.pairs(rig.data)  # type: ignore[union-attr]
+    lowest = rig.task_measures()["black_lift_m"]
+    assert ("black", "right_hand") in tags and ("black", "table") not in tags, tags
+    assert p[2] > task.lift_height > lowest  # the bottom centre is high enough, the part is not lifted
+    assert not rig.task_status().stages["pick_black"]

@@ -9,7 +9,7 @@ happens in the air: the right hand holds the base up while the left hand lowers 
 
 Stages, from simulator state:
 
-- P1 ``pick_black``: the black part is lifted (bottom >= ``lift_height`` above the table, touching
+- P1 ``pick_black``: the black part is lifted (its lowest point >= ``lift_height`` above the table, touching
   neither the table nor the transparent part) while the right hand touches it.
 - P2 ``pick_transparent``: the same for the transparent part and the left hand.
 - P3 ``combine``: the transparent part sits inside the black one, resting on it: both upright within
@@ -49,7 +49,7 @@ class AssemblePackage(Task):
     # Initial-condition randomization (rig base frame, m): (x range, y range) per part.
     black_region = ((0.38, 0.48), (-0.32, -0.18))
     clear_region = ((0.40, 0.48), (0.18, 0.32))
-    lift_height = 0.02  # P1/P2: the part's bottom at least this far above the table
+    lift_height = 0.02  # P1/P2: the part's lowest point at least this far above the table
     align_tol = 0.008  # P3: horizontal offset between the axes (the seated clearance is about 2 mm)
     min_depth = 0.04  # P3: the sleeve's bottom at least this far below the black part's rim
     max_tilt_deg = 20.0  # P3: both parts upright within this angle
@@ -144,6 +144,7 @@ class AssemblePackage(Task):
         parts_touch = touch("black", "clear")
 
         def picked(tag: str, hand: str, z: float) -> bool:
+            # z: the part's lowest point (a part knocked over against the hand has its bottom a radius up)
             return z >= self.lift_height and touch(tag, hand) and not touch(tag, "table") and not parts_touch
 
         cos_tilt = np.cos(np.deg2rad(self.max_tilt_deg))
@@ -155,8 +156,8 @@ class AssemblePackage(Task):
         left_holds = touch("clear", "left_hand")
         return TaskStatus(
             {
-                "pick_black": picked("black", "right_hand", p_black[2]),
-                "pick_transparent": picked("clear", "left_hand", p_clear[2]),
+                "pick_black": picked("black", "right_hand", self.black.lowest_z(p_black, R_black)),
+                "pick_transparent": picked("clear", "left_hand", self.clear.lowest_z(p_clear, R_clear)),
                 "combine": combined,
             },
             success=bool(combined and not left_holds),

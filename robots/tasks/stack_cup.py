@@ -1,10 +1,10 @@
 """Stack Cup (paper, Appendix C): with the right hand, grasp the red cup, align it above the blue cup
 and place it down into it.
 
-Stages: P1 ``grasp_cup`` — the red cup is lifted off the table (bottom >= 2 cm up, touching neither the
-table nor the blue cup) while the right hand touches it. P2 ``stack_cup`` — the red cup sits nested in
-the blue one: axes within ``align_tol`` of each other, its bottom between the blue cup's bottom and rim,
-both upright. Success: stacked, and the right hand has let go.
+Stages: P1 ``grasp_cup`` — the red cup is lifted off the table (its lowest point >= 2 cm up, touching
+neither the table nor the blue cup) while the right hand touches it. P2 ``stack_cup`` — the red cup sits
+nested in the blue one: axes within ``align_tol`` of each other, its bottom between the blue cup's bottom
+and rim, both upright. Success: stacked, and the right hand has let go.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class StackCup(Task):
     red_region = ((0.36, 0.46), (-0.34, -0.18))  # (x range, y range)
     blue_region = ((0.50, 0.58), (-0.22, -0.02))
     min_separation = 0.13
-    lift_height = 0.02  # P1: the red cup's bottom at least this far above the table
+    lift_height = 0.02  # P1: the red cup's lowest point at least this far above the table
     align_tol = 0.015  # P2: horizontal offset between the cup axes
     max_tilt_deg = 20.0  # P2: both cups upright within this angle
 
@@ -106,9 +106,9 @@ class StackCup(Task):
         return data.xmat[self._ids[BASE]].reshape(3, 3).T @ (red_p - blue_p)
 
     def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
-        """``red_height_m``: the red cup's bottom above the table (P1 needs ``lift_height``, carrying it
-        over the blue cup's rim about ``cup.height``); ``red_lift_m``: its lowest point above the table
-        (a cup knocked over has its bottom a radius up, but is not lifted); ``cup_offset_m``: horizontal
+        """``red_height_m``: the red cup's bottom above the table (carrying it over the blue cup's rim
+        about ``cup.height``); ``red_lift_m``: its lowest point above the table (P1 needs ``lift_height``;
+        a cup knocked over has its bottom a radius up, but is not lifted); ``cup_offset_m``: horizontal
         offset of the red cup from the blue cup's axis (P2 needs ``align_tol``)."""
         rel = self._red_in_blue(data)
         red_p, red_R = data.xpos[self._ids[PICK]], data.xmat[self._ids[PICK]].reshape(3, 3)
@@ -124,8 +124,8 @@ class StackCup(Task):
         blue_R = data.xmat[self._ids[BASE]].reshape(3, 3)
         contacts = self._contacts(model, data)
         hand_on_red = ("hand", "red") in contacts
-        lifted = (
-            red_p[2] >= self.lift_height
+        lifted = (  # by its lowest point: a cup knocked over against the hand has its bottom a radius up
+            self.cup.lowest_z(red_p, red_R) >= self.lift_height
             and ("red", "table") not in contacts
             and ("blue", "red") not in contacts
         )
