@@ -147,7 +147,7 @@ _MEASURES: dict[str, tuple[tuple[tuple[str, str, float], ...], str]] = {
         (("black_lift_m_max", "black part highest (cm)", 100.0),
          ("clear_lift_m_max", "transparent part highest (cm)", 100.0),
          ("part_offset_m_min", "closest offset (cm)", 100.0)),
-        "each part's lowest point's greatest height above the table (P1 and P2 need its bottom 2 cm up), "
+        "each part's lowest point's greatest height above the table (P1 and P2 need it 2 cm up, held), "
         "and the closest horizontal offset between the two parts' axes (P3 needs 0.8 cm)",
     ),
     "make_coffee": (

@@ -115,8 +115,8 @@ class AssemblePackage(Task):
         data.qvel[vadr : vadr + 6] = 0.0
 
     def measures(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
-        """``black_lift_m`` / ``clear_lift_m``: each part's lowest point above the table (P1/P2 need its
-        bottom ``lift_height`` up, in a hand; a part knocked over lies at about 0, not a radius up);
+        """``black_lift_m`` / ``clear_lift_m``: each part's lowest point above the table (P1/P2 need it
+        ``lift_height`` up, in a hand; a part knocked over lies at about 0, not a radius up);
         ``part_offset_m``: the horizontal offset of the transparent part's axis from the black one's (P3
         needs ``align_tol``); ``part_depth_m``: the transparent part's bottom above the black one's, in the
         black part's frame (P3 needs at most the black part's height less ``min_depth``)."""
