@@ -158,6 +158,13 @@ def _cmd_recover(a: argparse.Namespace) -> int:
     return 0 if all(r.result for r in results) else 2
 
 
+def _cmd_collect(a: argparse.Namespace) -> int:
+    from recorder.episode_collection import collect_episodes
+
+    print(collect_episodes(a.sources, a.out, successful_only=a.successful_only).format())
+    return 0
+
+
 def _cmd_replay(a: argparse.Namespace) -> int:
     from teleop.replay import replay_episode
 
@@ -281,6 +288,10 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("path", type=Path)
     c = sub.add_parser("recover", help="finalize episodes left partial by a crash")
     c.add_argument("dir", type=Path)
+    co = sub.add_parser("collect", help="hard-link the episodes of several folders into one training folder")
+    co.add_argument("sources", type=Path, nargs="+", help="episode folders or files, in order")
+    co.add_argument("--out", type=Path, required=True, help="a new folder")
+    co.add_argument("--successful-only", action="store_true", help="leave out episodes with success=False")
     rp = sub.add_parser("replay", help="play an episode's actions on the simulated rig and compare states")
     rp.add_argument("path", type=Path)
     rp.add_argument("--rig", default="sim", choices=["sim"])
@@ -323,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         commands = {"record": _cmd_record, "inspect": _cmd_inspect, "recover": _cmd_recover,
-                    "replay": _cmd_replay, "export": _cmd_export}  # fmt: skip
+                    "collect": _cmd_collect, "replay": _cmd_replay, "export": _cmd_export}  # fmt: skip
         commands |= {"doctor": _cmd_doctor, "link-send": _cmd_link_send, "link-keygen": _cmd_link_keygen}
         return commands[a.command](a)
     except (
@@ -336,6 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         DeviceError,
         HardwareMissingError,
         FileExistsError,
+        FileNotFoundError,
     ) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
