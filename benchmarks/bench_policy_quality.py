@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+TIMING = "bench_train_minutes.json"  # beside each trained run, so that --reuse still reports its minutes
+
 # LeRobot ACT at a size comparable to LiMA tiny (defaults: dim_model 512, 8 heads, feed-forward 3200,
 # 4 encoder layers, 4 VAE encoder layers); the ResNet-18 backbone and everything else stay LeRobot's.
 ACT_OPTIONS = (
@@ -128,8 +130,13 @@ def main() -> None:
             rep = json.loads((report_dir / "report.json").read_text())
         else:
             rep = evaluate(make, report_dir, ec).to_json()
+        timing = run / TIMING  # the minutes a reused run took when it was trained
+        if t_train:
+            timing.parent.mkdir(parents=True, exist_ok=True)
+            timing.write_text(json.dumps({"train_minutes": t_train / 60}))
+        minutes = json.loads(timing.read_text())["train_minutes"] if timing.is_file() else None
         rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
-                   "train_minutes": t_train / 60 if t_train else None}  # fmt: skip
+                   "train_minutes": minutes}  # fmt: skip
         print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
         _write(args, rows, describe(), len(episodes), ec)
 
