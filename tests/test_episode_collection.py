@@ -68,7 +68,7 @@ def test_keeps_failures_unless_asked_and_refuses_a_folder_that_holds_episodes(tm
 def test_a_broken_file_stops_it_before_anything_is_linked(tmp_path):
     _record(tmp_path / "a", [True])
     (tmp_path / "a" / "episode_000001.h5").write_bytes(b"not hdf5")
-    with pytest.raises((EpisodeFormatError, OSError)):
+    with pytest.raises(EpisodeFormatError, match="not a readable HDF5 file"):
         collect_episodes([tmp_path / "a"], tmp_path / "out")
     assert not (tmp_path / "out").exists()
 
