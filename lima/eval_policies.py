@@ -168,7 +168,7 @@ class ReplayEvalPolicy(EvalPolicy):
             raise ValueError(f"replay: no finished episode files (episode_*.h5) in {self.folder}")
         self.episodes = []
         for p in paths:
-            ep = load_episode(p, images=False)
+            ep = load_episode(p, images=False, aligned=False)  # every command, in the order sent
             seed = int(ep["attrs"].get("seed", -1))
             if seed < 0:
                 raise ValueError(f"replay: {p.name} has no task seed, so its scene cannot be rebuilt")

@@ -115,10 +115,11 @@ def record_takeovers(
                             if k == k_takeover:
                                 expert.reset(seed, instruction)  # the robot as the policy left it
                             action = expert.act(obs)[0]
+                        # frame k: the observation the action was chosen on, and that action
+                        writer.add_frame(obs, action, t_ns=k * period_ns, object_poses=rig.object_poses())
                         rig.command(action)
                         rig.step()
                         obs = rig.observe()
-                        writer.add_frame(obs, action, t_ns=k * period_ns, object_poses=rig.object_poses())
                         if k >= k_takeover and expert.done():
                             break
                 except BaseException:

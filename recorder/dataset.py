@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from recorder import schema
-from recorder.episode_file import complete_frames, inspect_episode
+from recorder.episode_file import aligned_labels_from, complete_frames, file_label_shift, inspect_episode
 from recorder.errors import EpisodeFormatError
 from recorder.image_codec import decode_jpeg
 
@@ -79,9 +79,10 @@ class EpisodeDataset:
         cams = None
         for p in paths:
             s = inspect_episode(p)
-            if s.frames < self.config.chunk:
+            usable = s.frames - schema.label_shift(s.schema_version)
+            if usable < self.config.chunk:
                 raise EpisodeFormatError(
-                    f"{p}: {s.frames} frames, shorter than one action chunk ({self.config.chunk})"
+                    f"{p}: {usable} labelled frames, shorter than one action chunk ({self.config.chunk})"
                 )
             with h5py.File(p, "r") as f:
                 ep_cams = json.loads(f.attrs["camera_names"])
@@ -91,19 +92,22 @@ class EpisodeDataset:
                     raise EpisodeFormatError(f"{p}: missing camera streams {missing}")
                 if cams is None:
                     cams = want
-                n = complete_frames(f)
+                # frame t: the observation at tick t and the command issued after it (a version-1 file
+                # stores that command one frame late: recorder.schema.label_shift)
+                shift = file_label_shift(f)
+                n = complete_frames(f) - shift
                 state = f[f"{schema.FRAMES}/state"][:n]
-                action = f[f"{schema.FRAMES}/action"][:n]
+                action = f[f"{schema.FRAMES}/action"][shift : n + shift]
                 if state.shape[1:] != (56,) or action.shape[1:] != (56,):
                     raise EpisodeFormatError(
                         f"{p}: state/action must be (N, 56), got {state.shape}, {action.shape}"
                     )
                 ends = {c: f[f"{schema.CAMERAS}/{c}/end"][:n] for c in cams}
-                labels_from = int(f.attrs.get(schema.LABELS_FROM_FRAME, 0))
+                labels_from = aligned_labels_from(int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)), shift)
                 if not 0 <= labels_from <= n - 1:
                     raise EpisodeFormatError(f"{p}: labels_from_frame {labels_from} outside its {n} frames")
                 self.episodes.append(
-                    {"path": p, "n": n, "state": state, "action": action, "ends": ends,
+                    {"path": p, "n": n, "state": state, "action": action, "ends": ends, "label_shift": shift,
                      "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"]),
                      "fps": float(f.attrs["fps"]), "labels_from": labels_from}
                 )  # fmt: skip

@@ -34,6 +34,7 @@ class EpisodeSummary:
     operator_samples: dict[str, int] = field(default_factory=dict)
     servo_samples: int = 0  # joint-state samples at the rig's servo rate
     labels_from_frame: int = 0  # a correction after a policy: the first frame the demonstrator drove
+    schema_version: int = schema.SCHEMA_VERSION
 
     def format(self) -> str:
         ok = ("success" if self.success else "failure") if self.success_known else "outcome unknown"
@@ -43,7 +44,10 @@ class EpisodeSummary:
             f"{Path(self.path).name}: {self.status}, task {self.task}, {self.frames} frames, "
             f"{self.duration_s:.1f} s, {self.fps_achieved:.1f}/{self.fps_nominal:.0f} fps, "
             f"sync skew {self.max_sync_skew_ms:.1f} ms, dropped {dropped}, late {self.late_frames}, "
-            f"{ok}; stages: {stages}; operator samples: {self.operator_samples}"
+            f"{ok}; stages: {stages}; operator samples: {self.operator_samples}; "
+            f"schema v{self.schema_version}"
+            + (" (labels read one frame on: v1 stored the observation after each command)"
+               if schema.label_shift(self.schema_version) else "")
             + (
                 f"; a correction: labels from frame {self.labels_from_frame}"
                 if self.labels_from_frame
@@ -70,9 +74,9 @@ def _check_layout(f: h5py.File, path: Path) -> None:
             f"{path}: attribute 'schema' is {f.attrs['schema']!r}, not {schema.SCHEMA!r}"
         )
     version = int(f.attrs["schema_version"])
-    if version != schema.SCHEMA_VERSION:
+    if version not in schema.READABLE_VERSIONS:
         raise EpisodeFormatError(
-            f"{path}: schema_version {version}; this toolkit reads {schema.SCHEMA_VERSION}"
+            f"{path}: schema_version {version}; this toolkit reads versions {schema.READABLE_VERSIONS}"
         )
     for name, (shape, _) in schema.FRAME_DATASETS.items():
         key = f"{schema.FRAMES}/{name}"
@@ -160,23 +164,49 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
             operator_samples=op,
             servo_samples=servo,
             labels_from_frame=int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)),
+            schema_version=int(f.attrs["schema_version"]),
         )
 
 
-def load_episode(path: str | Path, images: bool = True) -> dict:
-    """All per-frame arrays (and decoded images, (N, H, W, 3) per camera) of a finished episode."""
+def file_label_shift(f: h5py.File) -> int:
+    """The open episode file's :func:`recorder.schema.label_shift`."""
+    return schema.label_shift(int(f.attrs["schema_version"]))
+
+
+def aligned_labels_from(labels_from_frame: int, shift: int) -> int:
+    """A file's ``labels_from_frame`` in aligned frames: the first observation whose next command is the
+    demonstrator's (one frame earlier in a version-1 file, whose commands are stored one frame late)."""
+    return max(0, labels_from_frame - shift)
+
+
+def load_episode(path: str | Path, images: bool = True, aligned: bool = True) -> dict:
+    """All per-frame arrays (and decoded images, (N, H, W, 3) per camera) of a finished episode.
+
+    ``aligned`` (the default): frame ``t`` pairs the observation at tick ``t`` with the command issued
+    after it, whatever the file's schema version (a version-1 file loses its first command, issued before
+    any observation, and its last observation, which no command followed). ``aligned=False``: the
+    arrays as stored. ``out["schema_version"]`` and ``out["label_shift"]`` say which it was."""
     path = Path(path)
     with _open(path) as f:
         _check_layout(f, path)
         n = complete_frames(f)
+        shift = file_label_shift(f) if aligned else 0
+        m = max(n - shift, 0)  # aligned frames
         out: dict = {
-            name: f[f"{schema.FRAMES}/{name}"][:n] for name in schema.frame_dataset_names(f[schema.FRAMES])
+            name: f[f"{schema.FRAMES}/{name}"][shift:n] if name == "action" else f[f"{schema.FRAMES}/{name}"][:m]
+            for name in schema.frame_dataset_names(f[schema.FRAMES])
         }
+        out["schema_version"] = int(f.attrs["schema_version"])
+        out["label_shift"] = shift
         out[schema.OBJECT_NAMES] = json.loads(f.attrs.get(schema.OBJECT_NAMES, "[]"))
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        if shift and schema.LABELS_FROM_FRAME in out["attrs"]:
+            out["attrs"][schema.LABELS_FROM_FRAME] = aligned_labels_from(
+                int(out["attrs"][schema.LABELS_FROM_FRAME]), shift
+            )
         if images:
             out["images"] = {
-                c: np.stack([decode_jpeg(b) for b in camera_frames(f, c, n)])
+                c: np.stack([decode_jpeg(b) for b in camera_frames(f, c, m)])
                 for c in json.loads(f.attrs["camera_names"])
             }
         servo = f"{schema.RIG}/servo_state"

@@ -1,4 +1,4 @@
-"""The episode file format (HDF5, one file per episode), version 1. See docs/episode_format.md.
+"""The episode file format (HDF5, one file per episode), version 2. See docs/episode_format.md.
 
 Names and shapes are defined here once; the writer, the reader, recovery and inspection all use them.
 """
@@ -6,7 +6,22 @@ Names and shapes are defined here once; the writer, the reader, recovery and ins
 from __future__ import annotations
 
 SCHEMA = "lima-episode"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# Version 2: frame t pairs the observation measured at tick t with the command issued after it (observe,
+# then act, as LeRobot records), so ``action[t:t+K]`` is what a policy that sees frame t must produce.
+# Version 1 recorded command k, stepped, then observed: its frame k held the observation taken *after*
+# command k, so the command issued after that observation is frame k+1's. Version-1 files are read with
+# that shift applied (:func:`label_shift`); the files themselves are never rewritten.
+READABLE_VERSIONS = (1, 2)
+
+
+def label_shift(version: int) -> int:
+    """How many frames later than its observation a file of ``version`` stores the command issued after
+    it: 1 for version 1, 0 from version 2 on."""
+    if version not in READABLE_VERSIONS:
+        raise ValueError(f"schema_version {version}; this toolkit reads {READABLE_VERSIONS}")
+    return 1 if version == 1 else 0
+
 
 PARTIAL_SUFFIX = ".h5.partial"  # a file still being written (or left by a crash)
 FINAL_SUFFIX = ".h5"

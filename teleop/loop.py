@@ -44,6 +44,8 @@ class LoopStats:
         return self.ticks / self.wall_s if self.wall_s > 0 else 0.0
 
 
+# called every tick with the observation measured at its start and the command issued after it, before
+# the rig steps (so a simulated task's object poses still belong to that observation)
 StepCallback = Callable[[int, Observation, RetargetResult], None]
 
 
@@ -73,7 +75,7 @@ class TeleopLoop:
     ) -> LoopStats:
         """Run ``ticks`` control periods (fewer if ``stop()`` turns true)."""
         period_ns = round(1e9 / self.rig.fps)
-        obs = self.rig.observe()
+        obs = self.rig.observe()  # the retargeter starts from where the rig is
         self.retargeter.reset(obs.target if obs.target is not None else obs.q)
         self._t0_ns = time.monotonic_ns()
         wall0 = time.perf_counter()
@@ -105,6 +107,9 @@ class TeleopLoop:
                 now = due
                 if isinstance(self.source, _Clocked):
                     self.source.advance_to(now, self._t0_ns)
+            # observe, then act (as LeRobot records): the tick's observation is taken before its
+            # command, so a recorded frame pairs what was measured with the command issued after it
+            obs = self.rig.observe()
             if worker is None:
                 arrived = self.source.state.newest_arrival_ns  # host time the newest sample came in
                 frame = self.source.latest(now)
@@ -121,14 +126,13 @@ class TeleopLoop:
             else:
                 if worker.error is not None:
                     raise RuntimeError("sample-driven retargeting failed") from worker.error
-                result = worker.latest()
-            self.rig.step()
-            obs = self.rig.observe()
+                result = worker.latest()  # the command in force for the coming period
             self.stats.ticks += 1
             self.stats.arm_hold_ticks += int(any(d.arm_hold for d in result.sides.values()))
             self.stats.hand_hold_ticks += int(any(d.hand_hold for d in result.sides.values()))
             if on_step is not None:
                 on_step(k, obs, result)
+            self.rig.step()
 
     def latency_summary(self) -> dict[str, float]:
         lat = np.array(self.stats.latency_ns, dtype=float) * 1e-6

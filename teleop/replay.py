@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from recorder import schema
 from recorder.episode_file import load_episode
 from recorder.errors import EpisodeFormatError
 from robots.layout import ARMS, HANDS
@@ -33,7 +34,7 @@ class ReplayReport:
 
 
 def replay_episode(path: str | Path, render: bool = False) -> ReplayReport:
-    ep = load_episode(path, images=False)
+    ep = load_episode(path, images=False, aligned=False)  # every stored command, in the order sent
     attrs = ep["attrs"]
     seed = int(attrs.get("seed", -1))
     if seed < 0:
@@ -42,15 +43,17 @@ def replay_episode(path: str | Path, render: bool = False) -> ReplayReport:
     size = tuple(rig_info.get("image_size", (224, 224)))
     task = str(attrs["task"]) if attrs["task"] != "none" else None
     with SimRig(SimRigConfig(fps=float(attrs["fps"]), task=task, render=render, image_size=size)) as rig:  # type: ignore[arg-type]
-        rig.reset(seed)
-        states = []
+        states = [rig.reset(seed).q]
         for action in ep["action"]:
             rig.command(action)
             rig.step()
             states.append(rig.observe().q)
-        err = np.abs(np.array(states) - ep["state"])
+        # version 2: state[t] was measured before action[t] was sent (the reset is state 0); version 1:
+        # after it (recorder.schema.label_shift)
+        replayed = np.array(states[1:] if schema.label_shift(ep["schema_version"]) else states[:-1])
+        err = np.abs(replayed - ep["state"])
         return ReplayReport(
-            frames=len(states),
+            frames=len(replayed),
             arm_error_max_rad=float(err[:, ARMS].max()),
             hand_error_max_rad=float(err[:, HANDS].max()),
             arm_error_mean_rad=float(err[:, ARMS].mean()),
