@@ -46,8 +46,11 @@ class EpisodeSummary:
             f"sync skew {self.max_sync_skew_ms:.1f} ms, dropped {dropped}, late {self.late_frames}, "
             f"{ok}; stages: {stages}; operator samples: {self.operator_samples}; "
             f"schema v{self.schema_version}"
-            + (" (labels read one frame on: v1 stored the observation after each command)"
-               if schema.label_shift(self.schema_version) else "")
+            + (
+                " (labels read one frame on: v1 stored the observation after each command)"
+                if schema.label_shift(self.schema_version)
+                else ""
+            )
             + (
                 f"; a correction: labels from frame {self.labels_from_frame}"
                 if self.labels_from_frame
@@ -192,9 +195,10 @@ def load_episode(path: str | Path, images: bool = True, aligned: bool = True) ->
         n = complete_frames(f)
         shift = file_label_shift(f) if aligned else 0
         m = max(n - shift, 0)  # aligned frames
+        frames = f[schema.FRAMES]
         out: dict = {
-            name: f[f"{schema.FRAMES}/{name}"][shift:n] if name == "action" else f[f"{schema.FRAMES}/{name}"][:m]
-            for name in schema.frame_dataset_names(f[schema.FRAMES])
+            name: frames[name][shift:n] if name == "action" else frames[name][:m]
+            for name in schema.frame_dataset_names(frames)
         }
         out["schema_version"] = int(f.attrs["schema_version"])
         out["label_shift"] = shift
