@@ -36,7 +36,12 @@ VARIANTS = {
     "lima": {},  # the full method
     "lima_gaussian_prior": {"refiner_prior": "gaussian_crossattn"},  # w/o the latent Schroedinger bridge
     "lima_no_visual_intent": {"future_visual_intent": False},  # w/o the Dreamer's imagined views
-}
+    # the tiny preset before issue 22: tiled absolute chunks, latent MSE with the imagined views at full
+    # weight, uniform bridge time, no augmentation, batch 8, the larger Dreamer
+    "lima_issue6": {"relative_actions": False, "action_layout": "tile", "action_loss": "latent",
+                    "future_loss_weight": 1.0, "bridge_time_power": 1.0, "latent_shift": 0, "train_batch": 8,
+                    "dreamer_width": 192, "dreamer_depth": 4},
+}  # fmt: skip
 
 
 def main() -> None:
@@ -49,7 +54,14 @@ def main() -> None:
         help="simulated time limit per trial (default: the task's, about twice its expert's duration)",
     )  # fmt: skip
     ap.add_argument("--train-steps", type=int, default=500, help="optimizer steps for every method")
-    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--batch-size", type=int, default=None, help="samples a step (default: each preset's)")
+    ap.add_argument(
+        "--budget-minutes", type=float, default=None,
+        help="wall-clock training budget per learned method (then --train-steps is only an upper bound)",
+    )  # fmt: skip
+    ap.add_argument("--heldout", type=Path, default=None, help="episodes never trained on: open-loop fit")
+    ap.add_argument("--eval-seed", type=int, default=0, help="trial i on seed S + i")
+    ap.add_argument("--open-loop-samples", type=int, default=64)
     ap.add_argument("--lr", type=float, default=None, help="LiMA's peak lr (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
@@ -71,8 +83,10 @@ def main() -> None:
 
     from benchmarks.machine import describe
     from lima.configuration_lima import preset
-    from lima.eval_policies import LimaEvalPolicy, ScriptedEvalPolicy
+    from lima.configuration_regression import RegressionConfig
+    from lima.eval_policies import LimaEvalPolicy, RegressionEvalPolicy, ScriptedEvalPolicy
     from lima.evaluate import EvalConfig, evaluate
+    from lima.open_loop import open_loop_check
     from lima.trainer import TrainConfig, train
 
     methods = args.methods.split(",")
@@ -80,28 +94,37 @@ def main() -> None:
     if not episodes:
         sys.exit(f"no episodes in {args.data}")
     ec = EvalConfig(
-        task=args.task, trials=args.trials, seed=0, max_seconds=max_seconds, image_size=128, video_trials=2
-    )
+        task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=max_seconds, image_size=128,
+        video_trials=2,
+    )  # fmt: skip
+
+    def train_config(tokenizer_run: Path | None) -> TrainConfig:
+        n = args.train_steps
+        return TrainConfig(
+            steps=n, batch_size=args.batch_size, warmup_steps=min(100, n),
+            decay_steps=n if args.budget_minutes is None else 10 * n, checkpoint_every=n, peak_lr=args.lr,
+            tokenizer_steps=args.tokenizer_steps, tokenizer_batch=16, max_minutes=args.budget_minutes,
+            tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
+        )  # fmt: skip
+
     rows: dict[str, dict] = {}
     tokenizer_run: Path | None = args.tokenizer_from  # else the first LiMA variant's, adopted by the others
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
         t_train, steps = 0.0, 0
-        if m in VARIANTS:
+        if m in VARIANTS or m == "regression":
             if not (args.reuse and (run / "history.json").is_file()):
                 t0 = time.perf_counter()
-                n = args.train_steps
-                tc = TrainConfig(
-                    steps=n, batch_size=args.batch_size, warmup_steps=min(100, n), decay_steps=n,
-                    checkpoint_every=n, peak_lr=args.lr, tokenizer_steps=args.tokenizer_steps,
-                    tokenizer_batch=16, tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
-                )  # fmt: skip
-                train(args.data, run, preset("tiny", **VARIANTS[m]), tc)
+                cfg = RegressionConfig() if m == "regression" else preset("tiny", **VARIANTS[m])
+                train(args.data, run, cfg, train_config(tokenizer_run))
                 t_train = time.perf_counter() - t0
             tokenizer_run = tokenizer_run or run
             hist = json.loads((run / "history.json").read_text())
             steps = int(hist[-1]["step"])
-            make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
+            if m == "regression":
+                make = lambda rig, _run=run: RegressionEvalPolicy(_run)  # noqa: E731
+            else:
+                make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
         elif m == "act":
             from lima.lerobot_baseline import LeRobotEvalPolicy, train_lerobot_policy
 
@@ -137,6 +160,8 @@ def main() -> None:
         minutes = json.loads(timing.read_text())["train_minutes"] if timing.is_file() else None
         rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
                    "train_minutes": minutes}  # fmt: skip
+        if m in VARIANTS or m == "regression":
+            rows[m] |= _learning_figures(run, args, open_loop_check)
         print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
         _write(args, rows, describe(), len(episodes), ec)
 
@@ -168,6 +193,41 @@ _MEASURES: dict[str, tuple[tuple[tuple[str, str, float], ...], str]] = {
 # Per task, the evaluation's simulated time limit: about twice the scripted expert's duration (Stack Cup
 # 11 s, Assemble Package 16 s, Make Coffee 20 s on seed 0), so a slower policy is not cut off.
 _MAX_SECONDS = {"stack_cup": 25.0, "assemble_package": 35.0, "make_coffee": 45.0}
+
+
+def _learning_figures(run: Path, args, open_loop_check) -> dict:
+    """Training throughput (samples/s over the run's logged intervals) and the open-loop fit of the run's
+    chunks on training frames and, with --heldout, on episodes never trained on (the right wrist's mean
+    distance from the recorded chunk's, cm, beside holding still)."""
+    hist = json.loads((run / "history.json").read_text())
+    rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
+    rates = rates or [hist[-1].get("samples_per_s", 0.0)]
+    out: dict = {"samples_per_s": float(sum(rates) / len(rates)), "batch": None}
+    state = json.loads((run / "checkpoints" / "last" / "config.json").read_text())
+    out["batch"] = args.batch_size or state.get("train_batch")
+    for name, data in (("train", args.data), ("heldout", args.heldout)):
+        if data is None:
+            continue
+        rep = open_loop_check(run, data, samples=args.open_loop_samples, seed=0)
+        aged = rep.aged.get(16, {}).get("right_wrist_cm")  # LiMA: the intent of 16 steps before
+        out[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
+                                    "hold_right_wrist_cm": rep.wrist_hold_cm["right"],
+                                    "right_arm_rad": rep.policy_error["right_arm"],
+                                    "right_hand_rad": rep.policy_error["right_hand"],
+                                    "right_wrist_cm_intent16": aged}  # fmt: skip
+    return out
+
+
+def _fit(r: dict, name: str) -> str:
+    f = r.get(f"open_loop_{name}")
+    if f is None:
+        return "-"
+    aged = f.get("right_wrist_cm_intent16")
+    return (
+        f"{f['right_wrist_cm']:.2f}"
+        + (f" / {aged:.2f}" if aged is not None else "")
+        + (f" ({f['hold_right_wrist_cm']:.2f})")
+    )
 
 
 def _measure(summary: dict, key: str, scale: float) -> str:
@@ -223,34 +283,48 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         f"Data: {n_episodes} demonstrations by the scripted expert, seeds {seeds[0]}..{seeds[-1]} (read from "
         f"the files), recorded with `lima-teleop record --rig sim --task {args.task} --operator scripted "
         "--episodes N --seed S --image-size 128 --auto` (in parallel runs over consecutive seed ranges).",
-        f"Evaluation: {ec.trials} trials per method on seeds 0..{ec.trials - 1}, "
+        f"Evaluation: {ec.trials} trials per method on seeds {ec.seed}..{ec.seed + ec.trials - 1}, "
         f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk.",
         f"Command: `{cmd}`",
-        f"Training: {args.batch_size} samples a step; LiMA at a peak learning rate of {lima_lr:g} "
+        f"Training: {args.batch_size or 'each preset' + chr(39) + 's'} samples a step; "
+        + (
+            f"a wall-clock budget of {args.budget_minutes:g} min per method (steps are what fit in it), "
+            if args.budget_minutes
+            else ""
+        )
+        + f"LiMA at a peak learning rate of {lima_lr:g} "
         f"({'--lr' if args.lr is not None else 'the tiny preset'}), 100 warm-up steps, linear decay over "
         "the run; ACT with LeRobot's own optimizer settings.",
         "",
         "| Method | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
-        + " | Time (ms) | train steps | train min | "
+        + " | Time (ms) | train steps | train min | samples/s | fit train (cm) | fit held-out (cm) | "
         + " | ".join(h for _, h, _ in measures)
         + " |",
-        "|---|---|---|" + "---|" * len(stages) + "---|---|---|" + "---|" * len(measures),
+        "|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|" + "---|" * len(measures),
     ]
     for m, r in rows.items():
         s = r["summary"]
         tmin = f"{r['train_minutes']:.1f}" if r["train_minutes"] else "-"
+        rate = f"{r['samples_per_s']:.0f}" if r.get("samples_per_s") else "-"
         lines.append(
             f"| {m} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
-            + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} | "
+            + f" | {s['inference_time_ms']:.1f} | {r['train_steps'] or '-'} | {tmin} | {rate} | "
+            + f"{_fit(r, 'train')} | {_fit(r, 'heldout')} | "
             + " | ".join(_measure(s, key, scale) for key, _, scale in measures)
             + " |"
         )
     lines += [
         "",
         "Time: LiMA's amortized inference time per Refiner update, (T_D + dT T_R) / dT, on this CPU; the "
-        "LeRobot policy's mean time per chunk; the scripted expert's retarget time per step.",
+        "regression head's and the LeRobot policy's mean time per chunk; the scripted expert's retarget "
+        "time per step.",
+        "Fit: open loop (`lima check`), the right wrist's mean distance between the run's chunk and the "
+        f"recorded one over {args.open_loop_samples} sampled frames of the training episodes and of "
+        f"held-out episodes ({args.heldout or 'none given'}); for LiMA also with the intent computed 16 "
+        "steps before the frame (after the slash), as the asynchronous runtime hands it over; holding "
+        "still in brackets.",
         f"How close the trials came (means over the trials): {measures_text}.",
         _tokenizer_line(args.tokenizer_from),
     ]

@@ -1,9 +1,8 @@
 """From recorder dataset items to LiMA training batches (tensors, normalized).
 
-Actions are either absolute joint targets (the default) or, with ``relative_actions``, targets relative
-to the state at the chunk's start (``action[t + k] - state[t]``). Relative chunks start near zero
-whatever the pose, but nothing anchors them to a pose: in closed loop they drifted (see
-``LimaConfig.relative_actions``).
+Actions are either absolute joint targets or, with ``relative_actions``, targets relative to the state
+at the chunk's start (``action[t + k] - state[t]``): the network then predicts the motion from the
+current pose instead of rebuilding the pose itself to 0.01 rad on every output.
 """
 
 from __future__ import annotations
@@ -60,6 +59,18 @@ def input_stats(dataset: EpisodeDataset) -> NormStats:
     return NormStats(states.mean(0), np.maximum(states.std(0), STD_FLOOR), states.min(0), states.max(0))
 
 
+# normalized units: the most a re-referencing offset may move a joint's prior (a joint held nearly
+# constant has a tiny std, and state noise on it must not blow its prior up)
+OFFSET_LIMIT = 10.0
+
+
+def intent_offset(intent_state: np.ndarray, state: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """(intent's state - current state) / action std: added to a relative coarse prior computed from an
+    older frame, it makes the prior relative to the current state (both are ``action - state``)."""
+    off = (np.asarray(intent_state, np.float64) - np.asarray(state, np.float64)) / std
+    return np.clip(off, -OFFSET_LIMIT, OFFSET_LIMIT)
+
+
 def collate(
     items: list[dict],
     dataset: EpisodeDataset,
@@ -104,6 +115,10 @@ def collate(
             np.stack([st.normalize(it["intent_state"]) for it in items])
         ).float()
         views["intent_lag"] = torch.tensor([it["intent_lag"] for it in items], dtype=torch.long)
+        if relative:  # the intent's prior is relative to its own, older state: re-refer it to this one
+            views["intent_offset"] = torch.from_numpy(
+                np.stack([intent_offset(it["intent_state"], it["state"], ac.std) for it in items])
+            ).float()
     return {
         **views,
         "state": torch.from_numpy(np.stack([st.normalize(it["state"]) for it in items])).float(),

@@ -112,12 +112,19 @@ class LatentBridge:
         eps = torch.randn(x1.shape, generator=generator, device=x1.device, dtype=x1.dtype)
         return x1 + pick.reshape((-1,) + (1,) * (x1.ndim - 1)) * c.bni_gamma * eps
 
-    def training_pair(self, x0: torch.Tensor, x1: torch.Tensor, generator: torch.Generator | None = None):
-        """(X_t, t) for x0-prediction training: t ~ U(0, 1], X_t ~ q(X_t | X0, X1).
+    def training_pair(
+        self,
+        x0: torch.Tensor,
+        x1: torch.Tensor,
+        generator: torch.Generator | None = None,
+        time_power: float = 1.0,
+    ):
+        """(X_t, t) for x0-prediction training: t = u ** time_power, u ~ U(0, 1], X_t ~ q(X_t | X0, X1)
+        (``time_power`` below 1 puts more of the samples near the prior end).
 
         Boundary Noise Injection is applied by the caller to the intent itself, before X1 is built from
         it, so that the Refiner's conditioning and its bridge boundary see the same perturbed intent."""
-        t = torch.rand(x0.shape[0], generator=generator, device=x0.device).clamp(min=1e-3)
+        t = (torch.rand(x0.shape[0], generator=generator, device=x0.device) ** time_power).clamp(min=1e-3)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device, dtype=x0.dtype)
         return self.sample_xt(x0, x1, t, noise), t
 

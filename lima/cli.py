@@ -26,10 +26,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--port", type=int, default=8080, help="dashboard port")
     t = sub.add_parser("train", help="train LiMA on recorded episodes")
     t.add_argument("--data", type=Path, required=True, help="folder of episode files")
-    t.add_argument("--preset", choices=["tiny", "paper"], default="tiny")
+    t.add_argument("--preset", choices=["tiny", "paper", "regression"], default="tiny",
+                   help="LiMA tiny or paper, or the regression baseline on frozen latents")  # fmt: skip
     t.add_argument("--out", type=Path, required=True, help="run folder (checkpoints, logs, curves)")
     t.add_argument("--steps", type=int, default=2000)
-    t.add_argument("--batch-size", type=int, default=8)
+    t.add_argument("--batch-size", type=int, default=None, help="samples a step (default: the preset's)")
+    t.add_argument("--max-minutes", type=float, default=None,
+                   help="wall-clock budget, tokenizer and encoding included")  # fmt: skip
     t.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     t.add_argument(
         "--warmup",
@@ -125,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
                          decay_steps=decay, num_workers=args.workers, seed=args.seed,
                          tokenizer_steps=args.tokenizer_steps,
                          joint_tokenizer=args.joint_tokenizer,
-                         tokenizer_from=adopt)  # fmt: skip
+                         tokenizer_from=adopt, max_minutes=args.max_minutes)  # fmt: skip
         try:
             run = train(args.data, args.out, args.preset, tc, resume=args.resume)
         except (EpisodeFormatError, ValueError, FileNotFoundError) as exc:

@@ -26,8 +26,10 @@ class LimaConfig:
     delta_t: int = 4  # Dreamer refresh interval in Refiner updates
     action_dim: int = 56  # the 56-vector
     # True: chunks as targets relative to the state at the chunk's start (de-normalized, then added to
-    # the measured q). Off by default: in closed loop on Stack Cup (4000 steps) the arm drifted without
-    # bound (wrist joints swept over 4 rad), while absolute targets stay on the data's poses
+    # the measured q), so the network predicts the motion instead of rebuilding the pose to 0.01 rad on
+    # every output. Off in the paper preset (absolute targets, as the paper); a single early run whose
+    # model was still no better than holding still open loop had drifted with it, which says the model
+    # was unfit, not that relative targets drift
     relative_actions: bool = False
     # the slow system is the heavy one (paper: Dreamer ~2B, Refiner ~1B); tiny keeps that proportion
     # (about 3M and 1.1M parameters): a 7.5M-parameter Dreamer took 0.95 of a 1.2 s CPU step
@@ -58,6 +60,28 @@ class LimaConfig:
     # the stale prior back in time (Stack Cup, 3846 steps: 0.8 rad off the demonstrated path in 1 s)
     intent_lag: int = 31
     refine_loss_weight: float = 1.0  # lambda in L = L_dream + lambda L_refine
+    # --- how actions are laid out and learned (the paper preset keeps the paper's choices) ---
+    # "tile": the flattened chunk part repeated over its whole slot (paper); every 4x4 patch token then
+    # holds a different scatter of (step, joint) values. "per_step": token j of an action slot holds
+    # the values of steps [g j, g j + g) of that slot's joints only (g = chunk / tokens per slot), tiled
+    # within the token, so the patch embedding and the output layer act as one linear map over the
+    # joints of a step, the same for every token
+    action_layout: str = "tile"
+    # "latent": the diffusion losses are MSE over the target slots (paper). "values": the action terms
+    # are MSE on the chunk read back from the slots, padded steps past an episode's end left out
+    # (``action_is_pad``), the future-view terms MSE over their slots
+    action_loss: str = "latent"
+    # weight of the imagined-view terms against the action terms in both losses (1: as the paper); with
+    # 1 they were 70% of LiMA tiny's loss and carried its largest gradient (issue 22)
+    future_loss_weight: float = 1.0
+    # bridge time in training is u ** power, u ~ U(0, 1]; below 1 more samples near the prior end. The
+    # bridge's total variance is small (0.10), so at t <= 0.3 its input is >= 89% ground truth and a
+    # uniform t spends 30% of the samples on copying
+    bridge_time_power: float = 1.0
+    # random shift of every cached view latent by up to this many grid cells (8 px each) in training,
+    # the same shift for a camera's current, future and intent views (DrQ-style augmentation); 0: none
+    latent_shift: int = 0
+    train_batch: int = 8  # samples per optimizer step when ``TrainConfig.batch_size`` is None
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
     # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;
@@ -104,6 +128,28 @@ class LimaConfig:
             bad("dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):
             bad("objective", "expected 'bridge' or 'flow_matching'")
+        if self.action_layout not in ("tile", "per_step"):
+            bad("action_layout", "expected 'tile' or 'per_step'")
+        if self.action_layout == "per_step":
+            tokens = (self.latent_hw // self.patch) ** 2
+            if self.chunk % tokens and tokens % self.chunk:
+                bad(
+                    "action_layout",
+                    f"per_step needs chunk {self.chunk} and {tokens} tokens per slot to divide",
+                )
+            widest = self.action_dim if not self.multi_action_tokens else 22
+            if widest * max(1, self.chunk // tokens) > self.latent_channels * self.patch**2:
+                bad("action_layout", "a token cannot hold its steps' values at this patch size")
+        if self.action_loss not in ("latent", "values"):
+            bad("action_loss", "expected 'latent' or 'values'")
+        if self.future_loss_weight < 0:
+            bad("future_loss_weight", "must be >= 0")
+        if not self.bridge_time_power > 0:
+            bad("bridge_time_power", "must be > 0")
+        if self.latent_shift < 0 or self.latent_shift >= self.latent_hw:
+            bad("latent_shift", f"must be in [0, {self.latent_hw})")
+        if self.train_batch < 1:
+            bad("train_batch", "must be >= 1")
         slot = self.latent_channels * self.latent_hw**2
         if self.chunk * self.action_dim > slot:
             bad(
@@ -120,7 +166,19 @@ class LimaConfig:
 
 
 PRESETS = {
-    "tiny": LimaConfig(),
+    # the paper's architecture at CPU size, with the learning recipe measured in issue 22 (see
+    # benchmarks/results/policy_quality.md): relative chunks laid out a token per step, losses on the
+    # chunk's values with the imagined views down-weighted, bridge times nearer the prior, shifted
+    # views, batch 32
+    "tiny": LimaConfig(
+        relative_actions=True,
+        action_layout="per_step",
+        action_loss="values",
+        future_loss_weight=0.1,
+        bridge_time_power=0.5,
+        latent_shift=1,
+        train_batch=32,
+    ),
     "paper": LimaConfig(
         preset="paper",
         image_size=224,

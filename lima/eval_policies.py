@@ -101,6 +101,29 @@ class LimaEvalPolicy(EvalPolicy):
         self.policy.close()
 
 
+class RegressionEvalPolicy(EvalPolicy):
+    """A trained regression-baseline run (``lima train --preset regression``)."""
+
+    def __init__(self, run: str | Path):
+        from lima.policy import load_policy
+
+        self.run = Path(run)
+        self.policy = load_policy(self.run)
+        self.name = f"regression:{self.run.name}"
+        self.cameras = self.policy.cameras
+        self.chunk = self.policy.config.chunk
+
+    def reset(self, seed: int, instruction: str) -> None:
+        self.policy.reset(instruction, seed=seed)
+
+    def act(self, observation) -> np.ndarray:
+        return self.policy.act(observation)
+
+    def timing(self) -> dict[str, float]:
+        s = self.policy.inference_s
+        return {"inference_s": float(np.mean(s)), "chunks": float(len(s))} if s else {}
+
+
 class ScriptedEvalPolicy(EvalPolicy):
     """The task's scripted expert, through the operator state and the retargeter, one step per call."""
 
@@ -236,5 +259,10 @@ def choose_policy(spec: str, task: str, disturbances=None, **lima_options) -> Po
         raise ValueError(
             f"--policy {spec!r} is none of 'scripted', 'replay:DIR', 'lerobot:RUN' or a lima train run folder"
         )
-    size = int(json.loads(config.read_text())["image_size"])
+    saved = json.loads(config.read_text())
+    size = int(saved["image_size"])
+    if saved.get("model") == "regression":
+        if given:
+            raise ValueError(f"{sorted(given)} apply to LiMA runs only, not to the regression head {spec!r}")
+        return PolicyChoice(lambda rig: RegressionEvalPolicy(run), image_size=size)
     return PolicyChoice(lambda rig: LimaEvalPolicy(run, **given), image_size=size)

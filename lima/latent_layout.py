@@ -101,3 +101,40 @@ class LatentLayout:
 
     def read_vector(self, z: torch.Tensor, name: str, dim: int) -> torch.Tensor:
         return untile(self.slot(z, name), dim)
+
+
+def _token_groups(steps: int, tokens: int) -> tuple[int, int]:
+    """(steps per token, tokens per step) of a per-step slot: one of them is 1."""
+    if steps % tokens == 0:
+        return steps // tokens, 1
+    if tokens % steps == 0:
+        return 1, tokens // steps
+    raise LayoutError(f"{steps} steps and {tokens} tokens per slot do not divide one another")
+
+
+def write_steps(values: torch.Tensor, c: int, h: int, w: int, patch: int) -> torch.Tensor:
+    """(B, K, D) per-step values -> (B, C, H, W) slot whose patch token j holds steps [g j, g j + g)
+    (g = K / tokens; with more tokens than steps each step fills tokens / K consecutive tokens), the
+    token's values tiled over its C x patch x patch entries in the order the DiT patchifies them."""
+    if values.ndim != 3:
+        raise LayoutError(f"values must be (B, K, D), got {tuple(values.shape)}")
+    b, k, d = values.shape
+    hp, wp = h // patch, w // patch
+    g, r = _token_groups(k, hp * wp)
+    tokens = values.reshape(b, k // g, g * d).repeat_interleave(r, dim=1)  # (B, T, g D)
+    n = c * patch * patch
+    flat = tile(tokens.reshape(b * hp * wp, g * d), n, 1, 1).reshape(b, hp, wp, c, patch, patch)
+    return flat.permute(0, 3, 1, 4, 2, 5).reshape(b, c, h, w)  # (B, C, H, W)
+
+
+def read_steps(slot: torch.Tensor, steps: int, dim: int, patch: int) -> torch.Tensor:
+    """(B, C, H, W) -> (B, K, D), the inverse of :func:`write_steps` (the mean of each token's copies,
+    and of the tokens of one step)."""
+    if slot.ndim != 4:
+        raise LayoutError(f"slot must be (B, C, H, W), got {tuple(slot.shape)}")
+    b, c, h, w = slot.shape
+    hp, wp = h // patch, w // patch
+    g, r = _token_groups(steps, hp * wp)
+    tokens = slot.reshape(b, c, hp, patch, wp, patch).permute(0, 2, 4, 1, 3, 5)  # (B, hp, wp, C, p, p)
+    per_token = untile(tokens.reshape(b * hp * wp, c * patch * patch, 1, 1), g * dim)  # (B T, g D)
+    return per_token.reshape(b, steps // g, r, g, dim).mean(dim=2).reshape(b, steps, dim)  # (B, K, D)

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lima.augment import random_latent_shift
 from lima.bridge import LatentBridge
 from lima.configuration_lima import LimaConfig
 from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS
@@ -30,8 +31,10 @@ from lima.processor_lima import LimaProcessor
 from lima.tokenizers import ConvAutoencoder, LearnedTextEncoder
 
 _VIEW_SLOTS = set(CAMERA_SLOTS.values())
-DREAM_TARGET = torch.tensor([s not in _VIEW_SLOTS and s != "blank" for s in DREAMER_SLOTS])
-REFINE_TARGET = torch.tensor([s not in _VIEW_SLOTS and s != "blank" for s in REFINER_SLOTS])
+_DREAM_TARGETS = tuple(s for s in DREAMER_SLOTS if s not in _VIEW_SLOTS and s != "blank")
+_REFINE_TARGETS = tuple(s for s in REFINER_SLOTS if s not in _VIEW_SLOTS and s != "blank")
+DREAM_TARGET = torch.tensor([s in _DREAM_TARGETS for s in DREAMER_SLOTS])
+REFINE_TARGET = torch.tensor([s in _REFINE_TARGETS for s in REFINER_SLOTS])
 
 
 def _mask(m: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -58,19 +61,44 @@ class LimaModel(nn.Module):
         return torch.where(m, x0, views_target)
 
     # --- training --------------------------------------------------------------------------------
+    def _slot_loss(
+        self, pred, target, slots: tuple[str, ...], names: tuple[str, ...], weights
+    ) -> torch.Tensor:
+        """Mean over ``names`` of each slot's MSE times its weight (1 everywhere: the paper's MSE over
+        the target slots)."""
+        terms = [w * F.mse_loss(pred[:, :, slots.index(n)], target[:, :, slots.index(n)]) for n, w in
+                 zip(names, weights, strict=True)]  # fmt: skip
+        return torch.stack(terms).mean()
+
+    def _value_loss(self, pred: torch.Tensor, target: torch.Tensor, pad: torch.Tensor | None) -> torch.Tensor:
+        """MSE of (B, K, 56) chunks, steps padded past an episode's end left out."""
+        err = (pred - target).pow(2).mean(-1)  # (B, K)
+        if pad is None:
+            return err.mean()
+        keep = (~pad).to(err.dtype)
+        return (err * keep).sum() / keep.sum().clamp(min=1.0)
+
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         c = self.config
+        intent_views = batch.get("intent_views")
         if "latents" in batch:  # views encoded once by the frozen tokenizer (lima.latent_cache)
             views, fut = batch["latents"], batch["future_latents"]
             recon = torch.zeros((), device=batch["action"].device)
+            if c.latent_shift and self.training:  # the same shift for a camera's views of one sample
+                groups = [views, fut] + ([intent_views] if intent_views is not None else [])
+                shifted = random_latent_shift(groups, c.latent_shift, generator)
+                views, fut = shifted[0], shifted[1]
+                intent_views = shifted[2] if intent_views is not None else None
         else:  # the tokenizer trains jointly through its reconstruction loss
             images, futures = batch["images"], batch["future_images"]
             recon = sum(F.mse_loss(self.tokenizer(img), img) for img in images.values()) / len(images)
             views = {k: v.detach() for k, v in self.encode(images).items()}
             fut = {k: v.detach() for k, v in self.encode(futures).items()}
         chunk = batch["action"]  # (B, K, 56) normalized
+        pad = batch.get("action_is_pad")  # (B, K) steps past the episode's end
         b = chunk.shape[0]
         text, tmask = self.text(batch["instruction"])
+        wf = c.future_loss_weight
 
         # Dreamer: rectified noising of its target slots, x0 prediction
         z0 = self.processor.dreamer_target(views, fut, chunk, batch["state"])
@@ -80,17 +108,28 @@ class LimaModel(nn.Module):
         tt = t.view(-1, 1, 1, 1, 1)
         z_t = torch.where(m, (1 - tt) * z0 + tt * eps, z0)
         z0_hat = self._dream_x0(z_t, t, text, tmask, z0)
-        dream = F.mse_loss(z0_hat[:, :, DREAM_TARGET], z0[:, :, DREAM_TARGET])
+        dream_views = tuple(n for n in _DREAM_TARGETS if n != "action")
+        if c.action_loss == "values":
+            coarse_pad = None if pad is None else pad[:, :: self.processor.stride]
+            dream_action = self._value_loss(
+                self.processor.read_coarse(z0_hat), chunk[:, :: self.processor.stride], coarse_pad
+            )
+            dream_future = self._slot_loss(z0_hat, z0, DREAMER_SLOTS, dream_views, [1.0] * len(dream_views))
+            dream = dream_action + wf * dream_future
+        else:
+            weights = [1.0 if n == "action" else wf for n in _DREAM_TARGETS]
+            dream = self._slot_loss(z0_hat, z0, DREAMER_SLOTS, _DREAM_TARGETS, weights)
 
         # Refiner: the latent bridge from the intent prior to the execution latent
         x0 = self.processor.refiner_target(views, fut, chunk)
         lag = batch.get("intent_lag")  # (B,) control steps, with LimaConfig.intent_lag
+        offset = batch.get("intent_offset")  # (B, 56), relative actions: re-refers the older prior
         if c.refiner_intent == "preliminary":  # the intent inference hands over, not a near-clean one
             with torch.no_grad():
                 if lag is None:
                     cond = z0
                 else:  # the intent of an older frame, as the runtime's cached intent is (lima.intent_lag)
-                    iv = batch["intent_views"] if "latents" in batch else self.encode(batch["intent_views"])
+                    iv = intent_views if "latents" in batch else self.encode(intent_views)
                     cond = self.processor.dreamer_condition(iv, batch["intent_state"])
                 z_int = self._denoise(cond, text, tmask, generator, c.dreamer_steps)
         else:
@@ -98,20 +137,35 @@ class LimaModel(nn.Module):
         z_int = self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path
         r = _mask(REFINE_TARGET, x0)
         if c.refiner_prior == "bridge" and c.objective == "bridge":
-            x1 = self.processor.bridge_prior(z_int, views, lag)
-            x_t, tb = self.bridge.training_pair(x0, x1, generator)
+            x1 = self.processor.bridge_prior(z_int, views, lag, offset)
+            x_t, tb = self.bridge.training_pair(x0, x1, generator, c.bridge_time_power)
         else:  # ablations: Gaussian source (cross-attention variant) or flow matching from the prior
-            src = self.processor.bridge_prior(z_int, views, lag) if c.objective == "flow_matching" else None
-            tb = torch.rand(b, generator=generator, device=x0.device)
+            src = (
+                self.processor.bridge_prior(z_int, views, lag, offset)
+                if c.objective == "flow_matching"
+                else None
+            )
+            tb = torch.rand(b, generator=generator, device=x0.device) ** c.bridge_time_power
             noise = torch.randn(x0.shape, generator=generator, device=x0.device)
             src = noise if src is None else src
             w = tb.view(-1, 1, 1, 1, 1)
             x_t = (1 - w) * x0 + w * src
         x_t = torch.where(r, x_t, x0)  # the current views are given
         x0_hat = self.refiner(x_t, tb, z_int, batch["state"])
-        refine = F.mse_loss(x0_hat[:, :, REFINE_TARGET], x0[:, :, REFINE_TARGET])
+        if c.action_loss == "values":
+            refine_action = self._value_loss(self.processor.read_chunk(x0_hat), chunk, pad)
+            refine_future = self._slot_loss(x0_hat, x0, REFINER_SLOTS, ("primary_future",), [1.0])
+            refine = refine_action + wf * refine_future
+        else:
+            weights = [wf if n == "primary_future" else 1.0 for n in _REFINE_TARGETS]
+            refine = self._slot_loss(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, weights)
         total = dream + c.refine_loss_weight * refine + recon
-        return {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach()}
+        out = {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach()}
+        if c.action_loss == "values":
+            parts = {"dream_action": dream_action, "dream_future": dream_future,
+                     "refine_action": refine_action, "refine_future": refine_future}  # fmt: skip
+            out |= {k: v.detach() for k, v in parts.items()}
+        return out
 
     def forward(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """The training losses (so that DDP wraps it)."""
@@ -140,13 +194,21 @@ class LimaModel(nn.Module):
 
     @torch.no_grad()
     def refine(
-        self, z_int, views, state, generator=None, steps: int | None = None, lag: torch.Tensor | None = None
+        self,
+        z_int,
+        views,
+        state,
+        generator=None,
+        steps: int | None = None,
+        lag: torch.Tensor | None = None,
+        offset: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler; ``lag``
-        (B,) is the intent's age in control steps (None: fresh)."""
+        (B,) is the intent's age in control steps (None: fresh), ``offset`` (B, 56) re-refers a relative
+        prior to the current state (:meth:`LimaProcessor.bridge_prior`)."""
         c = self.config
         steps = steps or c.bridge.sampling_steps
-        x1 = self.processor.bridge_prior(z_int, views, lag)
+        x1 = self.processor.bridge_prior(z_int, views, lag, offset)
         r = _mask(REFINE_TARGET, x1)
 
         def predict(x_t, t):

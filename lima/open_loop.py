@@ -30,6 +30,9 @@ class OpenLoopReport:
     # arm side -> mean distance between the wrist sites of the chunk and the recorded chunk, cm
     wrist_error_cm: dict[str, float] = field(default_factory=dict)
     wrist_hold_cm: dict[str, float] = field(default_factory=dict)  # the same for holding still
+    # LiMA at run time refines from an intent computed on an older frame (8-31 steps old): the same
+    # errors with the intent computed ``age`` steps before the frame, age -> {part or wrist: error}
+    aged: dict[int, dict[str, float]] = field(default_factory=dict)
 
     def ratio(self, part: str) -> float:
         """Policy error over hold-still error: below 1 the policy predicts the motion better than nothing.
@@ -50,9 +53,16 @@ class OpenLoopReport:
             shown = "- (does not move)" if np.isnan(r) else f"{r:.2f}"
             lines.append(f"| {part} | {p:.4f} | {h:.4f} | {shown} |")
         if self.wrist_error_cm:
-            lines += ["", "| wrist | policy (cm) | hold still (cm) |", "|---|---|---|"]
+            ages = sorted(self.aged)
+            head = "".join(f" intent {a} steps old (cm) |" for a in ages)
+            lines += [
+                "",
+                f"| wrist | policy (cm) |{head} hold still (cm) |",
+                "|---|---|" + "---|" * len(ages) + "---|",
+            ]
             for side, cm in self.wrist_error_cm.items():
-                lines.append(f"| {side} | {cm:.2f} | {self.wrist_hold_cm[side]:.2f} |")
+                aged = "".join(f" {self.aged[a][f'{side}_wrist_cm']:.2f} |" for a in ages)
+                lines.append(f"| {side} | {cm:.2f} |{aged} {self.wrist_hold_cm[side]:.2f} |")
         return "\n".join(lines)
 
 
@@ -82,14 +92,29 @@ class WristPositions:
         return out
 
 
-def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: int = 0) -> OpenLoopReport:
-    """Sample ``samples`` frames of the episodes in ``data`` and compare the run's chunks with theirs."""
-    from lima.policy import Policy
+@dataclass
+class _Stamped:
+    """An observation with a simulated time stamp, so the policy measures its intent's age."""
+
+    images: dict
+    q: np.ndarray
+    sim_time: float
+
+
+def open_loop_check(
+    run: str | Path, data: str | Path, samples: int = 32, seed: int = 0, intent_ages: tuple[int, ...] = (16,)
+) -> OpenLoopReport:
+    """Sample ``samples`` frames of the episodes in ``data`` and compare the run's chunks with theirs.
+
+    For a LiMA run the chunk is computed with a fresh intent (the Dreamer on that frame) and, for each
+    of ``intent_ages``, as the asynchronous runtime computes it: the intent from the frame that many
+    steps earlier (the first frame at most), then the Refiner on this frame with that cached intent."""
+    from lima.policy import load_policy
     from recorder.dataset import EpisodeDataset, WindowConfig
 
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
-    policy = Policy.load(run)
+    policy = load_policy(run)
     c = policy.config
     window = WindowConfig(chunk=c.chunk, future_offsets=(c.chunk,), image_size=c.image_size)
     dataset = EpisodeDataset(data, window)
@@ -98,6 +123,11 @@ def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: 
         raise ValueError(f"the episodes in {data} lack the cameras {missing} the run was trained on")
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(dataset), size=min(samples, len(dataset)), replace=False)
+    # only LiMA has an intent to age, and only its asynchronous runtime hands one over
+    runtime = getattr(policy, "runtime", None)
+    ages = [a for a in intent_ages if a > 0] if runtime is not None and runtime.delta_t > 1 else []
+    fps = float(dataset.episodes[0]["fps"])
+    aged: dict[int, dict[str, list[float]]] = {a: {} for a in ages}
     pol: dict[str, list[float]] = {p: [] for p in PARTS}
     hold: dict[str, list[float]] = {p: [] for p in PARTS}
     wrists = WristPositions()
@@ -116,6 +146,18 @@ def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: 
             for side in w_pol:
                 w_pol[side].append(100 * float(np.linalg.norm(p_pol[side] - p_rec[side], axis=1).mean()))
                 w_hold[side].append(100 * float(np.linalg.norm(p_now[side] - p_rec[side], axis=1).mean()))
+            for age in ages:
+                e, t = dataset.index[int(i)]
+                t_old = max(0, t - age)
+                old = _Stamped({c: dataset.view(e, c, t_old) for c in policy.cameras},
+                               dataset.episodes[e]["state"][t_old], t_old / fps)  # fmt: skip
+                policy.reset(item["instruction"], seed=int(i))
+                policy.act(old)  # the Dreamer runs on the older frame; its intent is cached
+                late = policy.act(_Stamped(item["images"], state, t / fps))  # the Refiner on this frame
+                p_late = wrists.positions(late)
+                for side in w_pol:
+                    dist = 100 * float(np.linalg.norm(p_late[side] - p_rec[side], axis=1).mean())
+                    aged[age].setdefault(f"{side}_wrist_cm", []).append(dist)
     finally:
         policy.close()
         dataset.close()
@@ -125,4 +167,5 @@ def open_loop_check(run: str | Path, data: str | Path, samples: int = 32, seed: 
         hold_error={p: float(np.mean(v)) for p, v in hold.items()},
         wrist_error_cm={s: float(np.mean(v)) for s, v in w_pol.items()},
         wrist_hold_cm={s: float(np.mean(v)) for s, v in w_hold.items()},
+        aged={a: {k: float(np.mean(v)) for k, v in d.items()} for a, d in aged.items()},
     )

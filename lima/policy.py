@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from lima.batching import intent_offset
 from lima.intent_lag import lag_steps
 from lima.runtime import AsyncRuntime
 from lima.trainer import load_model
@@ -77,37 +78,25 @@ class Policy:
         return self.model.dream(obs["views"], obs["state"], text, mask, self.generator)
 
     def _refine(self, obs: dict, z_int: torch.Tensor) -> torch.Tensor:
-        lag = None
+        lag = offset = None
         if self.config.intent_lag:  # the cached intent's age in control steps (lima.intent_lag)
             src = self.runtime.intent_obs or obs
             steps, clipped = lag_steps(obs["time"], src["time"], self.fps, self.config.intent_lag)
             self.lag_clipped += clipped
             lag = torch.tensor([steps])
-        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag)
+            if self.config.relative_actions:  # its prior is relative to the intent's own state
+                std = self.model.processor.action_std.numpy()
+                offset = torch.from_numpy(
+                    intent_offset(src["q"].numpy(), obs["q"].numpy(), std)[None]
+                ).float()
+        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag, offset=offset)
         chunk = self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
         return chunk + obs["q"] if self.config.relative_actions else chunk
 
     # --- public --------------------------------------------------------------------------------------
     @torch.no_grad()
     def act(self, observation) -> np.ndarray:
-        images = observation.images if hasattr(observation, "images") else observation["images"]
-        q = observation.q if hasattr(observation, "q") else observation["q"]
-        missing = [c for c in self.cameras if c not in images]
-        if missing:
-            raise ValueError(f"observation lacks camera images {missing}")
-        size = self.config.image_size
-        tensors = {}
-        for cam in self.cameras:
-            img = images[cam]
-            if img.shape[:2] != (size, size):
-                img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-            tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
-        views = self.model.encode(tensors)
-        q = np.asarray(q, np.float32)
-        if q.shape != (self.config.action_dim,):
-            raise ValueError(f"observation q must be ({self.config.action_dim},), got {q.shape}")
-        state = torch.from_numpy(((q - self.state_mean) / self.state_std)[None])
-        obs = {"views": views, "state": state, "q": torch.from_numpy(q), "time": _obs_time(observation)}
+        obs = encode_observation(self, observation)
         chunk = self.runtime.step(obs).numpy().astype(np.float64)
         return self._blend(chunk, obs["time"])
 
@@ -134,6 +123,44 @@ class Policy:
 
     def close(self) -> None:
         self.runtime.close()
+
+
+def encode_observation(policy, observation) -> dict:
+    """A rig observation (or a dict with ``images``, ``q``) as a policy's model takes it: each of
+    ``policy.cameras`` resized to the model's views and encoded by its frozen tokenizer, the state
+    normalized, the raw q and the observation's time (seconds, or None)."""
+    images = observation.images if hasattr(observation, "images") else observation["images"]
+    q = observation.q if hasattr(observation, "q") else observation["q"]
+    missing = [c for c in policy.cameras if c not in images]
+    if missing:
+        raise ValueError(f"observation lacks camera images {missing}")
+    size = policy.config.image_size
+    tensors = {}
+    for cam in policy.cameras:
+        img = images[cam]
+        if img.shape[:2] != (size, size):
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
+    views = policy.model.encode(tensors)
+    q = np.asarray(q, np.float32)
+    if q.shape != (policy.config.action_dim,):
+        raise ValueError(f"observation q must be ({policy.config.action_dim},), got {q.shape}")
+    state = torch.from_numpy(((q - policy.state_mean) / policy.state_std)[None])
+    return {"views": views, "state": state, "q": torch.from_numpy(q), "time": _obs_time(observation)}
+
+
+def load_policy(run: str | Path, instruction: str | None = None, **kw):
+    """The policy of a trained run: :class:`Policy` for LiMA, :class:`~lima.policy_regression.
+    RegressionPolicy` for the regression baseline (``kw`` are LiMA's inference overrides)."""
+    model, state = load_model(run)
+    if getattr(model.config, "model", "lima") == "regression":
+        from lima.policy_regression import RegressionPolicy
+
+        given = {k: v for k, v in kw.items() if v is not None}
+        if given:
+            raise ValueError(f"{sorted(given)} apply to LiMA runs only, not to the regression head")
+        return RegressionPolicy(model, state, instruction)
+    return Policy(model, state, instruction, **kw)
 
 
 def _obs_time(observation) -> float | None:

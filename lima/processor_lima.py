@@ -16,7 +16,14 @@ import torch
 
 from lima.configuration_lima import LimaConfig
 from lima.intent_lag import shift_prior
-from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS, LatentLayout
+from lima.latent_layout import (
+    CAMERA_SLOTS,
+    DREAMER_SLOTS,
+    REFINER_SLOTS,
+    LatentLayout,
+    read_steps,
+    write_steps,
+)
 from robots.layout import ARMS, LEFT_HAND, RIGHT_HAND
 
 PARTS = {"arm_action": ARMS, "left_hand_action": LEFT_HAND, "right_hand_action": RIGHT_HAND}
@@ -40,6 +47,23 @@ class LimaProcessor:
         return actions * self.action_std.to(actions.device) + self.action_mean.to(actions.device)
 
     # --- layouts ---------------------------------------------------------------------------------
+    def _write_steps(self, layout: LatentLayout, z: torch.Tensor, slot: str, values: torch.Tensor) -> None:
+        """(B, K, D) values into a slot: tiled flat (paper) or a token per step (``action_layout``)."""
+        if self.config.action_layout == "per_step":
+            layout.write(z, slot, write_steps(values, layout.c, layout.h, layout.w, self.config.patch))
+        else:
+            layout.write_vector(z, slot, values.reshape(values.shape[0], -1))
+
+    def _read_steps(self, layout: LatentLayout, z: torch.Tensor, slot: str, steps: int, dim: int):
+        if self.config.action_layout == "per_step":
+            return read_steps(layout.slot(z, slot), steps, dim, self.config.patch)
+        return layout.read_vector(z, slot, steps * dim).reshape(z.shape[0], steps, dim)
+
+    def read_coarse(self, z_dream: torch.Tensor) -> torch.Tensor:
+        """(B, coarse_steps, 56) normalized coarse action prior from a Dreamer-layout latent."""
+        c = self.config
+        return self._read_steps(self.dream, z_dream, "action", c.coarse_steps, c.action_dim)
+
     def _views(self, layout: LatentLayout, z: torch.Tensor, views: dict[str, torch.Tensor]) -> None:
         for cam, lat in views.items():
             layout.write(z, CAMERA_SLOTS[cam], lat)
@@ -64,10 +88,9 @@ class LimaProcessor:
         self, views, futures, chunk_norm: torch.Tensor, state_norm: torch.Tensor | None = None
     ) -> torch.Tensor:
         """(B, C, 8, H, W); ``chunk_norm`` is (B, K, 56) normalized, ``state_norm`` (B, 56)."""
-        b = chunk_norm.shape[0]
         z = self.dreamer_condition(views, state_norm)
         coarse = chunk_norm[:, :: self.stride]  # (B, coarse_steps, 56)
-        self.dream.write_vector(z, "action", coarse.reshape(b, -1))
+        self._write_steps(self.dream, z, "action", coarse)
         if self.config.future_visual_intent:
             for cam, lat in futures.items():
                 self.dream.write(z, FUTURE_SLOT[cam], lat)
@@ -83,24 +106,31 @@ class LimaProcessor:
         return z
 
     def _write_chunk(self, z: torch.Tensor, chunk_norm: torch.Tensor) -> None:
-        b = chunk_norm.shape[0]
         if self.config.multi_action_tokens:
             for slot, part in PARTS.items():
-                self.refine.write_vector(z, slot, chunk_norm[:, :, part].reshape(b, -1))
+                self._write_steps(self.refine, z, slot, chunk_norm[:, :, part])
         else:
-            self.refine.write_vector(z, "arm_action", chunk_norm.reshape(b, -1))
+            self._write_steps(self.refine, z, "arm_action", chunk_norm)
 
-    def bridge_prior(self, z_int: torch.Tensor, views, lag: torch.Tensor | None = None) -> torch.Tensor:
+    def bridge_prior(
+        self,
+        z_int: torch.Tensor,
+        views,
+        lag: torch.Tensor | None = None,
+        offset: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """X1 in the Refiner layout from the Dreamer's intent latent; ``lag`` (B,) is the intent's age in
-        control steps, by which its coarse prior is moved on (:func:`lima.intent_lag.shift_prior`)."""
+        control steps, by which its coarse prior is moved on (:func:`lima.intent_lag.shift_prior`).
+        ``offset`` (B, 56), for relative actions: (intent's state - current state) / action std, which
+        re-refers a prior made relative to the intent's older state to the current one."""
         c, b = self.config, z_int.shape[0]
-        coarse = self.dream.read_vector(z_int, "action", c.coarse_steps * c.action_dim).reshape(
-            b, c.coarse_steps, -1
-        )
+        coarse = self.read_coarse(z_int)  # (B, coarse_steps, 56)
         replicated = coarse.repeat_interleave(
             self.stride, dim=1
         )  # (B, K, 56): the coarse prior along the horizon
         replicated = shift_prior(replicated, lag)  # (B, K, 56), step k at the chunk's instant k
+        if offset is not None:
+            replicated = replicated + offset.to(replicated.dtype)[:, None, :]
         x1 = self.refine.empty(b, device=z_int.device, dtype=z_int.dtype)
         self._views(self.refine, x1, views)
         self._write_chunk(x1, replicated)
@@ -110,13 +140,10 @@ class LimaProcessor:
 
     def read_chunk(self, z: torch.Tensor) -> torch.Tensor:
         """(B, K, 56) normalized chunk from a Refiner-layout latent."""
-        c, b = self.config, z.shape[0]
+        c = self.config
         if not c.multi_action_tokens:
-            return self.refine.read_vector(z, "arm_action", c.chunk * c.action_dim).reshape(
-                b, c.chunk, c.action_dim
-            )
-        out = torch.empty(b, c.chunk, c.action_dim, device=z.device, dtype=z.dtype)
-        for slot, part in PARTS.items():
-            width = part.stop - part.start
-            out[:, :, part] = self.refine.read_vector(z, slot, c.chunk * width).reshape(b, c.chunk, width)
-        return out
+            return self._read_steps(self.refine, z, "arm_action", c.chunk, c.action_dim)
+        parts = [
+            self._read_steps(self.refine, z, slot, c.chunk, p.stop - p.start) for slot, p in PARTS.items()
+        ]
+        return torch.cat(parts, dim=-1)  # (B, K, 56): arms 0:12, left hand 12:34, right hand 34:56

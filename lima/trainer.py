@@ -28,6 +28,7 @@ from lima.batching import action_stats as output_stats
 from lima.batching import collate, input_stats
 from lima.bridge import BridgeConfig
 from lima.configuration_lima import LimaConfig, preset
+from lima.configuration_regression import RegressionConfig
 from lima.intent_lag import LaggedIntentWindows
 from lima.latent_cache import (
     LatentCache,
@@ -38,6 +39,7 @@ from lima.latent_cache import (
     standardized_cache,
 )
 from lima.modeling_lima import LimaModel
+from lima.modeling_regression import LatentRegressionModel
 from lima.processor_lima import LimaProcessor
 from recorder.dataset import EpisodeDataset, WindowConfig
 
@@ -45,7 +47,7 @@ from recorder.dataset import EpisodeDataset, WindowConfig
 @dataclass(frozen=True)
 class TrainConfig:
     steps: int = 2000  # optimizer steps
-    batch_size: int = 8
+    batch_size: int | None = None  # None: the model preset's ``LimaConfig.train_batch``
     peak_lr: float | None = None  # None: the model preset's ``LimaConfig.optimizer_lr``
     warmup_steps: int = 2500  # linear warm-up (paper: 2.5K)
     decay_steps: int = 40_000  # reach 0.3x here (paper: 40K), then 0.06x
@@ -76,7 +78,7 @@ class TrainConfig:
         if self.tokenizer_steps < 0:
             raise ValueError(f"TrainConfig.tokenizer_steps must be >= 0, got {self.tokenizer_steps}")
         for name in ("steps", "batch_size", "log_every", "checkpoint_every", "tokenizer_batch"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.peak_lr is not None and not self.peak_lr > 0:
             raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
@@ -105,14 +107,35 @@ def _config_to_json(cfg: LimaConfig) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def config_from_json(d: dict) -> LimaConfig:
+def resolve_preset(name: str) -> LimaConfig | RegressionConfig:
+    """A LiMA preset (``tiny``, ``paper``) or the baseline ``regression`` head."""
+    return RegressionConfig() if name == "regression" else preset(name)
+
+
+def build_model(cfg: LimaConfig | RegressionConfig, action_mean, action_std, cameras: int = 3):
+    """The model a config describes, with the chunk normalization it is trained and run with."""
+    if isinstance(cfg, RegressionConfig):
+        return LatentRegressionModel(cfg, action_mean, action_std, cameras)
+    return LimaModel(cfg, LimaProcessor(cfg, np.asarray(action_mean), np.asarray(action_std)))
+
+
+def config_from_json(d: dict) -> LimaConfig | RegressionConfig:
     d = dict(d)
+    if d.get("model") == "regression":
+        return RegressionConfig(**d)
     # runs saved before these switches existed were trained without them
     d.setdefault("dreamer_state", False)
     d.setdefault("refiner_intent", "training_sample")
     d.setdefault("relative_actions", False)
     d.setdefault("intent_lag", 0)
     d.setdefault("optimizer_lr", 1e-4)  # the default then; the rate a run used is in its history.json
+    # the action layout and losses before issue 22: tiled chunks, latent MSE, uniform bridge time
+    d.setdefault("action_layout", "tile")
+    d.setdefault("action_loss", "latent")
+    d.setdefault("future_loss_weight", 1.0)
+    d.setdefault("bridge_time_power", 1.0)
+    d.setdefault("latent_shift", 0)
+    d.setdefault("train_batch", 8)
     d["bridge"] = BridgeConfig(**d["bridge"])
     return LimaConfig(**d)
 
@@ -143,8 +166,9 @@ def load_model(ckpt: str | Path, use_ema: bool = True) -> tuple[LimaModel, dict]
         raise FileNotFoundError(f"no LiMA checkpoint at {ckpt} (expected config.json and model.safetensors)")
     cfg = config_from_json(json.loads((ckpt / "config.json").read_text()))
     state = json.loads((ckpt / "state.json").read_text())
-    proc = LimaProcessor(cfg, np.array(state["action_mean"]), np.array(state["action_std"]))
-    model = LimaModel(cfg, proc)
+    model = build_model(
+        cfg, np.array(state["action_mean"]), np.array(state["action_std"]), len(state["cameras"])
+    )
     weights = ckpt / (
         "ema.safetensors" if use_ema and (ckpt / "ema.safetensors").is_file() else "model.safetensors"
     )
@@ -175,8 +199,8 @@ def _plot(history: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     steps = [h["step"] for h in history]
     for key in ("loss", "dream", "refine", "recon"):
-        if any(h[key] > 0 for h in history):  # recon is 0 with a frozen tokenizer
-            ax.plot(steps, [h[key] for h in history], label=key)
+        if any(h.get(key, 0) > 0 for h in history):  # recon is 0 with a frozen tokenizer
+            ax.plot(steps, [h.get(key, 0) for h in history], label=key)
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.legend()
@@ -196,9 +220,11 @@ def train(
 ) -> Path:
     """Train on the episodes in ``data``; writes checkpoints, logs and curves into ``out``."""
     tc = train_config or TrainConfig()
-    cfg = preset(config) if isinstance(config, str) else config
+    cfg = resolve_preset(config) if isinstance(config, str) else config
     if tc.peak_lr is None:  # the learning rate that suits the model's size
         tc = dataclasses.replace(tc, peak_lr=cfg.optimizer_lr)
+    if tc.batch_size is None:
+        tc = dataclasses.replace(tc, batch_size=cfg.train_batch)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     rank = 0
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -214,8 +240,9 @@ def train(
     run.mkdir(parents=True, exist_ok=True)
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     state_stats = input_stats(dataset)
-    proc = LimaProcessor(cfg, action_stats.mean, action_stats.std)
-    model = LimaModel(cfg, proc).to(device)
+    model = build_model(cfg, action_stats.mean, action_stats.std, len(dataset.cameras)).to(device)
+    if isinstance(cfg, RegressionConfig) and tc.joint_tokenizer:
+        raise ValueError("the regression head trains on a frozen tokenizer's latents, not joint_tokenizer")
     deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
     start = 0
     history: list[dict] = []

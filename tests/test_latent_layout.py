@@ -52,3 +52,31 @@ def test_layout_reads_and_writes_slots():
         lay.slot(torch.zeros(2, 16, 7, 4, 4), "primary")
     with pytest.raises(LayoutError, match="does not fit"):
         tile(torch.zeros(1, 300), 16, 4, 4)
+
+
+@pytest.mark.parametrize(
+    "steps,dim,hw,patch", [(32, 12, 16, 4), (32, 22, 16, 4), (8, 56, 16, 4), (16, 22, 8, 2)]
+)
+def test_per_step_slots_round_trip_and_keep_each_step_in_its_own_token(steps, dim, hw, patch):
+    from lima.dit import SlotPatchEmbed
+    from lima.latent_layout import read_steps, write_steps
+
+    torch.manual_seed(0)
+    values = torch.randn(2, steps, dim)
+    slot = write_steps(values, 16, hw, hw, patch)  # (B, C, H, W)
+    assert slot.shape == (2, 16, hw, hw)
+    torch.testing.assert_close(read_steps(slot, steps, dim, patch), values, rtol=0, atol=0)
+    # the DiT's patch tokens: token j holds only the values of its own steps, in the same order
+    tokens = SlotPatchEmbed(16, 1, hw, hw, patch, 8).patchify(slot[:, :, None])  # (B, T, C p p)
+    t = tokens.shape[1]
+    g, r = max(1, steps // t), max(1, t // steps)
+    for j in range(t):
+        own = values[:, (j // r) * g : (j // r) * g + g].reshape(2, -1)  # (B, g D)
+        torch.testing.assert_close(tokens[:, j, : own.shape[1]], own, rtol=0, atol=0)
+
+
+def test_per_step_slots_refuse_steps_that_do_not_divide_the_tokens():
+    from lima.latent_layout import write_steps
+
+    with pytest.raises(LayoutError, match="do not divide"):
+        write_steps(torch.zeros(1, 12, 5), 16, 16, 16, 4)

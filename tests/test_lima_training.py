@@ -25,10 +25,11 @@ def data(episodes_128):
     return cfg, EpisodeDataset(episodes_128, window)
 
 
+@pytest.mark.parametrize("layout", ["tile", "per_step"])
 @pytest.mark.parametrize("multi_action_tokens", [True, False])
-def test_processor_round_trips_the_chunk(data, multi_action_tokens):
+def test_processor_round_trips_the_chunk(data, multi_action_tokens, layout):
     cfg, ds = data
-    cfg = cfg.replace(multi_action_tokens=multi_action_tokens)
+    cfg = cfg.replace(multi_action_tokens=multi_action_tokens, action_layout=layout)
     proc = LimaProcessor(cfg, ds.action_stats.mean, ds.action_stats.std)
     batch = collate([ds[0], ds[20]], ds)
     views = {c: torch.randn(2, 16, cfg.latent_hw, cfg.latent_hw) for c in ds.cameras}

@@ -1,0 +1,61 @@
+"""Configuration of the latent regression head: the floor a LiMA run must beat.
+
+A plain supervised chunk predictor on the same frozen tokenizer latents as LiMA: the three cameras'
+cached view latents stacked on the channels, a small convolution over them, an MLP with the state, and
+a chunk of deltas to the current state for the joints that move, trained with L1 (the recipe ACT and
+similar behaviour-cloning heads use). It has no diffusion, no Dreamer and no imagined views, so what
+LiMA adds must show up as success above this. The fields the trainer shares with :class:`LimaConfig`
+(image size, tokenizer shape, chunk, learning rate, batch, augmentation) mean the same here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+__all__ = ["RegressionConfig"]
+
+
+@dataclass(frozen=True)
+class RegressionConfig:
+    model: str = "regression"  # what config.json says it is (LiMA runs: no such key)
+    preset: str = "regression"
+    image_size: int = 128
+    latent_channels: int = 16
+    downsample: int = 8
+    chunk: int = 32  # K
+    action_dim: int = 56
+    conv_width: int = 64  # channels of the first convolution (then 2x, 2x at stride 2)
+    hidden: int = 512  # MLP width
+    state_width: int = 128
+    relative_actions: bool = True  # deltas to the state at the chunk's start
+    optimizer_lr: float = 1e-3
+    train_batch: int = 64
+    latent_shift: int = 1  # random-shift augmentation of the cached latents, grid cells
+    intent_lag: int = 0  # no intent: the trainer's lagged windows are not built
+    text_dim: int = 128  # unused (one task per run); kept so the trainer's shared fields exist
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> None:
+            raise ValueError(f"RegressionConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        if self.model != "regression":
+            bad("model", "must be 'regression'")
+        if self.image_size % self.downsample or (self.image_size // self.downsample) % 4:
+            bad("image_size", f"must give a latent grid divisible by 4 at downsample {self.downsample}")
+        for name in ("chunk", "conv_width", "hidden", "state_width", "train_batch"):
+            if getattr(self, name) < 1:
+                bad(name, "must be >= 1")
+        if not self.optimizer_lr > 0:
+            bad("optimizer_lr", "must be > 0")
+        if self.latent_shift < 0:
+            bad("latent_shift", "must be >= 0")
+        if self.intent_lag != 0:
+            bad("intent_lag", "the regression head has no intent")
+
+    @property
+    def latent_hw(self) -> int:
+        return self.image_size // self.downsample
+
+    def replace(self, **kw) -> RegressionConfig:
+        return dataclasses.replace(self, **kw)

@@ -1,0 +1,86 @@
+"""A run trained on five frames fits them: ``lima train`` end to end (tokenizer pretraining, frozen
+latents, normalization, relative chunks, checkpoint) and then the run's policy on those frames, for LiMA's
+tiny recipe and for the regression baseline. A model or a pipeline that cannot overfit five frames cannot
+learn a task, whatever else it does, so this fails CI."""
+
+from __future__ import annotations
+
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from lima.configuration_lima import preset
+from lima.configuration_regression import RegressionConfig
+from lima.policy import load_policy
+from lima.trainer import TrainConfig, train
+from recorder import schema
+from recorder.dataset import EpisodeDataset, WindowConfig
+
+
+@pytest.fixture(scope="module")
+def five_frames(episodes_64, tmp_path_factory):
+    """One recorded episode whose labels start five frames before its end: five training items."""
+    out = tmp_path_factory.mktemp("five")
+    src = sorted(episodes_64.glob("episode_*.h5"))[0]
+    dst = out / src.name
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        n = f["frames/t_ns"].shape[0]
+        f.attrs[schema.LABELS_FROM_FRAME] = n - 14  # the arm still moves there (the expert's reach)
+    return out
+
+
+CONFIGS = {
+    "lima_tiny": preset("tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0),
+    "regression": RegressionConfig(image_size=64, chunk=8, hidden=256),
+}
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
+    torch.manual_seed(0)
+    cfg = CONFIGS[name]
+    window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
+    ds = EpisodeDataset(five_frames, window)
+    items = [ds[i] for i in range(len(ds))][-5:]
+    tc = TrainConfig(steps=300, batch_size=5, warmup_steps=20, decay_steps=300, tokenizer_steps=40,
+                     num_workers=0, checkpoint_every=300, ema_decay=0.9)  # fmt: skip
+    run = train(five_frames, tmp_path / name, cfg, tc, progress=False)
+    policy = load_policy(run)
+    errors, holds = [], []
+    try:
+        for it in items:
+            policy.reset(it["instruction"], seed=0)
+            chunk = policy.act({"images": it["images"], "q": it["state"]})
+            real = ~np.asarray(it["action_is_pad"])
+            recorded, state = np.asarray(it["action"])[real], np.asarray(it["state"])
+            moving = np.abs(recorded - state[None]).max(axis=0) > 1e-3  # the joints the chunk moves
+            errors.append(np.abs(chunk[real][:, moving] - recorded[:, moving]).mean())
+            holds.append(np.abs(state[None, moving] - recorded[:, moving]).mean())
+    finally:
+        policy.close()
+        ds.close()
+    err, hold = float(np.mean(errors)), float(np.mean(holds))
+    # the recorded chunks, to a fifth of what holding still misses them by
+    assert err < 0.2 * hold, (name, err, hold)
+
+
+def test_lima_eval_rolls_out_a_regression_run(five_frames, tmp_path):
+    """``lima eval --policy RUN`` knows a regression run by its config and rolls it out."""
+    from lima.eval_policies import choose_policy
+    from lima.evaluate import EvalConfig, evaluate
+
+    cfg = RegressionConfig(image_size=64, chunk=8, hidden=64)
+    tc = TrainConfig(steps=3, batch_size=5, warmup_steps=1, decay_steps=3, tokenizer_steps=2, num_workers=0)
+    run = train(five_frames, tmp_path / "reg", cfg, tc, progress=False)
+    choice = choose_policy(str(run), "stack_cup")
+    assert choice.image_size == 64
+    with pytest.raises(ValueError, match="LiMA runs only"):
+        choose_policy(str(run), "stack_cup", sampling_noise=0.0)
+    report = evaluate(choice.make, tmp_path / "eval", EvalConfig(trials=1, max_seconds=0.6, image_size=64,
+                                                                  video_trials=0))  # fmt: skip
+    assert report.policy.startswith("regression:") and report.trials[0].steps == 18
+    assert report.inference_time_s() > 0
