@@ -38,7 +38,7 @@ VARIANTS = {
     "lima_no_visual_intent": {"future_visual_intent": False},  # w/o the Dreamer's imagined views
     # the tiny preset before issue 22: tiled absolute chunks, latent MSE with the imagined views at full
     # weight, uniform bridge time, no augmentation, batch 8, the larger Dreamer
-    "lima_issue6": {"relative_actions": False, "action_layout": "tile", "action_loss": "latent",
+    "lima_issue6": {"relative_actions": False, "action_layout": "tile", "pad_mask": False,
                     "future_loss_weight": 1.0, "bridge_time_power": 1.0, "latent_shift": 0, "train_batch": 8,
                     "dreamer_width": 192, "dreamer_depth": 4},
 }  # fmt: skip

@@ -67,10 +67,9 @@ class LimaConfig:
     # within the token, so the patch embedding and the output layer act as one linear map over the
     # joints of a step, the same for every token
     action_layout: str = "tile"
-    # "latent": the diffusion losses are MSE over the target slots (paper). "values": the action terms
-    # are MSE on the chunk read back from the slots, padded steps past an episode's end left out
-    # (``action_is_pad``), the future-view terms MSE over their slots
-    action_loss: str = "latent"
+    # leave the steps padded past an episode's end (``action_is_pad``: they repeat its last action) out
+    # of the action terms of both losses (the paper's MSE over the target slots counts them)
+    pad_mask: bool = False
     # weight of the imagined-view terms against the action terms in both losses (1: as the paper); with
     # 1 they were 70% of LiMA tiny's loss and carried its largest gradient (issue 22)
     future_loss_weight: float = 1.0
@@ -140,8 +139,6 @@ class LimaConfig:
             widest = self.action_dim if not self.multi_action_tokens else 22
             if widest * max(1, self.chunk // tokens) > self.latent_channels * self.patch**2:
                 bad("action_layout", "a token cannot hold its steps' values at this patch size")
-        if self.action_loss not in ("latent", "values"):
-            bad("action_loss", "expected 'latent' or 'values'")
         if self.future_loss_weight < 0:
             bad("future_loss_weight", "must be >= 0")
         if not self.bridge_time_power > 0:
@@ -173,7 +170,11 @@ PRESETS = {
     "tiny": LimaConfig(
         relative_actions=True,
         action_layout="per_step",
-        action_loss="values",
+        pad_mask=True,
+        # the Dreamer at the Refiner's size: 48 samples/s against 33 with 192 x 4 (Stack Cup, batch
+        # 32, this 2-core CPU), and at equal wall-clock the samples are what the tiny preset lacks
+        dreamer_width=128,
+        dreamer_depth=3,
         future_loss_weight=0.1,
         bridge_time_power=0.5,
         latent_shift=1,

@@ -35,6 +35,14 @@ _DREAM_TARGETS = tuple(s for s in DREAMER_SLOTS if s not in _VIEW_SLOTS and s !=
 _REFINE_TARGETS = tuple(s for s in REFINER_SLOTS if s not in _VIEW_SLOTS and s != "blank")
 DREAM_TARGET = torch.tensor([s in _DREAM_TARGETS for s in DREAMER_SLOTS])
 REFINE_TARGET = torch.tensor([s in _REFINE_TARGETS for s in REFINER_SLOTS])
+_REFINE_ACTIONS = tuple(s for s in _REFINE_TARGETS if s != "primary_future")
+
+
+def _split(terms: dict[str, torch.Tensor], first: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean of the ``first`` slots' terms, mean of the others')."""
+    a = torch.stack([v for k, v in terms.items() if k in first]).mean()
+    b = torch.stack([v for k, v in terms.items() if k not in first]).mean()
+    return a, b
 
 
 def _mask(m: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -61,22 +69,14 @@ class LimaModel(nn.Module):
         return torch.where(m, x0, views_target)
 
     # --- training --------------------------------------------------------------------------------
-    def _slot_loss(
-        self, pred, target, slots: tuple[str, ...], names: tuple[str, ...], weights
-    ) -> torch.Tensor:
-        """Mean over ``names`` of each slot's MSE times its weight (1 everywhere: the paper's MSE over
-        the target slots)."""
-        terms = [w * F.mse_loss(pred[:, :, slots.index(n)], target[:, :, slots.index(n)]) for n, w in
-                 zip(names, weights, strict=True)]  # fmt: skip
-        return torch.stack(terms).mean()
-
-    def _value_loss(self, pred: torch.Tensor, target: torch.Tensor, pad: torch.Tensor | None) -> torch.Tensor:
-        """MSE of (B, K, 56) chunks, steps padded past an episode's end left out."""
-        err = (pred - target).pow(2).mean(-1)  # (B, K)
-        if pad is None:
-            return err.mean()
-        keep = (~pad).to(err.dtype)
-        return (err * keep).sum() / keep.sum().clamp(min=1.0)
+    def _slot_terms(self, pred, target, slots, names, masks: dict | None = None) -> dict[str, torch.Tensor]:
+        """Each named slot's MSE; a slot in ``masks`` ((B, C, H, W) weights) is a weighted mean."""
+        out = {}
+        for n in names:
+            err = (pred[:, :, slots.index(n)] - target[:, :, slots.index(n)]).pow(2)  # (B, C, H, W)
+            w = None if masks is None else masks.get(n)
+            out[n] = err.mean() if w is None else (err * w).sum() / w.sum().clamp(min=1.0)
+        return out
 
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         c = self.config
@@ -108,17 +108,17 @@ class LimaModel(nn.Module):
         tt = t.view(-1, 1, 1, 1, 1)
         z_t = torch.where(m, (1 - tt) * z0 + tt * eps, z0)
         z0_hat = self._dream_x0(z_t, t, text, tmask, z0)
-        dream_views = tuple(n for n in _DREAM_TARGETS if n != "action")
-        if c.action_loss == "values":
-            coarse_pad = None if pad is None else pad[:, :: self.processor.stride]
-            dream_action = self._value_loss(
-                self.processor.read_coarse(z0_hat), chunk[:, :: self.processor.stride], coarse_pad
-            )
-            dream_future = self._slot_loss(z0_hat, z0, DREAMER_SLOTS, dream_views, [1.0] * len(dream_views))
-            dream = dream_action + wf * dream_future
-        else:
-            weights = [1.0 if n == "action" else wf for n in _DREAM_TARGETS]
-            dream = self._slot_loss(z0_hat, z0, DREAMER_SLOTS, _DREAM_TARGETS, weights)
+        # padded steps past an episode's end (their targets repeat the last action) left out, through
+        # the same layout as the chunk, so every copy of a step is weighted alike (the sampler feeds
+        # whole slots back, so every copy must be fit, not only their mean)
+        keep = None
+        if c.pad_mask and pad is not None:
+            keep = (~pad).to(chunk.dtype)[..., None].expand(chunk.shape)  # (B, K, 56)
+        d_masks = None if keep is None else self.processor.dreamer_action_mask(keep)
+        d_terms = self._slot_terms(z0_hat, z0, DREAMER_SLOTS, _DREAM_TARGETS, d_masks)
+        dream_action, dream_future = _split(d_terms, ("action",))
+        # mean over the target slots (the paper's MSE over them), the imagined views weighted by wf
+        dream = (dream_action * 1 + wf * dream_future * (len(d_terms) - 1)) / len(d_terms)
 
         # Refiner: the latent bridge from the intent prior to the execution latent
         x0 = self.processor.refiner_target(views, fut, chunk)
@@ -152,20 +152,16 @@ class LimaModel(nn.Module):
             x_t = (1 - w) * x0 + w * src
         x_t = torch.where(r, x_t, x0)  # the current views are given
         x0_hat = self.refiner(x_t, tb, z_int, batch["state"])
-        if c.action_loss == "values":
-            refine_action = self._value_loss(self.processor.read_chunk(x0_hat), chunk, pad)
-            refine_future = self._slot_loss(x0_hat, x0, REFINER_SLOTS, ("primary_future",), [1.0])
-            refine = refine_action + wf * refine_future
-        else:
-            weights = [wf if n == "primary_future" else 1.0 for n in _REFINE_TARGETS]
-            refine = self._slot_loss(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, weights)
+        r_masks = None if keep is None else self.processor.refiner_action_mask(keep)
+        r_terms = self._slot_terms(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, r_masks)
+        refine_action, refine_future = _split(r_terms, _REFINE_ACTIONS)
+        n_act = len(r_terms) - 1
+        refine = (refine_action * n_act + wf * refine_future) / len(r_terms)
         total = dream + c.refine_loss_weight * refine + recon
-        out = {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach()}
-        if c.action_loss == "values":
-            parts = {"dream_action": dream_action, "dream_future": dream_future,
-                     "refine_action": refine_action, "refine_future": refine_future}  # fmt: skip
-            out |= {k: v.detach() for k, v in parts.items()}
-        return out
+        parts = {"dream_action": dream_action, "dream_future": dream_future,
+                 "refine_action": refine_action, "refine_future": refine_future}  # fmt: skip
+        return {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach(),
+                **{k: v.detach() for k, v in parts.items()}}  # fmt: skip
 
     def forward(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """The training losses (so that DDP wraps it)."""

@@ -138,6 +138,19 @@ class LimaProcessor:
             self.refine.write(x1, "primary_future", self.dream.slot(z_int, "primary_future"))
         return x1
 
+    def dreamer_action_mask(self, keep: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Loss weights of the Dreamer's action slot from a (B, K, 56) 0/1 mask of the chunk's steps."""
+        z = self.dream.empty(keep.shape[0], device=keep.device, dtype=keep.dtype)
+        self._write_steps(self.dream, z, "action", keep[:, :: self.stride])
+        return {"action": self.dream.slot(z, "action")}
+
+    def refiner_action_mask(self, keep: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Loss weights of the Refiner's action slots from a (B, K, 56) 0/1 mask of the chunk's steps."""
+        z = self.refine.empty(keep.shape[0], device=keep.device, dtype=keep.dtype)
+        self._write_chunk(z, keep)
+        slots = PARTS if self.config.multi_action_tokens else {"arm_action": None}
+        return {s: self.refine.slot(z, s) for s in slots}
+
     def read_chunk(self, z: torch.Tensor) -> torch.Tensor:
         """(B, K, 56) normalized chunk from a Refiner-layout latent."""
         c = self.config

@@ -131,7 +131,7 @@ def config_from_json(d: dict) -> LimaConfig | RegressionConfig:
     d.setdefault("optimizer_lr", 1e-4)  # the default then; the rate a run used is in its history.json
     # the action layout and losses before issue 22: tiled chunks, latent MSE, uniform bridge time
     d.setdefault("action_layout", "tile")
-    d.setdefault("action_loss", "latent")
+    d.setdefault("pad_mask", False)
     d.setdefault("future_loss_weight", 1.0)
     d.setdefault("bridge_time_power", 1.0)
     d.setdefault("latent_shift", 0)

@@ -24,7 +24,7 @@ from recorder.dataset import EpisodeDataset, WindowConfig
 def five_frames(episodes_64, tmp_path_factory):
     """One recorded episode whose labels start five frames before its end: five training items."""
     out = tmp_path_factory.mktemp("five")
-    src = sorted(episodes_64.glob("episode_*.h5"))[0]
+    src = sorted(episodes_64.glob("episode_*.h5"))[-1]  # the one whose arm moves more near its end
     dst = out / src.name
     shutil.copy(src, dst)
     with h5py.File(dst, "r+") as f:
@@ -33,9 +33,13 @@ def five_frames(episodes_64, tmp_path_factory):
     return out
 
 
+# the tiny recipe at 64 px; without the random shifts, which exist to keep a model from fitting its
+# frames exactly
 CONFIGS = {
-    "lima_tiny": preset("tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0),
-    "regression": RegressionConfig(image_size=64, chunk=8, hidden=256),
+    "lima_tiny": preset(
+        "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0
+    ),
+    "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
 }
 
 
@@ -46,8 +50,8 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
     window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
     ds = EpisodeDataset(five_frames, window)
     items = [ds[i] for i in range(len(ds))][-5:]
-    tc = TrainConfig(steps=300, batch_size=5, warmup_steps=20, decay_steps=300, tokenizer_steps=40,
-                     num_workers=0, checkpoint_every=300, ema_decay=0.9)  # fmt: skip
+    tc = TrainConfig(steps=500, batch_size=5, warmup_steps=20, decay_steps=500, tokenizer_steps=40,
+                     num_workers=0, checkpoint_every=500, ema_decay=0.9)  # fmt: skip
     run = train(five_frames, tmp_path / name, cfg, tc, progress=False)
     policy = load_policy(run)
     errors, holds = [], []
