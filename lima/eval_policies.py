@@ -195,7 +195,8 @@ class ReplayEvalPolicy(EvalPolicy):
             seed = int(ep["attrs"].get("seed", -1))
             if seed < 0:
                 raise ValueError(f"replay: {p.name} has no task seed, so its scene cannot be rebuilt")
-            self.episodes.append((p.name, seed, ep["action"], str(ep["attrs"].get("task", ""))))
+            sent = ep["action"] + ep["command_noise"] if "command_noise" in ep else ep["action"]  # DART
+            self.episodes.append((p.name, seed, sent, str(ep["attrs"].get("task", ""))))
         self.name = f"replay:{self.folder.name}"
         self._actions: np.ndarray | None = None
 

@@ -64,6 +64,7 @@ class EpisodeMeta:
     seed: int | None = None  # the simulated task's initial-condition seed (replay needs it)
     object_names: tuple[str, ...] = ()  # task objects whose poses each frame records (simulation only)
     labels_from_frame: int = 0  # first frame whose action is the demonstrator's (after a policy: > 0)
+    command_noise: dict[str, Any] | None = None  # DART noise parameters: every frame then carries its noise
 
 
 def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
@@ -122,12 +123,18 @@ class EpisodeWriter:
         action: np.ndarray,
         t_ns: int | None = None,
         object_poses: dict[str, np.ndarray] | None = None,
+        command_noise: np.ndarray | None = None,
     ) -> None:
         """Queue one synchronized frame. Never blocks; a full queue drops the frame and counts it.
 
         ``object_poses``: name -> (7,) pose, for each of the meta's ``object_names``.
+        ``command_noise``: (56,) noise the command was sent with, when the meta has ``command_noise``.
         """
         self._raise_if_failed()
+        if (command_noise is None) != (self.meta.command_noise is None):
+            raise RecorderError(
+                "command_noise must be given with every frame exactly when the episode's meta declares it"
+            )
         missing = [c for c in self.meta.camera_names if c not in obs.images]
         if missing:
             raise RecorderError(f"observation lacks camera images {missing}")
@@ -159,6 +166,11 @@ class EpisodeWriter:
         }
         if objects is not None:
             item[schema.OBJECT_POSES] = objects
+        if command_noise is not None:
+            noise = np.asarray(command_noise, float)
+            if noise.shape != (56,) or not np.all(np.isfinite(noise)):
+                raise RecorderError(f"command_noise must be 56 finite values, got shape {noise.shape}")
+            item[schema.COMMAND_NOISE] = noise
         try:
             self._queue.put_nowait(item)
             self.counts["frames"] += 1
@@ -259,6 +271,9 @@ class EpisodeWriter:
         if m.object_names:
             f.attrs[schema.OBJECT_NAMES] = json.dumps(list(m.object_names))
             shapes = {schema.OBJECT_POSES: ((len(m.object_names), 7), "f8"), **shapes}
+        if m.command_noise is not None:
+            f.attrs[schema.COMMAND_NOISE] = json.dumps(m.command_noise)
+            shapes = {schema.COMMAND_NOISE: ((56,), "f8"), **shapes}
         for name, (shape, dtype) in shapes.items():
             g.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(64, *shape)

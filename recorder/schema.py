@@ -58,7 +58,11 @@ OBJECT_POSES, OBJECT_NAMES = "object_poses", "object_names"
 # First frame whose action is the demonstrator's (a correction recorded after a policy drove the rig:
 # the frames before it hold the policy's own actions, which are not labels). Absent: 0.
 LABELS_FROM_FRAME = "labels_from_frame"
-OPTIONAL_FRAME_DATASETS = (OBJECT_POSES,)
+# command_noise (N, 56): DART noise added to action[t] when it was sent (teleop.command_noise); the
+# root attribute of the same name holds the noise's parameters (JSON). action[t] stays the
+# demonstrator's clean command, the label; what the rig was sent is action[t] + command_noise[t]
+COMMAND_NOISE = "command_noise"
+OPTIONAL_FRAME_DATASETS = (OBJECT_POSES, COMMAND_NOISE)
 
 
 def frame_dataset_names(frames_group) -> list[str]:

@@ -95,6 +95,9 @@ def _record(a: argparse.Namespace) -> int:
         return 2
     from teleop.session_control import AutoControl, KeyboardControl
 
+    if a.dashboard and a.dart_noise:
+        print("error: --dart-noise is for scripted recording without the dashboard", file=sys.stderr)
+        return 2
     if a.dashboard:  # CLI wiring: the dashboard package sits above teleop, so it is imported only here
         from dashboard.config import DashboardConfig
         from dashboard.session import record_with_dashboard
@@ -116,13 +119,20 @@ def _record(a: argparse.Namespace) -> int:
         raise SystemExit(
             "--retarget-on sample needs a real-time session (live devices, the link or the real rig)"
         )
+    command_noise = None
+    if a.dart_noise:
+        from teleop.command_noise import CommandNoise
+
+        if retarget_on == "sample":
+            raise SystemExit("--dart-noise is added per tick; it needs --retarget-on tick")
+        command_noise = CommandNoise(arm_rad=a.dart_noise, hand_rad=a.dart_hand_noise, tau_s=a.dart_tau)
     control = KeyboardControl() if interactive else AutoControl()
     try:
         with open_rig() as rig:
             record_episodes(
                 rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
-                realtime=realtime, retarget_on=retarget_on,
+                realtime=realtime, retarget_on=retarget_on, command_noise=command_noise,
             )  # fmt: skip
     finally:
         control.close()
@@ -268,6 +278,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--disturbances", choices=["none", "human"], default="none",
         help="scripted expert: add human-like tremor, delay, glove noise, re-grasps, aim errors, pace",
     )  # fmt: skip
+    r.add_argument(
+        "--dart-noise", type=float, default=0.0, metavar="RAD",
+        help="DART: send each command plus correlated noise of this std on the arm joints (recorded per "
+        "frame); the label stays the demonstrator's command, which corrects the drift",
+    )  # fmt: skip
+    r.add_argument("--dart-hand-noise", type=float, default=0.0, metavar="RAD", help="DART: on hand joints")
+    r.add_argument(
+        "--dart-tau", type=float, default=0.5, metavar="S", help="DART: the noise's correlation time"
+    )
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--fps", type=float, default=30.0)
     r.add_argument("--profile", type=Path, help="operator calibration profile")

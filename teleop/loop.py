@@ -21,6 +21,7 @@ import numpy as np
 
 from retarget.retargeter import Retargeter, RetargetResult
 from robots.rig import Observation, Rig
+from teleop.command_noise import CommandNoiseProcess
 from teleop.sample_driven import SampleDrivenRetargeting
 from teleop.sources import OperatorSource, _Clocked
 
@@ -58,7 +59,11 @@ class TeleopLoop:
         *,
         realtime: bool = True,
         retarget_on: str = "tick",
+        command_noise: CommandNoiseProcess | None = None,
     ):
+        """``command_noise`` (DART, :mod:`teleop.command_noise`): each tick the rig is sent the
+        retargeted command plus the process's next sample (``last_noise``), while the result handed to
+        ``on_step`` keeps the clean command, the label."""
         if retarget_on not in RETARGET_ON:
             raise ValueError(f"retarget_on must be one of {RETARGET_ON}, got {retarget_on!r}")
         if retarget_on == "sample" and not realtime:
@@ -67,6 +72,10 @@ class TeleopLoop:
             )
         self.rig, self.source, self.retargeter, self.realtime = rig, source, retargeter, realtime
         self.retarget_on = retarget_on
+        if command_noise is not None and retarget_on == "sample":
+            raise ValueError("command noise is added per tick; it needs retarget_on='tick'")
+        self.command_noise = command_noise
+        self.last_noise: np.ndarray | None = None  # the noise sent with this tick's command
         self.stats = LoopStats()
         self._t0_ns = 0
 
@@ -114,7 +123,11 @@ class TeleopLoop:
                 arrived = self.source.state.newest_arrival_ns  # host time the newest sample came in
                 frame = self.source.latest(now)
                 result = self.retargeter.step(frame, now_ns=now)
-                self.rig.command(result.command)
+                if self.command_noise is None:
+                    self.rig.command(result.command)
+                else:
+                    self.last_noise = self.command_noise.sample()
+                    self.rig.command(result.command + self.last_noise)
                 if self.realtime:
                     if arrived > 0:
                         self.stats.latency_ns.append(time.monotonic_ns() - arrived)

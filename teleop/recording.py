@@ -20,6 +20,7 @@ from retarget.profile import CalibrationProfile
 from retarget.retargeter import RetargetConfig, Retargeter, RetargetResult
 from robots.rig import Observation
 from robots.sim_rig import SimRig
+from teleop.command_noise import CommandNoise, CommandNoiseProcess
 from teleop.loop import LoopStats, TeleopLoop
 from teleop.session_control import HELP, AutoControl, Command, QueueControl
 from teleop.sources import OperatorSource
@@ -91,6 +92,7 @@ def record_episodes(
     log: Callable[[str], None] = print,
     on_tick: Callable[[SessionTick], None] | None = None,
     instruction: Callable[[], str] | None = None,
+    command_noise: CommandNoise | None = None,
 ) -> list[EpisodeResult]:
     """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept.
 
@@ -98,12 +100,16 @@ def record_episodes(
     sample is retargeted and commanded as it arrives, see :mod:`teleop.sample_driven`).
     ``on_tick`` sees every recorded tick (the dashboard publishes it); ``instruction``, when given, is
     read at each episode's start and replaces the task's instruction in that episode's attributes.
+    ``command_noise`` (DART): the rig is sent each command plus that noise (seeded by the episode's
+    seed), and every frame records its noise beside the clean command (:mod:`teleop.command_noise`).
     """
     if episodes < 1 or seconds <= 0:
         raise ValueError(f"episodes must be >= 1 and seconds > 0, got {episodes}, {seconds}")
     profile = profile or CalibrationProfile.default(operator)
     retargeter = Retargeter(profile, RetargetConfig(fps=rig.fps))
     meta = sim_episode_meta(rig, operator, profile)
+    if command_noise is not None:
+        meta = dataclasses.replace(meta, command_noise=command_noise.to_json())
     ticks = round(seconds * rig.fps)
     control = control or AutoControl()
     kept: list[EpisodeResult] = []
@@ -126,7 +132,10 @@ def record_episodes(
         source = make_source(attempts - 1)
         listener = writer.add_operator_sample
         source.state.add_listener(listener)
-        loop = TeleopLoop(rig, source, retargeter, realtime=realtime, retarget_on=retarget_on)
+        noise = None if command_noise is None else CommandNoiseProcess(command_noise, rig.fps, episode_seed)
+        loop = TeleopLoop(
+            rig, source, retargeter, realtime=realtime, retarget_on=retarget_on, command_noise=noise
+        )
         period_ns = round(1e9 / rig.fps)
         t_start = time.perf_counter()
         stopped: list[Command] = []
@@ -143,7 +152,8 @@ def record_episodes(
 
         def on_step(k, obs, result, _w=writer, _loop=loop, _period=period_ns, _t=t_start):
             t_frame = None if realtime else _loop._t0_ns + k * _period
-            _w.add_frame(obs, result.command, t_ns=t_frame, object_poses=rig.object_poses())
+            _w.add_frame(obs, result.command, t_ns=t_frame, object_poses=rig.object_poses(),
+                         command_noise=_loop.last_noise)  # fmt: skip
             if on_tick is not None:
                 op, n = _loop.source.latest(obs.t_ns), len(kept)
                 on_tick(SessionTick(n + 1, episodes, n, k, obs, result, op, dict(_w.counts), _loop.stats))

@@ -44,8 +44,9 @@ def replay_episode(path: str | Path, render: bool = False) -> ReplayReport:
     task = str(attrs["task"]) if attrs["task"] != "none" else None
     with SimRig(SimRigConfig(fps=float(attrs["fps"]), task=task, render=render, image_size=size)) as rig:  # type: ignore[arg-type]
         states = [rig.reset(seed).q]
-        for action in ep["action"]:
-            rig.command(action)
+        noise = ep.get(schema.COMMAND_NOISE)  # DART: what was sent is the label plus its noise
+        for k, action in enumerate(ep["action"]):
+            rig.command(action if noise is None else action + noise[k])
             rig.step()
             states.append(rig.observe().q)
         # version 2: state[t] was measured before action[t] was sent (the reset is state 0); version 1:

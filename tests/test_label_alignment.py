@@ -7,6 +7,8 @@ one-frame shift applied, and the file itself is left as it was.
 
 from __future__ import annotations
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -144,3 +146,53 @@ def test_unknown_schema_version_is_named(recorded, tmp_path):
         f.attrs["schema_version"] = 7
     with pytest.raises(EpisodeFormatError, match="schema_version 7"):
         inspect_episode(bad)
+
+
+def test_dart_noise_is_sent_recorded_and_kept_out_of_the_label(tmp_path):
+    from teleop.command_noise import CommandNoise
+
+    noise = CommandNoise(arm_rad=0.02, tau_s=0.3)
+    with CallLog(render=True, image_size=(32, 32)) as rig:
+        kept = record_episodes(
+            rig, _source, tmp_path, episodes=1, seconds=1.0, log=lambda _: None, command_noise=noise
+        )
+        calls = list(rig.calls)
+    ep = load_episode(kept[0].path, images=False)
+    sent = [
+        c for i, (kind, c) in enumerate(calls[1:], 1) if kind == "command" and calls[i - 1][0] == "observe"
+    ]
+    assert len(sent) == len(ep["action"]) == 30
+    noise_rec = ep[schema.COMMAND_NOISE]
+    np.testing.assert_allclose(np.array(sent), ep["action"] + noise_rec, rtol=0, atol=1e-12)
+    assert np.abs(noise_rec[:, 12:]).max() == 0 and 0.005 < noise_rec[:, :12].std() < 0.05  # arms only
+    # correlated over ticks (an Ornstein-Uhlenbeck process, not white jitter)
+    assert np.corrcoef(noise_rec[:-1, 6], noise_rec[1:, 6])[0, 1] > 0.8
+    assert json.loads(ep["attrs"][schema.COMMAND_NOISE])["arm_rad"] == 0.02
+    rep = replay_episode(kept[0].path)  # the replay sends label + noise and follows the states exactly
+    assert rep.arm_error_max_rad < 1e-9
+    # the label is the demonstrator's command, not what was sent: a replay of the labels alone differs
+    with SimRig(render=False) as plain:
+        plain.reset(int(ep["attrs"]["seed"]))
+        for a in ep["action"][:20]:
+            plain.command(a)
+            plain.step()
+        assert np.abs(plain.observe().q[:12] - ep["state"][20, :12]).max() > 1e-3
+
+
+def test_the_recorder_refuses_frames_without_their_declared_noise(tmp_path):
+    from recorder.episode_writer import EpisodeMeta, EpisodeWriter
+    from recorder.errors import RecorderError
+
+    meta = EpisodeMeta(
+        task="none", instruction="", fps=30.0, camera_names=(), command_noise={"arm_rad": 0.01}
+    )
+    with SimRig(render=False) as rig:
+        obs = rig.observe()
+    w = EpisodeWriter(tmp_path, meta)
+    try:
+        with pytest.raises(RecorderError, match="command_noise"):
+            w.add_frame(obs, np.zeros(56))
+        with pytest.raises(RecorderError, match="56 finite"):
+            w.add_frame(obs, np.zeros(56), command_noise=np.full(56, np.nan))
+    finally:
+        w.discard()
