@@ -8,7 +8,9 @@ views and the state.
 The Refiner's intent Z_int is what inference hands it: the Dreamer's preliminary denoising from pure
 noise (detached; ``refiner_intent``), lightly perturbed by Boundary Noise Injection. The Refiner learns
 x0-prediction on the latent bridge between its target X0 and the prior X1 built from that Z_int.
-L = L_dream + lambda L_refine (+ L_recon).
+L = L_dream + lambda L_refine (+ L_recon), each the mean of its target slots' MSE, the imagined-view
+slots weighted by ``future_loss_weight`` and, with ``pad_mask``, the steps padded past an episode's end
+left out (both 1 / off in the paper preset: the paper's plain MSE over the target slots).
 Inference: ``dream`` runs a few preliminary denoising steps; ``refine`` samples the bridge from X1 in
 N steps; ``read_chunk`` decodes the (K, 56) chunk (normalized; the policy de-normalizes).
 """
@@ -118,7 +120,7 @@ class LimaModel(nn.Module):
         d_terms = self._slot_terms(z0_hat, z0, DREAMER_SLOTS, _DREAM_TARGETS, d_masks)
         dream_action, dream_future = _split(d_terms, ("action",))
         # mean over the target slots (the paper's MSE over them), the imagined views weighted by wf
-        dream = (dream_action * 1 + wf * dream_future * (len(d_terms) - 1)) / len(d_terms)
+        dream = (dream_action + wf * dream_future * (len(d_terms) - 1)) / len(d_terms)
 
         # Refiner: the latent bridge from the intent prior to the execution latent
         x0 = self.processor.refiner_target(views, fut, chunk)
