@@ -20,6 +20,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,27 @@ class EvalPolicy(abc.ABC):
         """Release threads and models."""
 
 
-class LimaEvalPolicy(EvalPolicy):
+class _TrainedRunPolicy(EvalPolicy):
+    """A ``lima train`` run's policy (``self.policy``: ``reset / act / close``) behind this interface."""
+
+    policy: Any
+
+    def _adopt(self, run: Path, policy, name: str) -> None:
+        self.run, self.policy, self.name = run, policy, name
+        self.cameras = policy.cameras
+        self.chunk = policy.config.chunk
+
+    def reset(self, seed: int, instruction: str) -> None:
+        self.policy.reset(instruction, seed=seed)
+
+    def act(self, observation) -> np.ndarray:
+        return self.policy.act(observation)
+
+    def close(self) -> None:
+        self.policy.close()
+
+
+class LimaEvalPolicy(_TrainedRunPolicy):
     """A trained LiMA run (a folder written by ``lima train``)."""
 
     def __init__(
@@ -67,21 +88,13 @@ class LimaEvalPolicy(EvalPolicy):
     ):
         from lima.policy import Policy
 
-        self.run = Path(run)
-        self.policy = Policy.load(
-            self.run, blend_steps=blend_steps, sampling_noise=sampling_noise, asynchronous=asynchronous
+        run = Path(run)
+        policy = Policy.load(
+            run, blend_steps=blend_steps, sampling_noise=sampling_noise, asynchronous=asynchronous
         )
         overrides = [f"sampling_noise={sampling_noise:g}"] if sampling_noise is not None else []
         overrides += [] if asynchronous is None else [f"asynchronous={asynchronous}"]
-        self.name = f"lima:{self.run.name}" + (f" ({', '.join(overrides)})" if overrides else "")
-        self.cameras = self.policy.cameras
-        self.chunk = self.policy.config.chunk
-
-    def reset(self, seed: int, instruction: str) -> None:
-        self.policy.reset(instruction, seed=seed)
-
-    def act(self, observation) -> np.ndarray:
-        return self.policy.act(observation)
+        self._adopt(run, policy, f"lima:{run.name}" + (f" ({', '.join(overrides)})" if overrides else ""))
 
     def timing(self) -> dict[str, float]:
         st = self.policy.runtime.stats
@@ -97,27 +110,15 @@ class LimaEvalPolicy(EvalPolicy):
             out["refiner_s"] = float(np.mean(st.refiner_s))
         return out
 
-    def close(self) -> None:
-        self.policy.close()
 
-
-class RegressionEvalPolicy(EvalPolicy):
+class RegressionEvalPolicy(_TrainedRunPolicy):
     """A trained regression-baseline run (``lima train --preset regression``)."""
 
     def __init__(self, run: str | Path):
         from lima.policy import load_policy
 
-        self.run = Path(run)
-        self.policy = load_policy(self.run)
-        self.name = f"regression:{self.run.name}"
-        self.cameras = self.policy.cameras
-        self.chunk = self.policy.config.chunk
-
-    def reset(self, seed: int, instruction: str) -> None:
-        self.policy.reset(instruction, seed=seed)
-
-    def act(self, observation) -> np.ndarray:
-        return self.policy.act(observation)
+        run = Path(run)
+        self._adopt(run, load_policy(run), f"regression:{run.name}")
 
     def timing(self) -> dict[str, float]:
         s = self.policy.inference_s
