@@ -136,9 +136,14 @@ def main() -> None:
                 if not ds.is_dir():
                     export_lerobot(episodes, ds, repo_id="lima/bench_pq")
                 t0 = time.perf_counter()
+                budget = (
+                    {}
+                    if args.budget_minutes is None
+                    else {"max_minutes": args.budget_minutes, "save_freq": 50}
+                )
                 trained = train_lerobot_policy(
-                    ds, run, "act", steps=args.train_steps, batch_size=args.batch_size, num_workers=2,
-                    extra_args=ACT_OPTIONS,
+                    ds, run, "act", steps=args.train_steps, batch_size=args.batch_size or 8, num_workers=2,
+                    extra_args=ACT_OPTIONS, **budget,
                 )  # fmt: skip
                 model_dir.write_text(str(trained))
                 t_train = time.perf_counter() - t0
@@ -161,7 +166,10 @@ def main() -> None:
         rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
                    "train_minutes": minutes}  # fmt: skip
         if m in VARIANTS or m == "regression":
-            rows[m] |= _learning_figures(run, args, open_loop_check)
+            figures = run / "bench_learning.json"  # kept beside the run, so --reuse does not redo them
+            if not (args.reuse and figures.is_file()):
+                figures.write_text(json.dumps(_learning_figures(run, args, open_loop_check)))
+            rows[m] |= json.loads(figures.read_text())
         print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
         _write(args, rows, describe(), len(episodes), ec)
 
