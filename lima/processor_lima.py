@@ -59,6 +59,10 @@ class LimaProcessor:
             return read_steps(layout.slot(z, slot), steps, dim, self.config.patch)
         return layout.read_vector(z, slot, steps * dim).reshape(z.shape[0], steps, dim)
 
+    def write_coarse(self, z_dream: torch.Tensor, coarse: torch.Tensor) -> None:
+        """Put a (B, coarse_steps, 56) coarse action prior into a Dreamer-layout latent (in place)."""
+        self._write_steps(self.dream, z_dream, "action", coarse)
+
     def read_coarse(self, z_dream: torch.Tensor) -> torch.Tensor:
         """(B, coarse_steps, 56) normalized coarse action prior from a Dreamer-layout latent."""
         c = self.config
@@ -89,8 +93,7 @@ class LimaProcessor:
     ) -> torch.Tensor:
         """(B, C, 8, H, W); ``chunk_norm`` is (B, K, 56) normalized, ``state_norm`` (B, 56)."""
         z = self.dreamer_condition(views, state_norm)
-        coarse = chunk_norm[:, :: self.stride]  # (B, coarse_steps, 56)
-        self._write_steps(self.dream, z, "action", coarse)
+        self.write_coarse(z, chunk_norm[:, :: self.stride])  # (B, coarse_steps, 56)
         if self.config.future_visual_intent:
             for cam, lat in futures.items():
                 self.dream.write(z, FUTURE_SLOT[cam], lat)

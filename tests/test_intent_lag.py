@@ -41,18 +41,23 @@ def test_lag_steps_converts_seconds_to_control_steps_and_flags_clipping():
     assert lag_steps(None, 0.5, 30.0, 24) == (0, False)  # no time stamps: counts as fresh
 
 
-def test_the_bridge_prior_is_the_coarse_action_moved_on_by_the_lag():
-    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4, intent_lag=8)
+@pytest.mark.parametrize("layout", ["tile", "per_step"])
+def test_the_bridge_prior_is_the_coarse_action_moved_on_by_the_lag(layout):
+    cfg = preset("tiny", image_size=64, patch=2, chunk=16, coarse_steps=4, intent_lag=8, action_layout=layout)
     proc = LimaProcessor(cfg, np.zeros(56), np.ones(56))
     coarse = torch.randn(2, 4, 56)  # (B, coarse_steps, 56), one value per 4 control steps
     z_int = proc.dream.empty(2)
-    proc.dream.write_vector(z_int, "action", coarse.reshape(2, -1))
+    proc.write_coarse(z_int, coarse)
     views = {c: torch.zeros(2, cfg.latent_channels, cfg.latent_hw, cfg.latent_hw) for c in CAMERAS}
     chunk = proc.read_chunk(proc.bridge_prior(z_int, views, torch.tensor([0, 5])))  # (2, 16, 56)
     steps = coarse.repeat_interleave(4, dim=1)  # (2, 16, 56): the coarse prior along the horizon
     torch.testing.assert_close(chunk[0], steps[0])
     idx = np.minimum(np.arange(16) + 5, 15)
     torch.testing.assert_close(chunk[1], steps[1, idx])
+    # relative chunks: a prior relative to the intent's older state, re-referred to the current one
+    offset = torch.randn(2, 56)
+    moved = proc.read_chunk(proc.bridge_prior(z_int, views, torch.tensor([0, 5]), offset))
+    torch.testing.assert_close(moved, chunk + offset[:, None], rtol=1e-5, atol=1e-5)
 
 
 def test_training_items_carry_the_older_frame_the_intent_is_computed_from(episodes_128):

@@ -165,8 +165,10 @@ def test_dart_noise_is_sent_recorded_and_kept_out_of_the_label(tmp_path):
     noise_rec = ep[schema.COMMAND_NOISE]
     np.testing.assert_allclose(np.array(sent), ep["action"] + noise_rec, rtol=0, atol=1e-12)
     assert np.abs(noise_rec[:, 12:]).max() == 0 and 0.005 < noise_rec[:, :12].std() < 0.05  # arms only
-    # correlated over ticks (an Ornstein-Uhlenbeck process, not white jitter)
-    assert np.corrcoef(noise_rec[:-1, 6], noise_rec[1:, 6])[0, 1] > 0.8
+    # correlated over ticks (an Ornstein-Uhlenbeck process, lag-1 correlation exp(-1/9) = 0.9 at
+    # 30 fps, not white jitter), pooled over the arm joints
+    arm = noise_rec[:, :12]
+    assert np.corrcoef(arm[:-1].ravel(), arm[1:].ravel())[0, 1] > 0.6
     assert json.loads(ep["attrs"][schema.COMMAND_NOISE])["arm_rad"] == 0.02
     rep = replay_episode(kept[0].path)  # the replay sends label + noise and follows the states exactly
     assert rep.arm_error_max_rad < 1e-9

@@ -42,8 +42,11 @@ def test_the_check_compares_with_holding_still_on_the_sampled_frames(run, episod
 
     monkeypatch.setattr(Policy, "reset", spy)
     report = open_loop_check(run, episodes_128, samples=5, seed=3)
-    # each frame is judged under the instruction it was recorded with (an empty one changes the chunks)
-    assert told == ["Use the right hand to grasp the red cup and stack it into the blue cup."] * 5
+    # each frame is judged under the instruction it was recorded with (an empty one changes the chunks),
+    # once with a fresh intent and once with the intent of 16 steps before, as the runtime hands it
+    assert told == ["Use the right hand to grasp the red cup and stack it into the blue cup."] * 10
+    assert set(report.aged) == {16} and np.isfinite(report.aged[16]["right_wrist_cm"])
+    assert "intent 16 steps old" in report.format_table()
     assert report.samples == 5 and set(report.policy_error) == set(PARTS)
     # the hold-still figure, recomputed from the same frames by hand
     ds = EpisodeDataset(episodes_128, WindowConfig(chunk=32, future_offsets=(32,), image_size=128))
