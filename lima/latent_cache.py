@@ -82,25 +82,69 @@ class LatentCache:
     (total frames, C, h, w) in float16, episode ``e`` starting at row ``start[e]``."""
 
     def __init__(
-        self, tokenizer: ConvAutoencoder, dataset: EpisodeDataset, batch: int = 128, progress: bool = False
+        self,
+        tokenizer: ConvAutoencoder,
+        dataset: EpisodeDataset,
+        batch: int = 128,
+        progress: bool = False,
+        reuse: LatentCache | None = None,
     ):
+        """Encode every view; an episode that ``reuse`` (a cache of the same tokenizer, see
+        :meth:`load_reusable`) already holds is copied from it instead, so a DAgger round that adds
+        corrections to the demonstrations encodes only the new episodes."""
         from tqdm import tqdm
 
         device = next(tokenizer.parameters()).device
         self.start = np.cumsum([0] + [ep["n"] for ep in dataset.episodes[:-1]])
+        self.episode_keys = self.keys_of_episodes(dataset)
+        self.tokenizer_key = self.key_of_tokenizer(tokenizer)
+        if reuse is not None and reuse.tokenizer_key != self.tokenizer_key:
+            raise ValueError("LatentCache: the cache to reuse was encoded by another tokenizer")
+        held = {} if reuse is None else {k: e for e, k in enumerate(reuse.episode_keys)}
         self.latents: dict[str, torch.Tensor] = {}
-        total = sum(ep["n"] for ep in dataset.episodes) * len(dataset.cameras)
+        todo = [e for e, k in enumerate(self.episode_keys) if k not in held]
+        total = sum(dataset.episodes[e]["n"] for e in todo) * len(dataset.cameras)
         bar = tqdm(total=total, disable=not progress, desc="lima encode views", unit="view")
         with torch.no_grad():
             for cam in dataset.cameras:
                 rows = []
                 for e, ep in enumerate(dataset.episodes):
+                    src = held.get(self.episode_keys[e])
+                    if src is not None and cam in reuse.latents:
+                        a = int(reuse.start[src])
+                        rows.append(reuse.latents[cam][a : a + ep["n"]])
+                        continue
                     for t0 in range(0, ep["n"], batch):
                         frames = [dataset.view(e, cam, t) for t in range(t0, min(ep["n"], t0 + batch))]
                         rows.append(tokenizer.encode(_batch_to_tensor(frames).to(device)).half().cpu())
                         bar.update(len(frames))
                 self.latents[cam] = torch.cat(rows)  # (N_total, C, h, w)
         bar.close()
+        self.reused = len(dataset.episodes) - len(todo)  # episodes copied from ``reuse``
+
+    @staticmethod
+    def key_of_tokenizer(tokenizer: ConvAutoencoder) -> str:
+        """Every tokenizer tensor (weights and standardization)."""
+        h = hashlib.sha256()
+        for name, tensor in sorted(tokenizer.state_dict().items()):
+            h.update(name.encode())
+            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+        return h.hexdigest()
+
+    @staticmethod
+    def keys_of_episodes(dataset: EpisodeDataset) -> list[str]:
+        """Per episode, what its views' latents depend on, by content rather than by path (the same
+        file hard-linked into another training folder keeps its key): its frame count, every camera's
+        JPEG offsets (a frame's compressed size), its recorded states, and the view size."""
+        keys = []
+        for ep in dataset.episodes:
+            h = hashlib.sha256(f"{ep['n']}:{dataset.config.image_size}".encode())
+            for cam in dataset.cameras:
+                h.update(cam.encode())
+                h.update(np.ascontiguousarray(ep["ends"][cam][: ep["n"]]).tobytes())
+            h.update(np.ascontiguousarray(ep["state"][: ep["n"]]).tobytes())
+            keys.append(h.hexdigest())
+        return keys
 
     @staticmethod
     def key(tokenizer: ConvAutoencoder, dataset: EpisodeDataset) -> str:
@@ -120,7 +164,11 @@ class LatentCache:
         """Write the cache (written to a temporary name first, so a crash leaves no partial file)."""
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        torch.save({"key": key, "start": torch.from_numpy(self.start), "latents": self.latents}, tmp)
+        torch.save(
+            {"key": key, "start": torch.from_numpy(self.start), "latents": self.latents,
+             "tokenizer_key": self.tokenizer_key, "episode_keys": self.episode_keys},
+            tmp,
+        )  # fmt: skip
         tmp.replace(path)
 
     @classmethod
@@ -132,8 +180,27 @@ class LatentCache:
         saved = torch.load(path, weights_only=True)
         if saved.get("key") != key:
             return None
+        return cls._from_saved(saved)
+
+    @classmethod
+    def load_reusable(cls, path: str | Path, tokenizer: ConvAutoencoder) -> LatentCache | None:
+        """The cache saved at ``path`` if this tokenizer encoded it, whatever episodes it holds (for
+        ``reuse``); None if there is none, another tokenizer's, or one saved without episode keys."""
+        path = Path(path)
+        if not path.is_file():
+            return None
+        saved = torch.load(path, weights_only=True)
+        if saved.get("tokenizer_key") != cls.key_of_tokenizer(tokenizer) or "episode_keys" not in saved:
+            return None
+        return cls._from_saved(saved)
+
+    @classmethod
+    def _from_saved(cls, saved: dict) -> LatentCache:
         cache = cls.__new__(cls)
         cache.start, cache.latents = saved["start"].numpy(), saved["latents"]
+        cache.tokenizer_key = saved.get("tokenizer_key")
+        cache.episode_keys = list(saved.get("episode_keys", []))
+        cache.reused = 0
         return cache
 
     def get(self, cam: str, e: int, t: int) -> torch.Tensor:
@@ -181,6 +248,7 @@ def standardized_cache(
     mean, std = cache.channel_stats()
     tokenizer.set_latent_stats(mean.to(tokenizer.latent_shift.device), std.to(tokenizer.latent_scale.device))
     cache.standardize(mean, std)
+    cache.tokenizer_key = LatentCache.key_of_tokenizer(tokenizer)  # the rows are now the standardized one's
     return cache
 
 

@@ -299,7 +299,14 @@ def train(
                 link_cache_file(shared_cache, cache_file)
         if cache is None:
             if resumed or shared_cache is not None:  # the standardization comes with the tokenizer
-                cache = LatentCache(tok, dataset, progress=show)
+                # episodes the adopted tokenizer's (or this run's) saved cache holds are copied, not
+                # encoded again: a DAgger round's folder is the demonstrations plus its corrections
+                reuse = None
+                for src in (shared_cache, cache_file if resumed else None):
+                    if src is not None and reuse is None:
+                        reuse = LatentCache.load_reusable(src, tok)
+                cache = LatentCache(tok, dataset, progress=show, reuse=reuse)
+                del reuse
             else:
                 cache = standardized_cache(tok, dataset, show)
             if tc.cache_on_disk and rank == 0:

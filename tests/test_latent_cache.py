@@ -207,3 +207,37 @@ def test_linking_a_cache_file_to_itself_keeps_it(tmp_path):
     link_cache_file(tmp_path / "link.pt", src)  # or a link back to its source
     assert src.read_bytes() == b"cached views" == (tmp_path / "link.pt").read_bytes()
     assert src.stat().st_ino == (tmp_path / "link.pt").stat().st_ino
+
+
+def test_a_cache_copies_the_episodes_a_cache_of_the_same_tokenizer_holds(dataset, tmp_path):
+    tok = ConvAutoencoder()
+    freeze(tok)
+    standardized_cache(tok, dataset)  # the tokenizer's standardization, as a frozen run's
+    full = LatentCache(tok, dataset)  # every episode encoded by it
+    # a folder holding the first episode only (hard-linked, as a DAgger round's folder is built)
+    sub_dir = tmp_path / "first"
+    sub_dir.mkdir()
+    (sub_dir / dataset.paths[0].name).hardlink_to(dataset.paths[0])
+    sub = EpisodeDataset(sub_dir, dataset.config)
+    first = LatentCache(tok, sub)
+    first.save(tmp_path / "first.pt", LatentCache.key(tok, sub))
+    reusable = LatentCache.load_reusable(tmp_path / "first.pt", tok)
+    assert reusable is not None and reusable.episode_keys == LatentCache.keys_of_episodes(sub)
+    encoded: list[int] = []
+    real_encode = tok.encode
+    tok.encode = lambda x: (encoded.append(x.shape[0]), real_encode(x))[1]
+    try:
+        grown = LatentCache(tok, dataset, reuse=reusable)
+    finally:
+        del tok.encode
+    n0 = dataset.episodes[0]["n"]
+    total = sum(ep["n"] for ep in dataset.episodes)
+    assert grown.reused == 1 and sum(encoded) == (total - n0) * len(dataset.cameras)
+    for cam in dataset.cameras:  # byte for byte what encoding everything gives
+        assert torch.equal(grown.latents[cam], full.latents[cam])
+    # another tokenizer's cache is never reused
+    other = ConvAutoencoder()
+    freeze(other)
+    assert LatentCache.load_reusable(tmp_path / "first.pt", other) is None
+    with pytest.raises(ValueError, match="another tokenizer"):
+        LatentCache(other, dataset, reuse=reusable)
