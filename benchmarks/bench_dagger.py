@@ -41,7 +41,10 @@ def main() -> None:
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--preset", default="regression", help="what each round trains (a lima train preset)")
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--takeovers", type=int, default=60, help="corrections recorded per round")
+    ap.add_argument(
+        "--takeovers", type=int, nargs="+", default=[60],
+        help="corrections recorded in each round (the last number repeats for later rounds)",
+    )  # fmt: skip
     ap.add_argument("--takeover-seed", type=int, default=5000, help="round r records on seeds S + 1000 r + i")
     ap.add_argument("--policy-seconds", type=float, nargs=2, default=(4.0, 16.0), metavar=("LO", "HI"))
     ap.add_argument("--jobs", type=int, default=2, help="lima takeover processes in parallel")
@@ -77,7 +80,8 @@ def main() -> None:
         if r > 0:  # record corrections with the previous round's policy, then train on everything
             rec_dir = args.out / "corrections" / f"round{r}"
             t0 = time.perf_counter()
-            recorded = _record(args, policy, rec_dir, args.takeover_seed + 1000 * (r - 1))
+            n = args.takeovers[min(r, len(args.takeovers)) - 1]
+            recorded = _record(args, policy, rec_dir, args.takeover_seed + 1000 * (r - 1), n)
             row["record_minutes"] = (time.perf_counter() - t0) / 60
             good = [p for p in recorded if inspect_episode(p).success]
             row |= {"recorded": len(recorded), "kept": len(good)}
@@ -115,16 +119,16 @@ def main() -> None:
         _write(args, rows, describe(), ec, doc_path)
 
 
-def _record(args, policy: Path, out: Path, seed: int) -> list[Path]:
-    """``args.takeovers`` corrections by ``args.jobs`` ``lima takeover`` processes over consecutive seeds;
-    the episode files, in seed order (a round already recorded in ``out`` is kept)."""
+def _record(args, policy: Path, out: Path, seed: int, total: int) -> list[Path]:
+    """``total`` corrections by ``args.jobs`` ``lima takeover`` processes over consecutive seeds; the
+    episode files, in seed order (a round already recorded in ``out`` is kept)."""
     done = sorted(out.glob("job*/episode_*.h5"))
-    if len(done) >= args.takeovers:
-        return done[: args.takeovers]
-    per = -(-args.takeovers // args.jobs)
+    if len(done) >= total:
+        return done
+    per = -(-total // args.jobs)
     procs = []
     for j in range(args.jobs):
-        n = min(per, args.takeovers - j * per)
+        n = min(per, total - j * per)
         if n <= 0:
             continue
         cmd = [sys.executable, "-m", "lima", "takeover", "--policy", str(policy), "--task", args.task,
@@ -174,7 +178,8 @@ def _write(args, rows: list[dict], machine: dict, ec, doc_path: Path) -> None:
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
         f"torch {machine.get('torch')}.",
         f"Command: `{cmd}`",
-        f"Each round: {args.takeovers} corrections recorded by `lima takeover` with the previous round's "
+        f"Each round: {'/'.join(map(str, args.takeovers))} corrections recorded by `lima takeover` with "
+        "the previous round's "
         f"policy driving for U({args.policy_seconds[0]:g}, {args.policy_seconds[1]:g}) s (the expert with "
         "human-like disturbances after it; those it finished with success kept), then a new policy trained "
         f"from scratch for {args.budget_minutes:g} min on the {rows[0]['demos'] if rows else '?'} "

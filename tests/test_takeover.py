@@ -86,15 +86,39 @@ def test_a_cup_already_in_the_hand_is_carried_on_not_dropped(tmp_path):
     assert red_z.min() > 0.02  # never back on the table: held, then resting nested in the blue cup
 
 
-def test_takeover_config_and_tasks_are_checked(tmp_path):
+def test_takeover_config_and_tasks_are_checked(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="policy_seconds"):
         TakeoverConfig(policy_seconds=(5.0, 2.0))
     with pytest.raises(ValueError, match="max_seconds 8"):
         TakeoverConfig(policy_seconds=(3.0, 9.0), max_seconds=8.0)
     with pytest.raises(ValueError, match="episodes must be >= 1, got 0"):
         TakeoverConfig(episodes=0)
-    with pytest.raises(ValueError, match=r"'make_coffee' mid-task.*stack_cup"):
+    from teleop.experts.make_coffee import MakeCoffeeExpert
+
+    monkeypatch.setattr(MakeCoffeeExpert, "supports_takeover", False)  # an expert that cannot
+    with pytest.raises(ValueError, match=r"'make_coffee' mid-task.*assemble_package.*stack_cup"):
         record_takeovers(HoldStill, tmp_path, TakeoverConfig(task="make_coffee", episodes=1))
+
+
+@pytest.mark.parametrize(
+    ("task", "seconds", "notes"),
+    [
+        # the policy (here the expert itself) has the transparent part up and its black grasp closing
+        ("assemble_package", 6.0, ["takeover: the package_clear is in the left hand",
+                                   "right: takeover: the grasp under way on the package_black completed"]),
+        # the coffee is poured (latched) and the kettle is in the right hand: only the water is poured
+        ("make_coffee", 11.0, ["takeover: the coffee is poured",
+                               "takeover: the kettle is in the right hand"]),
+    ],
+)  # fmt: skip
+def test_the_bimanual_experts_take_over_mid_task(task, seconds, notes, tmp_path):
+    cfg = TakeoverConfig(task=task, episodes=1, seed=0, policy_seconds=(seconds, seconds), max_seconds=45.0,
+                         image_size=64)  # fmt: skip
+    (res,) = record_takeovers(lambda rig: ScriptedEvalPolicy(rig, task), tmp_path, cfg, log=lambda _: None)
+    assert res.notes == notes
+    assert res.success and res.expert_finished and res.takeover_frame == round(30 * seconds)
+    with h5py.File(res.path, "r") as f:
+        assert all(json.loads(f.attrs["stages"]).values())
 
 
 def test_labels_from_frame_outside_the_episode_is_named(held, tmp_path):

@@ -8,6 +8,9 @@ while the kettle is still in the air on the right. A pour rolls the forearm so t
 sideways, towards the cup, until its lip — computed from where the container actually sits in the hand —
 is over the cup's mouth. While one container pours the other waits beside the cup, and the bag goes back
 on the table while the kettle pours, so the plan fits the 25 s episode with a re-grasp to spare.
+
+Taking over from a policy (``takeover``): pours already made are not made again, a container or the cup
+already in its hand is kept and lifted clear, anything else is picked where it stands now.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from robots.sharpa_wave import Side
 from robots.tasks.make_coffee import BAG, CUP, KETTLE
 from robots.tasks.stack_cup_script import closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
-from teleop.experts.pick import PickTiming, parallel, pick
+from teleop.experts.pick import PickTiming, lift_held, parallel, pick
 from teleop.experts.registry import register_expert
 from teleop.experts.side_grasp import SideGrasp, align_z, pose, wrist_for_object
 
@@ -49,6 +52,7 @@ PICK_TIMING = PickTiming(pre=0.8, final=0.7, final_redo=0.5, close=0.7, lift=1.0
 @register_expert("make_coffee")
 class MakeCoffeeExpert(TaskExpert):
     task = "make_coffee"
+    supports_takeover = True
 
     def pick(self, side: Side, name: str, grasp: SideGrasp, regrasp: bool) -> Iterator[None]:
         """Grasp ``name`` with ``side``'s hand and lift it 10 cm; sets ``self.holding[side]``."""
@@ -102,52 +106,91 @@ class MakeCoffeeExpert(TaskExpert):
         S.add(0.4, T)
         yield
 
+    def _bag_home(self) -> np.ndarray:
+        """Where the bag goes back down: where it stands, or (held already, in a takeover) the middle of
+        its start region, clear of the cup."""
+        if not self._holds(BAG, "left_hand"):
+            return self.body_pos(BAG)[:2]
+        (x0, x1), (y0, y1) = self.rig.task.bag_region  # type: ignore[union-attr]
+        return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+
     def plan(self) -> Iterator[None]:
         self.holding: dict[Side, bool] = {"left": False, "right": False}
         grasps = {"left": SideGrasp("left", -np.pi / 2), "right": SideGrasp("right", np.pi / 2)}
-        bag_xy = self.body_pos(BAG)[:2]
+        bag_xy = self._bag_home()
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
         regrasp_side = self.rng.choice(["left", "right"]) if regrasp else None
-        yield from parallel(
-            self.pick("left", BAG, grasps["left"], regrasp_side == "left"),
-            self.pick("right", KETTLE, grasps["right"], regrasp_side == "right"),
-        )
-        if not all(self.holding.values()):
+        # Taking over from a policy: pours it already made (latched) are not made again, containers
+        # already in their hands are kept and lifted clear, the rest is picked where it stands now.
+        reached = self.rig.tracker.reached if self.takeover else {}
+        coffee_done, water_done = bool(reached.get("pour_coffee")), bool(reached.get("pour_water"))
+        if coffee_done:
+            self.notes.append("takeover: the coffee is poured")
+        if water_done:
+            self.notes.append("takeover: the water is poured")
+        needs = {"left": None if coffee_done else BAG, "right": None if water_done else KETTLE}
+        picks = []
+        for side, name in needs.items():
+            if name is None:
+                continue
+            if self.takeover and self._holds(name, f"{side}_hand"):
+                self.notes.append(f"takeover: the {name} is in the {side} hand")
+                self.holding[side] = True
+                picks.append(lift_held(self, side, name, lift_to=PICK_TIMING.lift_height))
+            else:
+                picks.append(self.pick(side, name, grasps[side], regrasp_side == side))
+        if coffee_done and self._holds(BAG, "left_hand"):  # poured, still held: put it down first
+            picks.append(self.put_back("left", BAG, grasps["left"], bag_xy))
+        yield from parallel(*picks)
+        if not all(self.holding[s] for s, name in needs.items() if name is not None):
             return
         L, R = self.script["left"], self.script["right"]
-        # both containers beside the cup, upright; the bag pours while the kettle waits
-        bag_pre, bag_tip, bag_lip, _ = self._pour_poses("left", BAG)
-        kettle_pre, kettle_tip, kettle_lip, _ = self._pour_poses("right", KETTLE)
-        L.add(1.2, bag_pre)
-        R.add(1.2, kettle_pre)
-        yield
-        yield from self.pour("left", BAG, bag_pre, bag_tip, bag_lip)
+        if not water_done:
+            kettle_pre, kettle_tip, kettle_lip, _ = self._pour_poses("right", KETTLE)
+        if not coffee_done:
+            # both containers beside the cup, upright; the bag pours while the kettle waits
+            bag_pre, bag_tip, bag_lip, _ = self._pour_poses("left", BAG)
+            L.add(1.2, bag_pre)
+            if not water_done:
+                R.add(1.2, kettle_pre)
+            yield
+            yield from self.pour("left", BAG, bag_pre, bag_tip, bag_lip)
+        elif not water_done:
+            R.add(1.2, kettle_pre)
+            yield
         # the kettle pours while the bag goes back and the left hand comes to behind the cup
         cup_grasp = grasps["left"]
         behind = cup_grasp.T_base_wrist(self.body_pos(CUP), back=0.10, up=0.10)
         behind[1, 3] += 0.04  # well clear of the kettle's hand
-        yield from parallel(
-            self.put_back("left", BAG, grasps["left"], bag_xy),
-            self.pour("right", KETTLE, kettle_pre, kettle_tip, kettle_lip),
-        )
-        L.add(0.8, behind)
+        after = []
+        if not coffee_done:
+            after.append(self.put_back("left", BAG, grasps["left"], bag_xy))
+        if not water_done:
+            after.append(self.pour("right", KETTLE, kettle_pre, kettle_tip, kettle_lip))
+        yield from parallel(*after)
+        if not self._holds(CUP, "left_hand"):
+            L.add(0.8, behind)
         yield
         # the left hand takes the cup; the right hand takes the kettle out of the way
         T, _ = R.last
         T[:3, 3] += [0.0, -0.06, 0.0]
         R.add(1.0, T)
         grip = self.gloves["left"].shape_for_joints(closed_hand())
-        for _ in range(2):
-            p = self.body_pos(CUP)
-            L.add(0.7, cup_grasp.T_base_wrist(p, back=0.07), OPEN_HAND)
-            L.add(0.6, cup_grasp.T_base_wrist(p))
-            L.add(0.6, hand=grip)
-            L.add(0.8, cup_grasp.T_base_wrist(p, up=0.10))
-            yield
-            if self._holds(CUP, "left_hand"):
-                break
-            self.notes.append("left: cup grasp missed, re-grasping")
-            L.add(0.5, hand=OPEN_HAND)
+        if self.takeover and self._holds(CUP, "left_hand"):
+            self.notes.append("takeover: the cup is in the left hand")
+            yield from lift_held(self, "left", CUP, lift_to=0.10, lift=0.8, hold=0.0)
+        else:
+            for _ in range(2):
+                p = self.body_pos(CUP)
+                L.add(0.7, cup_grasp.T_base_wrist(p, back=0.07), OPEN_HAND)
+                L.add(0.6, cup_grasp.T_base_wrist(p))
+                L.add(0.6, hand=grip)
+                L.add(0.8, cup_grasp.T_base_wrist(p, up=0.10))
+                yield
+                if self._holds(CUP, "left_hand"):
+                    break
+                self.notes.append("left: cup grasp missed, re-grasping")
+                L.add(0.5, hand=OPEN_HAND)
         (x0, x1), (y0, y1), (z0, z1) = self.rig.task.target_zone  # type: ignore[union-attr]
         goal = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
         T_w_cup = np.linalg.inv(self.T_base_wrist("left")) @ pose(self.body_pos(CUP), self.body_R(CUP))

@@ -13,6 +13,8 @@ import dataclasses
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import numpy as np
+
 from robots.sharpa_wave import Side
 from robots.tasks.stack_cup_script import closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
@@ -23,7 +25,7 @@ from teleop.experts.side_grasp import SideGrasp
 class PickTiming:
     """Durations (s) and distances (m) of one pick."""
 
-    turn: float = 1.0  # into the grasp orientation, high above the object
+    turn: float | None = 1.0  # into the grasp orientation, high above the object (None: already turned)
     hover: float | None = None  # then at the grasp's own yaw, still high (None: go on directly)
     approach: float = 0.8  # down to 8 cm behind, 10 cm up (first attempt)
     approach_again: float = 1.0  # the same on a later attempt
@@ -63,7 +65,8 @@ def pick(
     # Turn into the grasp out of the yaw-0 side grasp, high above the table: straight from home the arm's
     # IK takes the branch with its wrist below the hand, which then runs into the table.
     p = expert.body_pos(name)
-    S.add(t.turn, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
+    if t.turn is not None:
+        S.add(t.turn, dataclasses.replace(grasp, yaw=0.0).T_base_wrist(p, back=0.08, up=0.12), OPEN_HAND)
     if t.hover is not None:
         S.add(t.hover, grasp.T_base_wrist(p, back=0.08, up=0.12))
     redo = False  # after a do-over the open hand is still at the object: no need to come in again
@@ -103,6 +106,66 @@ def pick(
         S.add(t.miss_back, grasp.T_base_wrist(expert.body_pos(name), back=0.08, up=0.10))
         yield
     expert.notes.append(f"{side}: gave up, the {name} is not in the hand")
+
+
+def lift_held(
+    expert: TaskExpert,
+    side: Side,
+    name: str,
+    grip: np.ndarray | None = None,
+    lift_to: float = 0.13,
+    close: float = 0.5,
+    lift: float = 1.0,
+    hold: float = 0.3,
+) -> Iterator[None]:
+    """Take over an object ``side``'s hand already holds (a policy's grasp, :attr:`TaskExpert.takeover`):
+    close the hand to the expert's own grip (``grip``, a glove shape; default the wrap :func:`pick`
+    closes to) and lift until the object's bottom is ``lift_to`` above the table (never lower it), so
+    what follows starts from where the expert's own pick would have left it."""
+    S = expert.script[side]
+    S.add(close, hand=expert.gloves[side].shape_for_joints(closed_hand()) if grip is None else grip)
+    T, _ = S.last
+    T[2, 3] += max(0.0, lift_to - expert.body_pos(name)[2])
+    S.add(lift, T)
+    if hold:
+        S.add(hold)
+    yield
+
+
+def back_off(
+    expert: TaskExpert, side: Side, approach: np.ndarray, back: float = 0.08, up: float = 0.06
+) -> Iterator[None]:
+    """Open ``side``'s hand where it is and draw the wrist ``back`` m against ``approach`` (the grasp's
+    approach direction) and ``up`` m up: how a takeover leaves a grasp a policy had under way, or an
+    object the policy set down, before the expert's own plan goes on."""
+    S = expert.script[side]
+    S.add(0.6, hand=OPEN_HAND)
+    T, _ = S.last
+    T[:3, 3] -= back * np.asarray(approach, float)
+    T[2, 3] += up
+    S.add(0.8, T)
+    yield
+
+
+def resume_pick(
+    expert: TaskExpert,
+    side: Side,
+    name: str,
+    grasp: SideGrasp,
+    held: Callable[[], bool],
+    timing: PickTiming | None = None,
+    lift_to: float = 0.13,
+) -> Iterator[None]:
+    """Take over a grasp a policy had under way (the hand at the object, not yet holding it up): close
+    and lift as the expert would; if the object is then not held, open, back off and pick it anew.
+    Sets ``expert.holding[side]``."""
+    yield from lift_held(expert, side, name, lift_to=lift_to)
+    if held():
+        expert.notes.append(f"{side}: takeover: the grasp under way on the {name} completed")
+        expert.holding[side] = True
+        return
+    yield from back_off(expert, side, grasp.approach)
+    yield from pick(expert, side, name, grasp, held, False, timing)
 
 
 def parallel(*plans: Iterator[None]) -> Iterator[None]:

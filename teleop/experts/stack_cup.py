@@ -16,6 +16,7 @@ import numpy as np
 from robots.tasks.stack_cup import BASE, PICK
 from robots.tasks.stack_cup_script import FINGER_REACH, PALM_TO_CUP_AXIS, R_GRASP, closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
+from teleop.experts.pick import lift_held
 from teleop.experts.registry import register_expert
 
 # The grasp geometry of the joint-space script (palm behind the cup, fingers around it, thumb up), with
@@ -57,23 +58,12 @@ class StackCupExpert(TaskExpert):
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
         if self.takeover and self._cup_in_hand():  # a policy's grasp: close the hand on it, lift it clear
             self.notes.append("takeover: the cup is in the hand")
-            yield from self._lift_held(grip)
+            yield from lift_held(self, "right", PICK, grip)
         else:
             yield from self._grasp(grip, regrasp)
             if not self._cup_in_hand():
                 return
         yield from self._carry_and_place(nest)
-
-    def _lift_held(self, grip: np.ndarray) -> Iterator[None]:
-        """Take over a cup the hand already holds: close the hand to the expert's grip and lift the cup to
-        the expert's own lift height (its bottom 13 cm up), so the carry passes over the blue rim."""
-        R = self.script["right"]
-        R.add(0.5, hand=grip)
-        T_w, _ = R.last
-        T_w[2, 3] += max(0.0, 0.13 - self.body_pos(PICK)[2])
-        R.add(1.0, T_w)
-        R.add(0.3)
-        yield
 
     def _grasp(self, grip: np.ndarray, regrasp: bool) -> Iterator[None]:
         """Grasp the red cup from the side, up to ``max_grasps`` times (a missed grasp is tried again)."""
