@@ -10,8 +10,9 @@ states no demonstration holds (the policy-quality table: the regression head fit
 policy drives each episode for a random time, the task's scripted expert takes the robot over as the
 policy left it and finishes, and only the frames the expert drove are labels. Corrections the expert
 finished with success join the training folder (hard links: the demonstrations, then every round's
-kept corrections); the next policy trains from scratch on it at the same wall-clock budget, adopting
-the same frozen tokenizer (views it already encoded are copied, not encoded again), and is measured
+kept corrections); the next policy trains from scratch on it for the same wall-clock minutes of
+optimizer steps (``TrainConfig.budget_includes_setup=False``: encoding the new views comes first),
+adopting the same frozen tokenizer (views it already encoded are copied, not encoded again), and is measured
 open loop (training and held-out episodes) and closed loop (the same trial seeds every round).
 
 Round 0 is the start policy as given, evaluated on the same seeds. The recording runs ``--jobs``
@@ -55,6 +56,7 @@ def main() -> None:
     ap.add_argument("--max-seconds", type=float, default=25.0, help="simulated time limit per trial")
     ap.add_argument("--open-loop-samples", type=int, default=64)
     ap.add_argument("--results", type=Path, default=None, help="results stem")
+    ap.add_argument("--reuse", action="store_true", help="keep rounds already trained and evaluated")
     args = ap.parse_args()
     if args.results is None:
         args.results = Path("benchmarks/results") / f"dagger_{args.task}"
@@ -92,11 +94,15 @@ def main() -> None:
             tc = TrainConfig(
                 steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
                 checkpoint_every=args.max_steps, max_minutes=args.budget_minutes,
-                tokenizer_from=str(args.tokenizer_from),
+                budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
             )  # fmt: skip
-            t0 = time.perf_counter()
-            train(data, run, resolve_preset(args.preset), tc, progress=False)
-            row["train_minutes"] = (time.perf_counter() - t0) / 60
+            timing = run / "bench_train_minutes.json"
+            if not (args.reuse and (run / "history.json").is_file()):
+                t0 = time.perf_counter()
+                train(data, run, resolve_preset(args.preset), tc, progress=False)
+                timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
+            if timing.is_file():  # set-up (encoding the new episodes' views) included
+                row["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
             policy = run
         else:
             data = args.demos
@@ -109,8 +115,11 @@ def main() -> None:
                 rep = open_loop_check(policy, folder, samples=args.open_loop_samples, seed=0)
                 row[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
                                             "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
-        choice = choose_policy(str(policy), args.task)
-        report = evaluate(choice.make, args.out / "eval" / f"round{r}", ec).to_json()
+        report_dir = args.out / "eval" / f"round{r}"
+        if args.reuse and (report_dir / "report.json").is_file():
+            report = json.loads((report_dir / "report.json").read_text())
+        else:
+            report = evaluate(choose_policy(str(policy), args.task).make, report_dir, ec).to_json()
         row["summary"] = report["summary"]
         row["row_policy"] = report["policy"]
         rows.append(row)

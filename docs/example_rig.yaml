@@ -44,7 +44,7 @@ cameras:
   fps: 30
 
 link:                        # the operator station (MAVLink 2, signed)
-  host: 127.0.0.1            # the rig host's listening address; the operator PC's LAN address in a lab
+  host: 127.0.0.1            # the address the rig host listens on: its own LAN address in a lab (where the operator PC sends)
   port: 14600
   key_file: operator_link.key   # 32-byte key shared with the operator PC (lima-teleop link-keygen)
   hold_after_s: 0.3          # no heartbeat for this long: the rig holds

@@ -54,6 +54,10 @@ class TrainConfig:
     weight_decay: float = 0.01
     ema_decay: float = 0.999  # upper bound; early on it is (1 + step) / (10 + step), so short runs use it
     max_minutes: float | None = None  # stop at this wall-clock budget even before ``steps`` (demo)
+    # True: ``max_minutes`` covers the whole run, set-up included (pretraining the tokenizer, encoding
+    # the views), as a newcomer's wall clock does; False: only the optimizer steps, so that runs whose
+    # set-up differs (a DAgger round encodes its new episodes first) get the same training time
+    budget_includes_setup: bool = True
     seed: int = 0
     num_workers: int = 2  # DataLoader workers (2 is best on 2 cores)
     log_every: int = 10
@@ -364,6 +368,8 @@ def train(
     }
     from tqdm import tqdm
 
+    if deadline is not None and not tc.budget_includes_setup:  # the budget starts with the first step
+        deadline = time.monotonic() + 60.0 * tc.max_minutes  # type: ignore[operator]
     bar = tqdm(total=tc.steps, initial=start, disable=not (progress and rank == 0), desc="lima train")
     amp = device.type == "cuda"
     step, t_last, seen = start, time.perf_counter(), 0
