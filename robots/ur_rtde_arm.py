@@ -47,7 +47,7 @@ class UrServoConfig:
     max_joint_velocity: float = 1.0  # software joint-speed limit on the servo stream, rad/s
     hold_after_s: float = 0.1  # deadman: a target older than this makes the arm hold
     stop_after_s: float = 0.5  # deadman: older than this, servoStop and stay stopped
-    servo_stop_deceleration: float = 10.0  # rad/s^2 passed to servoStop
+    servo_stop_deceleration: float = 10.0  # m/s^2 passed to servoStop (ur_rtde: tool-space deceleration)
     workspace_min: tuple[float, float, float] = (-0.4, -0.9, 0.0)  # flange box in the rig base frame, m
     workspace_max: tuple[float, float, float] = (1.0, 0.9, 1.2)
 

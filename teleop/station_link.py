@@ -23,6 +23,7 @@ One MAVLink packet per datagram. UDP binds 127.0.0.1 unless the rig file names a
 
 from __future__ import annotations
 
+import hmac
 import os
 import secrets
 import socket
@@ -91,7 +92,7 @@ def signature_problem(packet: bytes, key: bytes) -> str | None:
         return "unsigned"
     if len(packet) != 10 + packet[1] + 2 + SIGNATURE_LEN:
         return "malformed"
-    if sha256(key + packet[:-6]).digest()[:6] != packet[-6:]:
+    if not hmac.compare_digest(sha256(key + packet[:-6]).digest()[:6], packet[-6:]):
         return "bad_signature"
     return None
 
@@ -315,7 +316,7 @@ class StationLinkSender:
 
     def send_heartbeat(self) -> None:
         self._stamp()
-        self.mav.heartbeat_send(18, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE
+        self.mav.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE
         self.sent += 1
 
     def close(self) -> None:
