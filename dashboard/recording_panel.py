@@ -47,6 +47,8 @@ class RecordingPanel:
         ("Start", Command.START, "green"),
         ("Stop", Command.STOP, "red"),
         ("Keep", Command.KEEP, "teal"),
+        ("Success", Command.KEEP_SUCCESS, "green"),
+        ("Failure", Command.KEEP_FAILURE, "red"),
         ("Discard", Command.DISCARD, "orange"),
         ("Re-record", Command.RERECORD, "yellow"),
         ("Quit", Command.QUIT, "gray"),

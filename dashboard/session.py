@@ -12,13 +12,13 @@ from dashboard.recording_panel import DashboardControl
 from dashboard.server import Dashboard
 from recorder.episode_writer import RecorderConfig
 from retarget.profile import CalibrationProfile
-from robots.sim_rig import SimRig
+from robots.rig import Rig
 from teleop.recording import EpisodeResult, record_episodes
 from teleop.sources import OperatorSource
 
 
 def record_with_dashboard(
-    rig: SimRig,
+    rig: Rig,
     make_source: Callable[[int], OperatorSource],
     out: str | Path,
     episodes: int,
@@ -31,13 +31,15 @@ def record_with_dashboard(
     seed: int = 0,
     policy: Path | None = None,
     retarget_on: str = "tick",
+    task: str | None = None,
 ) -> list[EpisodeResult]:
-    """Record on the host clock with the dashboard's buttons as the session control."""
+    """Record on the host clock with the dashboard's buttons as the session control. ``task``: what
+    is recorded on a rig that sets up no task itself (hardware)."""
     out = Path(out)
     profile = profile or CalibrationProfile.default(operator)
-    control = DashboardControl(instruction=rig.task.instruction if rig.task else "")
+    control = DashboardControl(instruction=rig.task_instruction)
     dash = Dashboard(
-        config, description=rig.config.description, task=rig.config.task, episodes=out, policy=policy,
+        config, description=rig.description, task=rig.task_name, episodes=out, policy=policy,
         recording=(control, out), R_rig_tracking=profile.R_rig_tracking,
     )  # fmt: skip
     assert dash.recording is not None
@@ -46,7 +48,7 @@ def record_with_dashboard(
             rig, make_source, out, episodes, seconds, profile=profile, operator=operator, realtime=True,
             retarget_on=retarget_on,
             recorder=recorder, seed=seed, control=control, log=dash.recording.log,
-            on_tick=dash.session_watcher(rig), instruction=lambda: control.instruction,
+            on_tick=dash.session_watcher(rig), instruction=lambda: control.instruction, task=task,
         )  # fmt: skip
     finally:
         dash.close()

@@ -52,18 +52,23 @@ def rollout_on_rig(
     log_path: Path | None = None,
 ) -> TrialResult:
     wall0 = time.perf_counter()
+    rig.hold("the policy is warming up")  # its first call may take seconds; the arms wait held
     obs = rig.reset()
     policy.reset(trial, instruction)
     notes: list[str] = []
     queue: list[np.ndarray] = []
     actions, states = [], []
     steps = 0
+    first = True
     try:
         for _ in range(round(config.max_seconds * rig.fps)):
             if not queue:
                 obs = rig.observe()
                 states.append(obs.q)
                 chunk = np.asarray(policy.act(obs), dtype=float)
+                if first:  # computed while held, from where the rig still is
+                    rig.resume()
+                    first = False
                 if chunk.ndim != 2 or chunk.shape[1] != rig.dim or len(chunk) == 0:
                     raise ValueError(
                         f"policy {policy.name} returned a chunk of shape {chunk.shape}, want (K, 56)"
@@ -78,6 +83,8 @@ def rollout_on_rig(
         if type(exc).__name__ not in ("SafetyStopError", "DeviceError", "HandFaultError"):
             raise
         notes.append(f"{type(exc).__name__}: {exc}")
+    finally:
+        rig.hold("waiting for the operator's verdict")  # however the trial ended: no deadman stop
     reached_now, success = judge(trial, stages)
     unknown = set(reached_now) - set(stages)
     if unknown:

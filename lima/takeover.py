@@ -75,7 +75,7 @@ def record_takeovers(
 ) -> list[TakeoverResult]:
     """Record ``config.episodes`` corrections into ``out`` (episode files, as ``lima-teleop record``)."""
     from teleop.experts import expert_takeover_tasks
-    from teleop.recording import sim_episode_meta
+    from teleop.recording import episode_meta
 
     config = config or TakeoverConfig()
     if config.task not in expert_takeover_tasks():
@@ -88,7 +88,7 @@ def record_takeovers(
     with SimRig(SimRigConfig(fps=config.fps, task=config.task, image_size=size, render=True)) as rig:
         policy = make_policy(rig)
         expert = ScriptedEvalPolicy(rig, config.task, disturbances=config.disturbances, takeover=True)
-        meta = sim_episode_meta(rig, f"takeover:{policy.name}", expert.profile)
+        meta = episode_meta(rig, f"takeover:{policy.name}", expert.profile)
         instruction = rig.task.instruction if rig.task else ""
         max_steps = round(config.max_seconds * rig.fps)
         period_ns = round(1e9 / rig.fps)

@@ -35,13 +35,15 @@ class EpisodeSummary:
     servo_samples: int = 0  # joint-state samples at the rig's servo rate
     labels_from_frame: int = 0  # a correction after a policy: the first frame the demonstrator drove
     schema_version: int = schema.SCHEMA_VERSION
+    rig_kind: str = ""  # the rig's own ``kind`` (sim, real) from its ``rig`` attribute
 
     def format(self) -> str:
         ok = ("success" if self.success else "failure") if self.success_known else "outcome unknown"
         stages = ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in self.stages.items()) or "none"
         dropped = self.counts.get("dropped_frames", 0)
         return (
-            f"{Path(self.path).name}: {self.status}, task {self.task}, {self.frames} frames, "
+            f"{Path(self.path).name}: {self.status}, {self.rig_kind or 'unknown'} rig, task {self.task}, "
+            f"{self.frames} frames, "
             f"{self.duration_s:.1f} s, {self.fps_achieved:.1f}/{self.fps_nominal:.0f} fps, "
             f"sync skew {self.max_sync_skew_ms:.1f} ms, dropped {dropped}, late {self.late_frames}, "
             f"{ok}; stages: {stages}; operator samples: {self.operator_samples}; "
@@ -57,6 +59,14 @@ class EpisodeSummary:
                 else ""
             )
         )
+
+
+def _rig_kind(text) -> str:
+    try:
+        rig = json.loads(text)
+    except (TypeError, ValueError):
+        return ""
+    return str(rig.get("kind", "")) if isinstance(rig, dict) else ""
 
 
 def _open(path: Path, mode: str = "r", swmr: bool = False) -> h5py.File:
@@ -168,6 +178,7 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
             servo_samples=servo,
             labels_from_frame=int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)),
             schema_version=int(f.attrs["schema_version"]),
+            rig_kind=_rig_kind(f.attrs.get("rig", "{}")),
         )
 
 

@@ -113,7 +113,7 @@ class RealRig(Rig):
         self._target = np.zeros(DIM)
         self._next_tick: float | None = None
         self.late_steps = 0  # control periods that ended after their deadline
-        self.holding_reason: str | None = None
+        self._holds: dict[str, str] = {}  # who holds (session, link, evaluator) -> why
         self.stopped_reason: str | None = None
         self._started: list = []
         self._closed = False
@@ -132,8 +132,50 @@ class RealRig(Rig):
             raise
         self._target = self._measured_q()
         self._period_target = self._target.copy()
+        # opened, nothing commands it yet (a session still sets up): held, not left to the deadman
+        self.hold("opened; waiting for a session to start")
 
     # --- Rig interface ---------------------------------------------------------------------------
+    def describe(self) -> dict:
+        """The rig file (path and text, so an episode says exactly how it was recorded), each device's
+        identity and controller, and the control rate. No task tracker: the operator judges success."""
+        rf = self.rig_file
+        try:
+            text = rf.path.read_text()
+        except OSError as exc:  # the file was read at start; say so rather than fail the episode
+            text = f"(unreadable now: {exc})"
+        hands = {}
+        for side, h in rf.hands.items():
+            hands[side] = (
+                {"driver": h.driver, "serial": h.serial, "sdk_module": h.sdk_module}
+                if h.driver == "sharpa_sdk"
+                else {"driver": h.driver, "interface": h.interface, "channel": h.channel,
+                      "bitrate": h.bitrate, "motor_ids": list(h.motor_ids)}
+            )  # fmt: skip
+        return {
+            "kind": "real",
+            "rig_file": str(rf.path.resolve()),
+            "rig_file_text": text,
+            "fps": self.fps,
+            "velocity_scale": rf.velocity_scale,
+            "arms": {
+                s: {"ip": a.ip, "controller": a.servo.controller, "servo_hz": a.servo.servo_hz}
+                for s, a in rf.arms.items()
+            },
+            "hands": hands,
+            "cameras": (
+                {
+                    "serials": dict(rf.cameras.serials),
+                    "width": rf.cameras.width,
+                    "height": rf.cameras.height,
+                    "fps": rf.cameras.fps,
+                }
+                if rf.cameras
+                else {}
+            ),
+            "task_tracker": None,
+        }
+
     def reset(self, seed: int | None = None) -> Observation:
         """Adopt the measured pose as the target (no motion); return the first observation."""
         self._check_open()
@@ -224,21 +266,34 @@ class RealRig(Rig):
         self._started.clear()
 
     # --- safety ------------------------------------------------------------------------------------
-    def hold(self, reason: str) -> None:
-        """Freeze every joint at its current target; later commands are reported but not applied."""
-        if self.holding_reason is None:
-            self.holding_reason = reason
+    @property
+    def holding_reason(self) -> str | None:
+        """Why the rig holds (the first of its holders' reasons), or None."""
+        return next(iter(self._holds.values()), None)
+
+    def hold(self, reason: str, by: str = "session") -> None:
+        """Freeze every joint at its current target; later commands are reported but not applied.
+
+        Holds are counted per holder (``by``: the session between episodes, the link's watchdog, the
+        evaluator while the operator judges): the rig moves again only when every holder has resumed,
+        so a link that comes back cannot release a hold the session still needs. A held arm's
+        deadman is suspended (it holds by design, not because its caller died)."""
+        self._holds.setdefault(by, reason)
         for arm in self.arms.values():
             arm.hold(reason)
         for side, hand in self.hands.items():
             hand.command(self._target[HAND_SLICES[side]])
 
-    def resume(self) -> None:
-        """Leave a hold: the next command continues from the current target (rate-limited, no jump)."""
+    def resume(self, by: str = "session") -> None:
+        """Leave ``by``'s hold; when no other holder remains the next command continues from the current
+        target (rate-limited, no jump)."""
+        self._holds.pop(by, None)
+        if self._holds:
+            return
         for side, arm in self.arms.items():
             arm.resume()
             self._target[ARM_SLICES[side]] = arm.q_sent
-        self.holding_reason = None
+        self._period_target = self._target.copy()
 
     def stop(self, reason: str) -> None:
         """Decelerate the arms and latch; the hands hold their positions."""
@@ -251,7 +306,7 @@ class RealRig(Rig):
         for arm in self.arms.values():
             arm.rearm()
         self.stopped_reason = None
-        self.holding_reason = None
+        self._holds.clear()
         self._target = self._measured_q()
 
     def status(self) -> dict:

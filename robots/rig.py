@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from robots.errors import CommandError
 from robots.layout import DIM, JOINT_NAMES, JointLimits, as_vector
+from robots.rig_description import RigDescription
 
 
 @dataclass
@@ -84,11 +86,20 @@ class CommandFilter:
         return CommandReport(target, clamped, limited)
 
 
+class TaskOutcome(NamedTuple):
+    """How an episode went, where the rig itself can tell (a simulated task's tracker)."""
+
+    success: bool
+    stages: dict[str, bool]  # progress stage -> reached
+
+
 class Rig(abc.ABC):
     """A bimanual UR5 + SharpaWave rig with three RGB cameras."""
 
     fps: float
     camera_names: tuple[str, ...]
+    filter: CommandFilter  # every command passes it; its counts go into each episode
+    description: RigDescription  # geometry: what the dashboard draws and forward kinematics use
     joint_names: tuple[str, ...] = JOINT_NAMES
     dim: int = DIM
 
@@ -115,6 +126,36 @@ class Rig(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None:
         """Release renderers, connections and devices. Safe to call twice."""
+
+    def hold(self, reason: str, by: str = "session") -> None:  # noqa: B027 (no-op unless hardware)
+        """Keep every joint where it is, on purpose, until ``by`` resumes (between episodes, while an
+        operator answers a prompt, while the link is silent). A simulation does not move unless
+        stepped, so only hardware needs it."""
+
+    def resume(self, by: str = "session") -> None:  # noqa: B027 (no-op unless hardware)
+        """End ``by``'s hold; the rig moves again once no holder remains."""
+
+    def stop(self, reason: str) -> None:  # noqa: B027 (no-op unless hardware)
+        """Decelerate and latch until re-armed (hardware); a simulation has nothing to stop."""
+
+    def describe(self) -> dict[str, Any]:
+        """What an episode file says about the rig that recorded it (its ``rig`` attribute): JSON-able,
+        with ``kind`` first. Each rig says what a later reader needs to trust or reproduce the data."""
+        return {"kind": type(self).__name__}
+
+    @property
+    def task_name(self) -> str | None:
+        """The task the rig itself sets up (a simulated scene), or None: on hardware the operator says."""
+        return None
+
+    @property
+    def task_instruction(self) -> str:
+        return ""
+
+    def task_outcome(self) -> TaskOutcome | None:
+        """Success and progress stages so far, or None where the rig cannot judge them (on hardware the
+        operator does: keep as success or failure)."""
+        return None
 
     def object_poses(self) -> dict[str, np.ndarray]:
         """Poses (xyz, wxyz in the world) of the task's objects where the rig knows them (a simulation);

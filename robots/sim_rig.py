@@ -19,7 +19,7 @@ from robots.errors import CommandError
 from robots.layout import JOINT_NAMES, as_vector, joint_limits
 from robots.mjcf_scene import SceneOptions, build_rig_spec, fingertip_site, wrist_site
 from robots.offscreen import CameraRenderer
-from robots.rig import CommandFilter, CommandReport, Observation, Rig
+from robots.rig import CommandFilter, CommandReport, Observation, Rig, TaskOutcome
 from robots.rig_description import RigDescription, home_configuration
 from robots.rotations import matrix_to_quat
 from robots.sharpa_wave import FINGERS, SIDES
@@ -60,6 +60,7 @@ class SimRig(Rig):
         if overrides:
             config = dataclasses.replace(config, **overrides)
         self.config = config
+        self.description = config.description
         self.fps = config.fps
         self.n_substeps = max(1, math.ceil(round(1.0 / (config.fps * config.max_physics_dt), 9)))
         self.physics_dt = 1.0 / (config.fps * self.n_substeps)
@@ -104,6 +105,26 @@ class SimRig(Rig):
         self.reset(seed=0)
 
     # --- Rig interface -------------------------------------------------------------------------
+    def describe(self) -> dict:
+        return {
+            "kind": "sim",
+            "image_size": list(self.config.image_size),
+            "physics_dt": self.physics_dt,
+            "hand_model": str(self.config.description.hand_model_dir or "generated"),
+            "description": repr(dataclasses.replace(self.config.description, cameras=())),
+        }
+
+    @property
+    def task_name(self) -> str | None:
+        return self.task.name if self.task is not None else None
+
+    @property
+    def task_instruction(self) -> str:
+        return self.task.instruction if self.task is not None else ""
+
+    def task_outcome(self) -> TaskOutcome:
+        return TaskOutcome(bool(self.tracker.success), dict(self.tracker.reached))
+
     def reset(self, seed: int | None = None) -> Observation:
         mujoco.mj_resetData(self.model, self.data)
         home = home_configuration()

@@ -43,6 +43,17 @@ def _record(a: argparse.Namespace) -> int:
     if a.rig == "real" and not a.rig_file:
         print("error: --rig real needs --rig-file RIGFILE (see docs/rig_file.md)", file=sys.stderr)
         return 2
+    if a.rig == "real" and a.operator == "scripted":
+        print("error: the scripted experts drive the simulated rig only; on hardware use --operator "
+              "link or live", file=sys.stderr)  # fmt: skip
+        return 2
+    task = a.task if a.rig == "real" else None  # hardware: what is recorded, written to each episode
+    instruction = None
+    if task is not None:  # the language instruction: the registered task's, else the name as given
+        from robots.tasks import make_task, task_names
+
+        text = make_task(task).instruction if task in task_names() else task.replace("_", " ")
+        instruction = lambda: text  # noqa: E731
     profile = CalibrationProfile.load(a.profile) if a.profile else None
     opened: dict = {}  # the rig, once open: the operator link's watchdog holds and stops it
 
@@ -88,10 +99,25 @@ def _record(a: argparse.Namespace) -> int:
         def make(i):
             return ReplayOperator(path)
 
+    elif a.operator == "live":  # the trackers and gloves read in-process on this host
+        from teleop.sources import DeviceStation
+
+        try:
+            serials = tracker_serials(a.left_serial, a.right_serial)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+
+        def make(i):
+            station = DeviceStation(
+                a.trackers, serials, glove_host=a.glove_host, glove_port=a.glove_port,
+                engaged=True if a.clutch == "always" else None,
+            )  # fmt: skip
+            opened["station"] = station  # the clutch key engages the episode's station
+            return station
+
     else:
-        print(
-            "error: --operator must be 'scripted' or 'replay:PATH' (live devices: issue #8)", file=sys.stderr
-        )
+        print("error: --operator must be scripted, replay:PATH, live or link", file=sys.stderr)
         return 2
     from teleop.session_control import AutoControl, KeyboardControl
 
@@ -109,6 +135,7 @@ def _record(a: argparse.Namespace) -> int:
             record_with_dashboard(
                 rig, make, a.out, a.episodes, a.seconds, config=config, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, retarget_on=on,
+                task=task,
             )  # fmt: skip
         return 0
     interactive = not a.auto and sys.stdin.isatty()
@@ -126,13 +153,26 @@ def _record(a: argparse.Namespace) -> int:
         if retarget_on == "sample":
             raise SystemExit("--dart-noise is added per tick; it needs --retarget-on tick")
         command_noise = CommandNoise(arm_rad=a.dart_noise, hand_rad=a.dart_hand_noise, tau_s=a.dart_tau)
+    if a.operator == "live" and a.clutch == "key" and not interactive:
+        print("error: --clutch key needs a terminal (or a pedal typing into it); without one use "
+              "--clutch always", file=sys.stderr)  # fmt: skip
+        return 2
     control = KeyboardControl() if interactive else AutoControl()
+    if a.operator == "live" and a.clutch == "key":
+
+        def clutch() -> None:
+            station = opened.get("station")
+            if station is not None:
+                print(f"[record] clutch {'engaged' if station.toggle_engaged() else 'released'}", flush=True)
+
+        control.bind("c", clutch)
     try:
         with open_rig() as rig:
             record_episodes(
                 rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
-                realtime=realtime, retarget_on=retarget_on, command_noise=command_noise,
+                realtime=realtime, retarget_on=retarget_on, command_noise=command_noise, task=task,
+                instruction=instruction,
             )  # fmt: skip
     finally:
         control.close()
@@ -209,6 +249,15 @@ def _cmd_doctor(a: argparse.Namespace) -> int:
     return 0 if all(c.status == "ok" for c in checks) else 2
 
 
+def tracker_serials(left: str, right: str) -> dict[str, str]:
+    """The tracker sources' serial -> side map from the two wrist trackers' serials."""
+    if not left or not right:
+        raise ValueError("live trackers need --left-serial and --right-serial (the wrist trackers' serials)")
+    if left == right:
+        raise ValueError(f"--left-serial and --right-serial are the same tracker ({left!r})")
+    return {left: "left", right: "right"}
+
+
 def _cmd_link_send(a: argparse.Namespace) -> int:
     from teleop.link_sender import stream
     from teleop.sources import DeviceStation, ScriptedOperator
@@ -220,16 +269,34 @@ def _cmd_link_send(a: argparse.Namespace) -> int:
         print(f"error: --to must be HOST:PORT, got {a.to!r}", file=sys.stderr)
         return 2
     if a.operator == "live":
-        serials = {"left": a.left_serial, "right": a.right_serial}
-        source = DeviceStation(a.trackers, serials, glove_port=a.glove_port)
+        try:
+            serials = tracker_serials(a.left_serial, a.right_serial)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        source = DeviceStation(a.trackers, serials, glove_host=a.glove_host, glove_port=a.glove_port,
+                               engaged=True if a.clutch == "always" else None)  # fmt: skip
     else:
         source = ScriptedOperator(
             lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1]
         )
     sender = StationLinkSender(load_key(a.key_file), (host, int(port)))
-    with source:
-        n = stream(source, sender, a.rate, duration_s=a.seconds)
-    sender.close()
+    keys = None
+    if a.operator == "live" and a.clutch == "key":
+        from teleop.session_control import KeyboardControl
+
+        if not sys.stdin.isatty():
+            print("error: --clutch key needs a terminal; without one use --clutch always", file=sys.stderr)
+            return 2
+        keys = KeyboardControl()
+        keys.bind("c", lambda: print(f"clutch {'engaged' if source.toggle_engaged() else 'released'}"))
+    try:
+        with source:
+            n = stream(source, sender, a.rate, duration_s=a.seconds)
+    finally:
+        sender.close()
+        if keys is not None:
+            keys.close()
     print(f"sent {n} operator frames to {a.to}")
     return 0
 
@@ -250,15 +317,26 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("record", help="record teleoperated episodes")
     r.add_argument("--rig", default="sim", choices=["sim", "real"])
     r.add_argument("--rig-file", type=Path, help="real rig: the YAML rig file (docs/rig_file.md)")
-    r.add_argument("--task", default="stack_cup")
+    r.add_argument(
+        "--task", default="stack_cup",
+        help="sim: the task the scene sets up; real: what is recorded (written to each episode)",
+    )  # fmt: skip
     r.add_argument("--operator", default="scripted", help="scripted | replay:PATH | live | link")
     r.add_argument(
         "--trackers", default="openvr", choices=["openvr", "survive"], help="live: tracker library"
     )
     r.add_argument("--left-serial", default="", help="live: serial of the left wrist tracker")
     r.add_argument("--right-serial", default="", help="live: serial of the right wrist tracker")
-    r.add_argument("--glove-host", default="127.0.0.1", help="live: where the Manus stream arrives")
-    r.add_argument("--glove-port", type=int, default=9760)
+    r.add_argument(
+        "--glove-host", default="127.0.0.1",
+        help="live: the address this host receives the Manus bridge's datagrams on",
+    )  # fmt: skip
+    r.add_argument("--glove-port", type=int, default=9760, help="live: the Manus bridge's UDP port")
+    r.add_argument(
+        "--clutch", default="key", choices=["key", "always"],
+        help="live: what engages the robot: key = the c key (or a USB pedal that types it) toggles it, "
+        "disengaged at each episode's start; always = engaged throughout (a rig you are watching)",
+    )  # fmt: skip
     r.add_argument("--episodes", type=int, default=1)
     r.add_argument(
         "--loop-nice", type=int, default=None, metavar="N",
@@ -332,7 +410,15 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--trackers", default="openvr", choices=["openvr", "survive"])
     ls.add_argument("--left-serial", default="")
     ls.add_argument("--right-serial", default="")
+    ls.add_argument(
+        "--glove-host", default="127.0.0.1", help="live: where the Manus bridge's datagrams arrive"
+    )
     ls.add_argument("--glove-port", type=int, default=9760)
+    ls.add_argument(
+        "--clutch", default="key", choices=["key", "always"],
+        help="live: key = the c key (or a pedal typing it) toggles engagement, starting disengaged; "
+        "always = engaged throughout",
+    )  # fmt: skip
     kg = sub.add_parser("link-keygen", help="write a new 32-byte operator-link signing key")
     kg.add_argument("path", type=Path)
     for name, what in PENDING.items():

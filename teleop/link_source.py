@@ -17,6 +17,6 @@ def link_receiver_from_rig_file(rig_file: str | Path, rig) -> StationLinkReceive
     key = load_key(rf.resolve(rf.link.key_file))
     return StationLinkReceiver(
         key, rf.link.host, rf.link.port, rf.link.hold_after_s, rf.link.stop_after_s,
-        on_hold=getattr(rig, "hold", None), on_stop=getattr(rig, "stop", None),
-        on_resume=getattr(rig, "resume", None),
+        on_hold=lambda reason: rig.hold(reason, by="link"), on_stop=rig.stop,
+        on_resume=lambda: rig.resume(by="link"),
     )  # fmt: skip

@@ -18,8 +18,7 @@ from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
 from retarget.operator_frame import OperatorFrame
 from retarget.profile import CalibrationProfile
 from retarget.retargeter import RetargetConfig, Retargeter, RetargetResult
-from robots.rig import Observation
-from robots.sim_rig import SimRig
+from robots.rig import Observation, Rig
 from teleop.command_noise import CommandNoise, CommandNoiseProcess
 from teleop.loop import LoopStats, TeleopLoop
 from teleop.session_control import HELP, AutoControl, Command, QueueControl
@@ -32,7 +31,7 @@ class EpisodeResult:
     frames: int
     seconds: float
     achieved_fps: float
-    success: bool
+    success: bool | None  # None: kept unjudged on a rig that cannot judge (hardware)
     stages: dict[str, bool]
     dropped_frames: int
     holds: int
@@ -54,29 +53,31 @@ class SessionTick:
     stats: LoopStats
 
 
-def sim_episode_meta(rig: SimRig, operator: str, profile: CalibrationProfile | None) -> EpisodeMeta:
-    """What every episode recorded on the simulated rig says about itself (the seed is set per episode)."""
-    task = rig.task
+def episode_meta(
+    rig: Rig, operator: str, profile: CalibrationProfile | None, task: str | None = None
+) -> EpisodeMeta:
+    """What every episode recorded on ``rig`` says about itself (the seed is set per episode).
+
+    ``task`` names what the operator records where the rig sets up no task of its own (hardware); on
+    the simulated rig it must agree with the rig's task.
+    """
+    own = rig.task_name
+    if task is not None and own is not None and task != own:
+        raise ValueError(f"--task {task!r} but the rig is set up for {own!r}")
     return EpisodeMeta(
-        task=task.name if task else "none",
-        instruction=task.instruction if task else "",
+        task=own or task or "none",
+        instruction=rig.task_instruction,
         fps=rig.fps,
         camera_names=tuple(rig.camera_names),
         operator=operator,
         calibration_profile=profile.to_json() if profile is not None else None,
         object_names=tuple(rig.object_poses()),
-        rig={
-            "kind": "sim",
-            "image_size": list(rig.config.image_size),
-            "physics_dt": rig.physics_dt,
-            "hand_model": str(rig.config.description.hand_model_dir or "generated"),
-            "description": repr(dataclasses.replace(rig.config.description, cameras=())),
-        },
+        rig=rig.describe(),
     )
 
 
 def record_episodes(
-    rig: SimRig,
+    rig: Rig,
     make_source: Callable[[int], OperatorSource],
     out: str | Path,
     episodes: int,
@@ -93,6 +94,7 @@ def record_episodes(
     on_tick: Callable[[SessionTick], None] | None = None,
     instruction: Callable[[], str] | None = None,
     command_noise: CommandNoise | None = None,
+    task: str | None = None,
 ) -> list[EpisodeResult]:
     """Record ``episodes`` episodes of ``seconds`` each into ``out``; returns what was kept.
 
@@ -102,12 +104,17 @@ def record_episodes(
     read at each episode's start and replaces the task's instruction in that episode's attributes.
     ``command_noise`` (DART): the rig is sent each command plus that noise (seeded by the episode's
     seed), and every frame records its noise beside the clean command (:mod:`teleop.command_noise`).
+    ``task``: what is being recorded on a rig that sets up no task itself (hardware).
+
+    Outcome: where the rig judges (a simulated task's tracker) its success and stages are written;
+    where it cannot (hardware), the operator's decision is: keep as success, keep as failure, or keep
+    unjudged (``success_known`` false). An automatic session on hardware keeps every episode unjudged.
     """
     if episodes < 1 or seconds <= 0:
         raise ValueError(f"episodes must be >= 1 and seconds > 0, got {episodes}, {seconds}")
     profile = profile or CalibrationProfile.default(operator)
     retargeter = Retargeter(profile, RetargetConfig(fps=rig.fps))
-    meta = sim_episode_meta(rig, operator, profile)
+    meta = episode_meta(rig, operator, profile, task)
     if command_noise is not None:
         meta = dataclasses.replace(meta, command_noise=command_noise.to_json())
     ticks = round(seconds * rig.fps)
@@ -116,6 +123,7 @@ def record_episodes(
     attempts = 0
     immediate = False  # re-record starts without waiting for "start"
     while len(kept) < episodes:
+        rig.hold("between episodes")  # hardware stays put on purpose while nobody commands it
         if not control.auto and not immediate:
             log(f"[record] episode {len(kept) + 1}/{episodes} ready. {HELP}")
             cmd = _wait_for(control, (Command.START, Command.QUIT))
@@ -169,11 +177,13 @@ def record_episodes(
         try:
             if realtime:
                 source.start()
+            rig.resume()
             stats = loop.run(ticks, on_step, stop=should_stop)
         except BaseException:
             writer.discard()
             raise
         finally:
+            rig.hold("between episodes")
             control.recording = False
             if realtime:
                 source.stop()
@@ -186,18 +196,23 @@ def record_episodes(
             decision = Command.KEEP
         else:
             done = stats.ticks / rig.fps
-            log(f"[record] stopped after {done:.1f} s: [k] keep [d] discard [r] re-record [q] quit")
-            decision = _wait_for(control, (Command.KEEP, Command.DISCARD, Command.RERECORD, Command.QUIT))
-        if decision is not Command.KEEP:
+            judge = "" if rig.task_outcome() is not None else " [s] keep as success [f] keep as failure"
+            log(f"[record] stopped after {done:.1f} s: [k] keep{judge} [d] discard [r] re-record [q] quit")
+            decision = _wait_for(control, KEEPS + (Command.DISCARD, Command.RERECORD, Command.QUIT))
+        if decision not in KEEPS:
             writer.discard()
             log(f"[record] {decision.value}: episode discarded")
             if decision is Command.QUIT:
                 break
             immediate = decision is Command.RERECORD
             continue
-        reached = dict(rig.tracker.reached)
+        outcome = rig.task_outcome()
+        if outcome is not None:  # the rig judges: the operator's keep says nothing more
+            success, reached = outcome.success, outcome.stages
+        else:
+            success, reached = _OPERATOR_VERDICT[decision], {}
         path = writer.finish(
-            success=rig.tracker.success,
+            success=success,
             stages=reached,
             counts={
                 "late_ticks": stats.late_ticks,
@@ -213,7 +228,7 @@ def record_episodes(
             stats.ticks,
             wall,
             stats.ticks / wall,
-            rig.tracker.success,
+            success,
             reached,
             dropped,
             stats.arm_hold_ticks,
@@ -221,6 +236,15 @@ def record_episodes(
         log(f"[record] kept {path.name}: {res.frames} frames, success={res.success}, stages={reached}")
         kept.append(res)
     return kept
+
+
+KEEPS = (Command.KEEP, Command.KEEP_SUCCESS, Command.KEEP_FAILURE)
+# what a keep says of the outcome on a rig that cannot judge it (None: unjudged, ``success_known`` false)
+_OPERATOR_VERDICT: dict[Command, bool | None] = {
+    Command.KEEP: None,
+    Command.KEEP_SUCCESS: True,
+    Command.KEEP_FAILURE: False,
+}
 
 
 def _wait_for(control: QueueControl, wanted: tuple[Command, ...]) -> Command:

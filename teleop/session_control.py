@@ -1,7 +1,8 @@
 """Operator controls of a recording session: start, stop, keep, discard, re-record, quit.
 
 ``KeyboardControl`` reads single key presses from the terminal without blocking the loop (a thread in
-cbreak mode): ``space`` start/stop, ``k`` keep, ``d`` discard, ``r`` re-record, ``q`` quit.
+cbreak mode): ``space`` start/stop, ``k`` keep, ``s`` / ``f`` keep as a success / failure (the
+operator's verdict, for a rig that cannot judge the task), ``d`` discard, ``r`` re-record, ``q`` quit.
 ``AutoControl`` drives the same session without a person: start, record for the episode length, keep.
 Anything else (the dashboard, a test) can push :class:`Command` values into a ``QueueControl``.
 """
@@ -12,19 +13,27 @@ import enum
 import queue
 import sys
 import threading
+from collections.abc import Callable
 
 
 class Command(enum.Enum):
     START = "start"
     STOP = "stop"
-    KEEP = "keep"
+    KEEP = "keep"  # where the rig judges the task (simulation) its verdict is kept; else unjudged
+    KEEP_SUCCESS = "keep_success"  # the operator's verdict, for a rig that cannot judge (hardware)
+    KEEP_FAILURE = "keep_failure"
     DISCARD = "discard"
     RERECORD = "rerecord"
     QUIT = "quit"
 
 
-KEYS = {" ": None, "k": Command.KEEP, "d": Command.DISCARD, "r": Command.RERECORD, "q": Command.QUIT}
-HELP = "[space] start/stop  [k] keep  [d] discard  [r] re-record  [q] quit"
+KEYS = {
+    " ": None, "k": Command.KEEP, "s": Command.KEEP_SUCCESS, "f": Command.KEEP_FAILURE,
+    "d": Command.DISCARD, "r": Command.RERECORD, "q": Command.QUIT,
+}  # fmt: skip
+HELP = (
+    "[space] start/stop  [k] keep  [s] / [f] keep as success / failure  [d] discard  [r] re-record  [q] quit"
+)
 
 
 class QueueControl:
@@ -72,6 +81,7 @@ class KeyboardControl(QueueControl):
         import termios
         import tty
 
+        self._bindings: dict[str, Callable[[], None]] = {}
         self._fd = sys.stdin.fileno()
         self._saved = termios.tcgetattr(self._fd)
         tty.setcbreak(self._fd)
@@ -86,10 +96,21 @@ class KeyboardControl(QueueControl):
             if not ready:
                 continue
             ch = sys.stdin.read(1).lower()
-            if ch == " ":
+            if ch in self._bindings:
+                try:
+                    self._bindings[ch]()
+                except Exception as exc:  # a binding's fault must not end the keyboard thread
+                    print(f"[keys] {ch!r}: {exc}", file=sys.stderr, flush=True)
+            elif ch == " ":
                 self.push(Command.STOP if self.recording else Command.START)
             elif ch in KEYS and KEYS[ch] is not None:
                 self.push(KEYS[ch])  # type: ignore[arg-type]
+
+    def bind(self, key: str, action: Callable[[], None]) -> None:
+        """Call ``action`` on the keyboard thread when ``key`` is pressed (a clutch pedal that types it)."""
+        if key in KEYS:
+            raise ValueError(f"key {key!r} is a session key ({HELP})")
+        self._bindings[key] = action
 
     def close(self) -> None:
         import termios

@@ -202,7 +202,12 @@ def frames_from_recording(path: str | Path, fps: float = 30.0) -> Iterator[Opera
 
 
 class DeviceStation(OperatorSource):
-    """The live operator station: Manus gloves (UDP stream) and VIVE trackers into one OperatorState."""
+    """The live operator station: Manus gloves (UDP stream) and VIVE trackers into one OperatorState.
+
+    The clutch starts disengaged (``engaged=None``): live hands and trackers move the robot only after
+    the operator engages it (:meth:`set_engaged`, wired to a pedal or key), and after every hold it
+    must be engaged again. ``engaged=True`` engages at once, for a rig someone is watching.
+    """
 
     def __init__(
         self,
@@ -211,8 +216,10 @@ class DeviceStation(OperatorSource):
         glove_host: str = "127.0.0.1",
         glove_port: int = 9760,
         state: OperatorState | None = None,
+        engaged: bool | None = None,
     ):
         super().__init__(state)
+        self.state.set_engaged(bool(engaged))
         from teleop.manus_receiver import ManusGloveReceiver
         from teleop.vive import OpenVRTrackerSource, SurviveTrackerSource
 
@@ -234,3 +241,12 @@ class DeviceStation(OperatorSource):
     def stop(self) -> None:
         self.trackers.stop()
         self.gloves.stop()
+
+    def set_engaged(self, engaged: bool) -> None:
+        """The clutch (pedal or key): motion maps to the robot only while engaged."""
+        self.state.set_engaged(engaged)
+
+    def toggle_engaged(self) -> bool:
+        engaged = not self.state.snapshot().engaged
+        self.state.set_engaged(engaged)
+        return engaged

@@ -105,10 +105,17 @@ class SurviveTrackerSource(_TrackerSource):
             raise TrackerLibraryMissing(
                 f"libsurvive trackers need the 'pysurvive' package; {_EXTRA_HINT}"
             ) from exc
+        self._lib = pysurvive
         self._ctx = pysurvive.SimpleContext([])
 
     def _close(self) -> None:
         self._ctx = None
+
+    def _serial_of(self, obj) -> str:
+        """The tracker's serial number. Not ``obj.Name()``: that is a codename (``T20``, ``WM0``) ranked by
+        enumeration order, which changes when devices are added and can swap left and right."""
+        raw = self._lib.survive_simple_serial_number(obj.ptr)
+        return raw.decode() if isinstance(raw, bytes) else str(raw)
 
     def poll_once(self) -> None:
         ctx = self._ctx
@@ -116,8 +123,7 @@ class SurviveTrackerSource(_TrackerSource):
             return
         self.counts["polls"] += 1
         while (obj := ctx.NextUpdated()) is not None:
-            serial = obj.Name().decode() if isinstance(obj.Name(), bytes) else str(obj.Name())
-            side = self.serials.get(serial)
+            side = self.serials.get(self._serial_of(obj))
             if side is None:
                 self.counts["unknown_serial"] += 1
                 continue

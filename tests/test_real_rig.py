@@ -78,6 +78,8 @@ def rig(tmp_path):
     cams = {s: _software_camera(rs, s) for s in ("111", "222", "333")}
     backends = RigBackends(rtde=rtde_factory(ctls), sharpa_sdk=sdk, realsense=lambda s: cams[s][0])
     r = open_rig(path, backends)
+    assert r.holding_reason is not None  # an opened rig is held until a session starts
+    r.resume()  # these tests are the session
     yield r, ctls, sdk, node, cams, rs
     r.close()
     node.stop()

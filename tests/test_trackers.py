@@ -83,9 +83,10 @@ def test_openvr_source_assigns_sides_by_serial(monkeypatch):
 def test_survive_source_reads_pose_and_rotation_order(monkeypatch):
     mod = types.ModuleType("pysurvive")
 
-    class Obj:
-        def __init__(self, name, pos, rot):
-            self._n, self._p = name, types.SimpleNamespace(Pos=pos, Rot=rot)
+    class Obj:  # pysurvive.SimpleObject: ``ptr`` is the SurviveSimpleObject* the C calls take
+        def __init__(self, codename, serial, pos, rot):
+            self._n, self._p = codename, types.SimpleNamespace(Pos=pos, Rot=rot)
+            self.ptr = types.SimpleNamespace(serial=serial)
 
         def Name(self):
             return self._n
@@ -96,8 +97,8 @@ def test_survive_source_reads_pose_and_rotation_order(monkeypatch):
     class Ctx:
         def __init__(self, argv):
             self.queue = [
-                Obj(b"WM0", [0.1, 0.2, 0.3], [1.0, 0.0, 0.0, 0.0]),
-                Obj(b"T20", [1, 2, 3], [0, 1, 0, 0]),
+                Obj(b"T20", b"LHR-0DFD738C", [0.1, 0.2, 0.3], [1.0, 0.0, 0.0, 0.0]),
+                Obj(b"WM0", b"LHR-FFFF0001", [1, 2, 3], [0, 1, 0, 0]),
             ]
 
         def Running(self):
@@ -107,9 +108,11 @@ def test_survive_source_reads_pose_and_rotation_order(monkeypatch):
             return self.queue.pop(0) if self.queue else None
 
     mod.SimpleContext = Ctx
+    mod.survive_simple_serial_number = lambda ptr: ptr.serial  # const char* (bytes) from the C API
     monkeypatch.setitem(sys.modules, "pysurvive", mod)
     state = OperatorState()
-    src = SurviveTrackerSource({"WM0": "left"}, state)
+    # matched by serial: the codename T20 would name whichever tracker enumerated first
+    src = SurviveTrackerSource({"LHR-0DFD738C": "left", "T20": "right"}, state)
     src._open()
     src.poll_once()
     f = state.snapshot()

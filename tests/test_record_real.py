@@ -1,0 +1,171 @@
+"""``lima-teleop record --rig real`` end to end: faked UR controllers, a CAN hand on python-can's virtual
+bus, a faked Sharpa SDK hand, cameras through librealsense's software device, and operator frames over
+the signed link on 127.0.0.1; the episode is then inspected and exported to LeRobot."""
+
+import json
+import socket
+import textwrap
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+from hardware_fakes import FakeSharpaSdk, FakeUrController, rtde_factory
+from test_real_rig import _push, _software_camera
+
+from recorder.episode_file import load_episode
+from robots.layout import ARM_SLICES
+from robots.mit_protocol import MitRanges
+from robots.mit_sim_node import MitActuatorNode
+from robots.rig_description import home_configuration
+from teleop import cli
+from teleop.link_sender import stream
+from teleop.sources import ScriptedOperator
+from teleop.station_link import StationLinkSender, generate_key, load_key
+from teleop.synthetic_operator import operator_motion
+
+HOME = home_configuration()
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+RIG = """
+fps: 30
+arms:
+  left: {{ip: 10.0.0.1, controller: cb3}}
+  right: {{ip: 10.0.0.2, controller: e-series}}
+hands:
+  left: {{driver: sharpa_sdk, serial: SW-L-1}}
+  right: {{driver: can, channel: rec_real, interface: virtual, motor_ids: [{ids}], reply_timeout_s: 0.05}}
+cameras:
+  serials: {{head: "111", left_wrist: "222", right_wrist: "333"}}
+  width: 64
+  height: 48
+link:
+  host: 127.0.0.1
+  port: {port}
+  key_file: link.key
+  hold_after_s: 0.3
+  stop_after_s: 1.5
+"""
+
+
+@pytest.fixture
+def lab(tmp_path, monkeypatch):
+    """A rig file and every device it names, faked at its library's boundary; the CLI's ``open_rig``
+    reaches them (the rest of the command line runs as a lab runs it)."""
+    rs = pytest.importorskip("pyrealsense2")
+    import robots.real_rig as real_rig
+
+    port = _free_udp_port()
+    rig_file = tmp_path / "rig.yaml"
+    rig_file.write_text(textwrap.dedent(RIG.format(ids=", ".join(map(str, range(1, 23))), port=port)))
+    generate_key(tmp_path / "link.key")
+    ctls = {
+        "10.0.0.1": FakeUrController(HOME[ARM_SLICES["left"]]),
+        "10.0.0.2": FakeUrController(HOME[ARM_SLICES["right"]]),
+    }
+    peer = can.Bus(interface="virtual", channel="rec_real")
+    node = MitActuatorNode(peer, {i: MitRanges() for i in range(1, 23)}).start()
+    cams = {s: _software_camera(rs, s) for s in ("111", "222", "333")}
+    backends = real_rig.RigBackends(
+        rtde=rtde_factory(ctls), sharpa_sdk=FakeSharpaSdk(), realsense=lambda s: cams[s][0]
+    )
+    original = real_rig.open_rig
+    monkeypatch.setattr(real_rig, "open_rig", lambda path, _b=None: original(path, backends))
+
+    stop = threading.Event()
+
+    def cameras():  # the cameras deliver 30 frames a second, each with its hardware time stamp
+        keep, n = [], 0
+        while not stop.is_set():
+            for _, sensor, prof in cams.values():
+                _push(rs, sensor, prof, n, keep)
+            keep = keep[-60:]
+            n += 1
+            time.sleep(1 / 30)
+
+    threads = [threading.Thread(target=cameras, daemon=True)]
+    for t in threads:
+        t.start()
+    yield rig_file, port, ctls
+    stop.set()
+    for t in threads:
+        t.join(2)
+    node.stop()
+    peer.shutdown()
+
+
+def _operator_pc(port: int, key, seconds: float) -> threading.Thread:
+    """The operator PC: the synthetic operator's frames and heartbeats, signed, to the rig host."""
+
+    def run():
+        source = ScriptedOperator(
+            lambda s, t: operator_motion(s, t)[0], lambda s, t: operator_motion(s, t)[1]
+        )
+        sender = StationLinkSender(key, ("127.0.0.1", port))
+        with source:
+            stream(source, sender, 120.0, duration_s=seconds)
+        sender.close()
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys):
+    rig_file, port, ctls = lab
+    out = tmp_path / "episodes"
+    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=6.0)
+    time.sleep(0.3)  # the operator is streaming before the session opens, as in the lab
+    rc = cli.main([
+        "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link", "--task", "stack_cup",
+        "--episodes", "1", "--seconds", "2", "--auto", "--out", str(out),
+    ])  # fmt: skip
+    pc.join(10)
+    log = capsys.readouterr()
+    assert rc == 0, log.err[-2000:]
+    files = sorted(out.glob("episode_*.h5"))
+    assert len(files) == 1, log.out[-2000:]
+    ep = load_episode(files[0])
+    attrs, state, action = ep["attrs"], ep["state"], ep["action"]
+    n = len(state)
+    assert action.shape == (n, 56) and 50 <= n <= 61  # 2 s at 30 Hz (the last tick may end it)
+    assert {c: ep["images"][c].shape for c in ep["images"]} == {
+        c: (n, 48, 64, 3) for c in ("head", "left_wrist", "right_wrist")
+    }
+    rig = json.loads(attrs["rig"])
+    assert rig["kind"] == "real" and rig["arms"]["left"]["controller"] == "cb3"
+    assert rig["hands"]["right"]["channel"] == "rec_real" and "link:" in rig["rig_file_text"]
+    assert rig["task_tracker"] is None
+    assert attrs["task"] == "stack_cup" and "red cup" in attrs["instruction"]
+    assert not attrs["success_known"]  # --auto on hardware: kept unjudged, never a made-up verdict
+    # the operator moved the rig: the right arm's commands followed the link's frames
+    right = ARM_SLICES["right"]
+    assert np.abs(action[:, right] - HOME[right]).max() > 1e-3
+    assert np.all(np.isfinite(state))
+    sent = ctls["10.0.0.2"].named("servoJ")
+    assert sent and max(abs(c[2][0][0] - HOME[right][0]) for c in sent) > 1e-4
+
+    assert cli.main(["inspect", str(files[0])]) == 0
+    assert "real rig" in capsys.readouterr().out
+    lr = tmp_path / "lerobot"
+    assert (
+        cli.main(["export", str(out), "--format", "lerobot", "--out", str(lr), "--repo-id", "local/real"])
+        == 0
+    )
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/real", root=lr, video_backend="pyav")
+    assert ds.num_episodes == 1 and len(ds) == n
+    np.testing.assert_array_equal(ds[5]["action"].numpy(), action[5].astype(np.float32))
+
+
+def test_scripted_operator_is_refused_on_hardware(tmp_path, capsys):
+    rc = cli.main(["record", "--rig", "real", "--rig-file", str(tmp_path / "r.yaml"), "--out", str(tmp_path)])
+    assert rc == 2 and "simulated rig only" in capsys.readouterr().err
