@@ -35,6 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-clock budget, tokenizer and encoding included")  # fmt: skip
     t.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     t.add_argument(
+        "--schedule", choices=["paper", "budget"], default="paper",
+        help="learning-rate schedule: the paper's over steps, or (with --max-minutes) a cosine to 0.06x "
+        "over the wall-clock budget",
+    )  # fmt: skip
+    t.add_argument(
         "--warmup",
         type=int,
         default=None,
@@ -128,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                          decay_steps=decay, num_workers=args.workers, seed=args.seed,
                          tokenizer_steps=args.tokenizer_steps,
                          joint_tokenizer=args.joint_tokenizer,
-                         tokenizer_from=adopt, max_minutes=args.max_minutes)  # fmt: skip
+                         tokenizer_from=adopt, max_minutes=args.max_minutes,
+                         schedule=args.schedule)  # fmt: skip
         try:
             run = train(args.data, args.out, args.preset, tc, resume=args.resume)
         except (EpisodeFormatError, ValueError, FileNotFoundError) as exc:

@@ -14,6 +14,7 @@ import copy
 import dataclasses
 import functools
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -58,6 +59,10 @@ class TrainConfig:
     # the views), as a newcomer's wall clock does; False: only the optimizer steps, so that runs whose
     # set-up differs (a DAgger round encodes its new episodes first) get the same training time
     budget_includes_setup: bool = True
+    # "paper": the schedule over steps (lr_at); "budget": with max_minutes, after the warm-up a cosine
+    # from the peak to 0.06x over the wall-clock budget, so a run stopped by its deadline has annealed
+    # (at a fixed budget the step count is not known in advance, and "paper" would stay near the peak)
+    schedule: str = "paper"
     seed: int = 0
     num_workers: int = 2  # DataLoader workers (2 is best on 2 cores)
     log_every: int = 10
@@ -88,6 +93,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"TrainConfig.max_minutes must be > 0 or None, got {self.max_minutes}")
+        if self.schedule not in ("paper", "budget"):
+            raise ValueError(f"TrainConfig.schedule must be 'paper' or 'budget', got {self.schedule!r}")
+        if self.schedule == "budget" and self.max_minutes is None:
+            raise ValueError("TrainConfig.schedule = 'budget' anneals over max_minutes; set max_minutes")
         if self.tokenizer_from is not None and self.joint_tokenizer:
             raise ValueError(
                 f"TrainConfig.tokenizer_from = {self.tokenizer_from!r} adopts a frozen tokenizer; "
@@ -95,12 +104,19 @@ class TrainConfig:
             )
 
 
-def lr_at(step: int, tc: TrainConfig) -> float:
-    """The paper's schedule: warm-up, linear decay to 0.3x by decay_steps, then 0.06x."""
+def lr_at(step: int, tc: TrainConfig, budget_used: float | None = None) -> float:
+    """The paper's schedule: warm-up, linear decay to 0.3x by decay_steps, then 0.06x; with
+    ``tc.schedule == "budget"``, after the warm-up a cosine to 0.06x over ``budget_used`` (0..1, the
+    fraction of the wall-clock budget spent)."""
     if tc.peak_lr is None:
         raise ValueError("lr_at needs TrainConfig.peak_lr; train() sets it from the preset's optimizer_lr")
     if step < tc.warmup_steps:
         return tc.peak_lr * (step + 1) / tc.warmup_steps
+    if tc.schedule == "budget":
+        if budget_used is None:
+            raise ValueError("the 'budget' schedule needs the fraction of the wall-clock budget spent")
+        f = min(max(budget_used, 0.0), 1.0)
+        return tc.peak_lr * (0.06 + 0.94 * 0.5 * (1.0 + math.cos(math.pi * f)))
     if step < tc.decay_steps:
         frac = (step - tc.warmup_steps) / max(1, tc.decay_steps - tc.warmup_steps)
         return tc.peak_lr * (1.0 - 0.7 * frac)
@@ -370,6 +386,13 @@ def train(
 
     if deadline is not None and not tc.budget_includes_setup:  # the budget starts with the first step
         deadline = time.monotonic() + 60.0 * tc.max_minutes  # type: ignore[operator]
+    t_loop = time.monotonic()
+
+    def budget_used() -> float | None:  # the fraction of the training budget left behind, for "budget"
+        if deadline is None:
+            return None
+        return (time.monotonic() - t_loop) / max(deadline - t_loop, 1e-9)
+
     bar = tqdm(total=tc.steps, initial=start, disable=not (progress and rank == 0), desc="lima train")
     amp = device.type == "cuda"
     step, t_last, seen = start, time.perf_counter(), 0
@@ -385,7 +408,7 @@ def train(
             batch = {k: ({c: v.to(device) for c, v in x.items()} if isinstance(x, dict) else x.to(device)
                          if torch.is_tensor(x) else x) for k, x in batch.items()}  # fmt: skip
             for group in opt.param_groups:
-                group["lr"] = lr_at(step, tc)
+                group["lr"] = lr_at(step, tc, budget_used())
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
                 losses = train_model(batch, gen)  # forward = losses; through DDP when distributed
             opt.zero_grad(set_to_none=True)
@@ -407,7 +430,7 @@ def train(
                 rate = seen / (time.perf_counter() - t_last)
                 t_last, seen = time.perf_counter(), 0
                 rec = {k: float(v.detach()) for k, v in losses.items()}
-                rec |= {"step": step, "lr": lr_at(step - 1, tc), "samples_per_s": rate}
+                rec |= {"step": step, "lr": lr_at(step - 1, tc, budget_used()), "samples_per_s": rate}
                 history.append(rec)
                 for k, v in rec.items():
                     if k != "step":

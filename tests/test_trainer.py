@@ -38,6 +38,20 @@ def test_paper_learning_rate_schedule():
         lr_at(0, TrainConfig())  # unresolved: train() takes it from the preset
 
 
+def test_budget_schedule_anneals_over_the_wall_clock():
+    tc = TrainConfig(peak_lr=1e-3, warmup_steps=100, max_minutes=10.0, schedule="budget")
+    assert lr_at(0, tc, 0.0) == pytest.approx(1e-5)  # the warm-up is still counted in steps
+    assert lr_at(100, tc, 0.0) == pytest.approx(1e-3)
+    assert lr_at(5000, tc, 0.5) == pytest.approx(1e-3 * (0.06 + 0.47))
+    assert lr_at(5000, tc, 1.0) == pytest.approx(0.06e-3) == lr_at(9000, tc, 1.7)  # past the deadline
+    with pytest.raises(ValueError, match="fraction of the wall-clock budget"):
+        lr_at(5000, tc)
+    with pytest.raises(ValueError, match="set max_minutes"):
+        TrainConfig(schedule="budget")
+    with pytest.raises(ValueError, match="'paper' or 'budget'"):
+        TrainConfig(schedule="cosine")
+
+
 def test_learning_rate_comes_from_the_preset(episodes, tmp_path):
     assert preset("tiny").optimizer_lr == 1e-3 and preset("paper").optimizer_lr == 1e-4
     with pytest.raises(ValueError, match="optimizer_lr"):

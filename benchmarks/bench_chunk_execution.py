@@ -1,0 +1,154 @@
+"""What limits the regression head at placing: how many actions of each chunk run open loop, and
+whether the learning rate anneals within the wall-clock budget.
+
+    python -m benchmarks.bench_chunk_execution --data runs/sc/train --heldout runs/sc/heldout \\
+        --tokenizer-from runs/sc/tok --out runs/sc/exec --budget-minutes 14 --schedules paper budget \\
+        --execute-steps 8 4 2 --trials 20 --eval-seed 20000
+
+The policy-quality table has the regression head grasping the cup in 90% of trials and stacking it in
+none: it carries the cup over the blue one and lets go 3-6 cm off. Two cheap suspects, measured here
+side by side on the same demonstrations, the same frozen tokenizer and the same trial seeds:
+
+- ``--execute-steps``: the evaluator runs the first E actions of each 32-step chunk before asking
+  again (8 in every earlier table). Fewer means more feedback from the cup's position while placing.
+  It changes nothing in training: each run is evaluated at every E.
+- ``--schedules``: "paper" is the trainer's step schedule, which at a fixed budget of unknown step
+  count stays near the peak learning rate (the bench sets decay over 10x the step cap); "budget" anneals
+  with a cosine to 0.06x over the wall clock (``TrainConfig.schedule``).
+
+Each run trains for the same minutes of optimizer steps (encoding is not in them), is measured open
+loop (``lima check``: training frames and held-out episodes) and then closed loop. Results:
+``benchmarks/results/chunk_execution_<task>.md`` / ``.json`` (``--results``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, required=True, help="demonstrations")
+    ap.add_argument("--heldout", type=Path, default=None, help="episodes never trained on: open-loop fit")
+    ap.add_argument("--tokenizer-from", type=Path, required=True, metavar="RUN", help="frozen tokenizer")
+    ap.add_argument("--out", type=Path, required=True, help="runs and evaluation reports")
+    ap.add_argument("--task", default="stack_cup")
+    ap.add_argument("--preset", default="regression")
+    ap.add_argument("--schedules", nargs="+", default=["paper", "budget"], choices=["paper", "budget"])
+    ap.add_argument("--execute-steps", type=int, nargs="+", default=[8, 4, 2])
+    ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
+    ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--eval-seed", type=int, default=20000, help="trial i on seed S + i")
+    ap.add_argument("--max-seconds", type=float, default=25.0)
+    ap.add_argument("--open-loop-samples", type=int, default=64)
+    ap.add_argument("--results", type=Path, default=None, help="results stem")
+    ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
+    args = ap.parse_args()
+    if args.results is None:
+        args.results = Path("benchmarks/results") / f"chunk_execution_{args.task}"
+
+    from benchmarks.machine import describe
+    from lima.eval_policies import choose_policy
+    from lima.evaluate import EvalConfig, evaluate
+    from lima.open_loop import open_loop_check
+    from lima.trainer import TrainConfig, resolve_preset, train
+
+    rows: list[dict] = []
+    for schedule in args.schedules:
+        run = args.out / "runs" / schedule
+        timing = run / "bench_train_minutes.json"
+        if not (args.reuse and (run / "history.json").is_file()):
+            tc = TrainConfig(
+                steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
+                checkpoint_every=args.max_steps, max_minutes=args.budget_minutes, schedule=schedule,
+                budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
+            )  # fmt: skip
+            t0 = time.perf_counter()
+            train(args.data, run, resolve_preset(args.preset), tc, progress=False)
+            timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
+        hist = json.loads((run / "history.json").read_text())
+        base = {"schedule": schedule, "run": str(run), "train_steps": int(hist[-1]["step"]),
+                "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
+        rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
+        base["samples_per_s"] = sum(rates) / len(rates) if rates else None
+        if timing.is_file():
+            base["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
+        for name, folder in (("train", args.data), ("heldout", args.heldout)):
+            if folder is not None:
+                rep = open_loop_check(run, folder, samples=args.open_loop_samples, seed=0)
+                base[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
+                                             "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
+        for e in args.execute_steps:
+            ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
+                            max_seconds=args.max_seconds, execute_steps=e, image_size=128,
+                            video_trials=1)  # fmt: skip
+            report_dir = args.out / "eval" / f"{schedule}_e{e}"
+            if args.reuse and (report_dir / "report.json").is_file():
+                report = json.loads((report_dir / "report.json").read_text())
+            else:
+                report = evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()
+            rows.append(base | {"execute_steps": e, "summary": report["summary"]})
+            s = report["summary"]
+            print(f"[exec] {schedule} E={e}: SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
+            _write(args, rows, describe())
+
+
+def _fit(row: dict, name: str) -> str:
+    f = row.get(f"open_loop_{name}")
+    return "-" if f is None else f"{f['right_wrist_cm']:.2f} ({f['hold_right_wrist_cm']:.2f})"
+
+
+def _write(args, rows: list[dict], machine: dict) -> None:
+    cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    doc = {"command": cmd, "machine": machine, "rows": rows}
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
+    stages = list(rows[0]["summary"]["stage_rates"]) if rows else []
+    n_demos = len(list(args.data.glob("episode_*.h5")))
+    lines = [
+        f"# Chunk execution and learning-rate annealing, {args.preset} head on `{args.task}` (simulation)",
+        "",
+        f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
+        f"torch {machine.get('torch')}.",
+        f"Command: `{cmd}`",
+        f"Data: the {n_demos} demonstrations of `{args.data}`; the frozen tokenizer of "
+        f"`{args.tokenizer_from}`. Each run: {args.budget_minutes:g} min of optimizer steps. "
+        f"Evaluation: {args.trials} trials on seeds {args.eval_seed}..{args.eval_seed + args.trials - 1}, "
+        f"{args.max_seconds:g} s limit, E actions executed per chunk.",
+        "",
+        "| schedule | E | SR | PSR | "
+        + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
+        + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
+        "red cup highest (cm) |",
+        "|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        s = row["summary"]
+        m = s.get("measures_mean", {})
+        off, lift = m.get("cup_offset_m_min"), m.get("red_lift_m_max")
+        lr = row.get("final_lr")
+        lines.append(
+            f"| {row['schedule']} | {row['execute_steps']} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
+            + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
+            + f" | {row['train_steps']} | {'-' if lr is None else f'{lr:.1e}'} | {_fit(row, 'train')} | "
+            + f"{_fit(row, 'heldout')} | {'-' if off is None else f'{100 * off:.1f}'} | "
+            + f"{'-' if lift is None else f'{100 * lift:.1f}'} |"
+        )
+    lines += [
+        "",
+        "Fit: open loop (`lima check`), the right wrist's mean distance between the chunk and the recorded "
+        f"one over {args.open_loop_samples} sampled frames of the training and the held-out episodes; "
+        "holding still in brackets. Closest offset: the trials' mean closest horizontal offset between the "
+        "cups' axes (P2 needs 1.5 cm); red cup highest: the mean greatest lift of its lowest point.",
+    ]
+    args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
