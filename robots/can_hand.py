@@ -30,12 +30,16 @@ class JointMotor:
 class CanHand(HandDriver):
     """22 joints on one CAN bus (python-can), position set points with each motor's gains."""
 
-    def __init__(self, side: str, bus, joints: list[JointMotor], reply_timeout_s: float = 0.005):
+    def __init__(
+        self, side: str, bus, joints: list[JointMotor], reply_timeout_s: float = 0.005, reply_id: int = 0
+    ):
         if len(joints) != N_HAND:
             raise ValueError(f"a CAN hand needs {N_HAND} joint motors, got {len(joints)}")
         self.side = side
         self.joints = dict(zip(HAND_JOINTS, joints, strict=True))
-        self.bus = MitMotorBus(bus, {n: j.motor for n, j in self.joints.items()}, reply_timeout_s)
+        self.bus = MitMotorBus(
+            bus, {n: j.motor for n, j in self.joints.items()}, reply_timeout_s, reply_id=reply_id
+        )
         self._raw_bus = bus
 
     def start(self) -> CanHand:

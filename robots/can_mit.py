@@ -10,6 +10,7 @@ reporting ``BusState.ERROR``, latches the bus as stopped: every later command ra
 
 from __future__ import annotations
 
+import errno
 import math
 import time
 from dataclasses import dataclass, field
@@ -40,14 +41,16 @@ CAN_ERR_RESTARTED = 0x100
 class MitMotor:
     """One actuator on the bus."""
 
-    can_id: int  # the motor's CAN id (commands go to it; its replies carry it in byte 0)
+    can_id: int  # the motor's CAN id (commands go to it; its replies carry it in byte 0, so 1..255)
     ranges: MitRanges = field(default_factory=MitRanges)  # the firmware's value ranges
     kp: float = 5.0  # default position gain, N m/rad
     kd: float = 0.2  # default velocity gain, N m s/rad
 
     def __post_init__(self) -> None:
-        if not 0 < self.can_id < 0x800:
-            raise ValueError(f"MitMotor.can_id must be a standard 11-bit id in 1..2047, got {self.can_id}")
+        if not 0 < self.can_id <= 0xFF:
+            raise ValueError(
+                f"MitMotor.can_id must be in 1..255 (a reply names its motor in one byte), got {self.can_id}"
+            )
         if not (0 <= self.kp <= self.ranges.kp_max and 0 <= self.kd <= self.ranges.kd_max):
             raise ValueError(f"MitMotor gains kp={self.kp}, kd={self.kd} outside the firmware ranges")
 
@@ -64,6 +67,8 @@ class BusCounters:
     saturated: int = 0  # commands with a field outside the firmware ranges (sent saturated)
     error_frames: dict[str, int] = field(default_factory=dict)  # class -> count
     bus_off: int = 0
+    tx_full: int = 0  # sends the interface refused for a full transmit queue (ENOBUFS), then retried
+    foreign: int = 0  # frames on the bus that were not a reply to us (another arbitration id)
 
 
 class MitMotorBus:
@@ -75,6 +80,8 @@ class MitMotorBus:
         motors: dict[str, MitMotor],
         reply_timeout_s: float = 0.005,
         max_missed: int = 3,
+        reply_id: int = 0,
+        tx_retry_s: float = 0.0005,
     ):
         if not motors:
             raise ValueError("MitMotorBus needs at least one motor")
@@ -88,6 +95,12 @@ class MitMotorBus:
         self._by_id = {m.can_id: name for name, m in motors.items()}
         self.reply_timeout_s = reply_timeout_s
         self.max_missed = max_missed
+        # the arbitration id the drivers answer on (MIT firmware: the master id, 0 unless configured);
+        # a frame on another id is someone else's, even when its byte 0 looks like one of our motors
+        self.reply_id = reply_id
+        # SocketCAN queues 10 frames by default (txqueuelen) and refuses more with ENOBUFS; 22 set
+        # points back to back overflow it, so a full queue is waited out in steps of this long
+        self.tx_retry_s = tx_retry_s
         self.counters = BusCounters()
         self.state: dict[str, MitState | None] = dict.fromkeys(motors)
         self.state_t_ns: dict[str, int] = dict.fromkeys(motors, 0)
@@ -173,13 +186,22 @@ class MitMotorBus:
         import can
 
         msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
-        try:
-            self.bus.send(msg, timeout=self.reply_timeout_s)
-        except can.CanError as exc:
-            self.counters.send_errors += 1
-            if raise_on_error:
-                raise DeviceError(f"CAN send to id {can_id:#x} on {self._channel()} failed: {exc}") from exc
-            return False
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            try:
+                self.bus.send(msg, timeout=self.reply_timeout_s)
+                break
+            except can.CanError as exc:
+                if _queue_full(exc) and time.monotonic() < deadline:  # the queue drains at the bit rate
+                    self.counters.tx_full += 1
+                    time.sleep(self.tx_retry_s)
+                    continue
+                self.counters.send_errors += 1
+                if raise_on_error:
+                    raise DeviceError(
+                        f"CAN send to id {can_id:#x} on {self._channel()} failed: {exc}"
+                    ) from exc
+                return False
         self.counters.sent += 1
         return True
 
@@ -208,6 +230,9 @@ class MitMotorBus:
             return
         if msg.is_remote_frame or len(msg.data) < 1:
             return
+        if msg.arbitration_id != self.reply_id or msg.is_extended_id:
+            self.counters.foreign += 1
+            return
         name = self._by_id.get(msg.data[0])
         if name is None:
             return  # traffic of another node
@@ -234,6 +259,12 @@ class MitMotorBus:
         if err_id & CAN_ERR_BUSOFF:
             self.counters.bus_off += 1
             self.stopped_reason = "a bus-off error frame was received"
+
+
+def _queue_full(exc: Exception) -> bool:
+    """Whether a python-can send error is the interface's full transmit queue (ENOBUFS)."""
+    code = getattr(exc, "error_code", None)
+    return code == errno.ENOBUFS or "No buffer space" in str(exc)
 
 
 def mit_torque(cmd: MitCommand, p: float, v: float) -> float:

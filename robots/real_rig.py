@@ -15,6 +15,7 @@ tests replace them at the libraries' documented Python API boundary.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -75,7 +76,7 @@ def make_hand(side: str, entry: HandEntry, backends: RigBackends) -> HandDriver:
         JointMotor(MitMotor(i, entry.ranges, entry.kp, entry.kd), float(s), float(o))
         for i, s, o in zip(entry.motor_ids, signs, offsets, strict=True)
     ]
-    return CanHand(side, backends.can_bus(entry), joints, entry.reply_timeout_s)
+    return CanHand(side, backends.can_bus(entry), joints, entry.reply_timeout_s, entry.reply_id)
 
 
 class RealRig(Rig):
@@ -114,6 +115,10 @@ class RealRig(Rig):
         self._next_tick: float | None = None
         self.late_steps = 0  # control periods that ended after their deadline
         self._holds: dict[str, str] = {}  # who holds (session, link, evaluator) -> why
+        # every exchange with a device goes through this lock: commands come from the loop or the
+        # sample-driven retarget thread, holds and stops from the link's thread, and a CAN hand's
+        # request/reply pairs must not interleave on its bus
+        self._io = threading.RLock()
         self.stopped_reason: str | None = None
         self._started: list = []
         self._closed = False
@@ -178,28 +183,30 @@ class RealRig(Rig):
 
     def reset(self, seed: int | None = None) -> Observation:
         """Adopt the measured pose as the target (no motion); return the first observation."""
-        self._check_open()
-        self._target = self._measured_q()
-        self._period_target = self._target.copy()
-        self._next_tick = None
-        return self.observe()
+        with self._io:
+            self._check_open()
+            self._target = self._measured_q()
+            self._period_target = self._target.copy()
+            self._next_tick = None
+            return self.observe()
 
     def command(self, targets: np.ndarray) -> CommandReport:
-        self._check_open()
-        if self.stopped_reason is not None:
-            raise SafetyStopError(f"the rig is stopped: {self.stopped_reason}; rearm() after clearing it")
-        # relative to the target at the last step: commands within one period (sample-driven
-        # retargeting) together move at most one period's worth
-        report = self.filter.apply(targets, self._period_target)
-        if self.holding_reason is not None:  # holding: the target stays; the request is reported unapplied
-            return CommandReport(self._target.copy(), report.clamped, report.rate_limited)
-        self._target = report.target
-        for side, arm in self.arms.items():
-            arm.set_target(self._target[ARM_SLICES[side]])
-        self._hands_pending = True
-        if time.monotonic() - self._hands_sent_s >= self.hand_period_s:
-            self._send_hands()
-        return report
+        with self._io:
+            self._check_open()
+            if self.stopped_reason is not None:
+                raise SafetyStopError(f"the rig is stopped: {self.stopped_reason}; rearm() after clearing it")
+            # relative to the target at the last step: commands within one period (sample-driven
+            # retargeting) together move at most one period's worth
+            report = self.filter.apply(targets, self._period_target)
+            if self.holding_reason is not None:  # the target stays; the request is reported unapplied
+                return CommandReport(self._target.copy(), report.clamped, report.rate_limited)
+            self._target = report.target
+            for side, arm in self.arms.items():
+                arm.set_target(self._target[ARM_SLICES[side]])
+            self._hands_pending = True
+            if time.monotonic() - self._hands_sent_s >= self.hand_period_s:
+                self._send_hands()
+            return report
 
     def _send_hands(self) -> None:
         for side, hand in self.hands.items():
@@ -207,10 +214,11 @@ class RealRig(Rig):
         self._hands_sent_s, self._hands_pending = time.monotonic(), False
 
     def step(self) -> None:
-        self._check_open()
-        if self._hands_pending:  # the newest hand target, held back by the rate cap, goes out now
-            self._send_hands()
-        self._period_target = self._target.copy()
+        with self._io:  # not while waiting: other threads may hold or stop the rig meanwhile
+            self._check_open()
+            if self._hands_pending:  # the newest hand target, held back by the rate cap, goes out now
+                self._send_hands()
+            self._period_target = self._target.copy()
         now = time.monotonic()
         if self._next_tick is None:
             self._next_tick = now
@@ -223,36 +231,37 @@ class RealRig(Rig):
             self._next_tick = now  # resynchronize instead of bursting to catch up
 
     def observe(self) -> RealObservation:
-        self._check_open()
-        t_ns = time.monotonic_ns()
-        q, qd = np.zeros(DIM), np.zeros(DIM)
-        controller_t = {}
-        for side, arm in self.arms.items():
-            q[ARM_SLICES[side]], qd[ARM_SLICES[side]], controller_t[side] = arm.read()
-        for side, hand in self.hands.items():
-            q[HAND_SLICES[side]], qd[HAND_SLICES[side]] = hand.read()
-        poses, tips = {}, {}
-        for side in SIDES:
-            T = self._trees[side].forward_kinematics(
-                {n: float(v) for n, v in zip(JOINT_NAMES, q, strict=True) if n.startswith(side)}
-            )  # T_armbase_link
-            T_armbase_wrist = T[root_link(side)]
-            poses[side] = transform_to_pose(self.description.T_base_armbase(side) @ T_armbase_wrist)
-            R_w, p_w = T_armbase_wrist[:3, :3], T_armbase_wrist[:3, 3]
-            p_tips = np.array([T[f][:3, 3] for f in fingertip_links(side)])
-            tips[side] = (p_tips - p_w) @ R_w  # R_w^T (p - p_w), row-wise
-        images, image_t, dev_t, dev_dom = {}, {}, {}, {}
-        if self.cameras is not None:
-            for name, fr in self.cameras.frames().items():
-                if fr is None:
-                    continue  # no frame yet: absent, not a made-up image
-                images[name], image_t[name] = fr.image, fr.t_ns
-                dev_t[name], dev_dom[name] = fr.device_t_ms, fr.device_t_domain
-        return RealObservation(
-            t_ns=t_ns, q=q, qd=qd, images=images, image_t_ns=image_t, pose_base_wrist=poses,
-            p_wrist_fingertips=tips, sim_time=None, target=self._target.copy(), image_device_t_ms=dev_t,
-            image_device_t_domain=dev_dom, arm_controller_t_s=controller_t,
-        )  # fmt: skip
+        with self._io:
+            self._check_open()
+            t_ns = time.monotonic_ns()
+            q, qd = np.zeros(DIM), np.zeros(DIM)
+            controller_t = {}
+            for side, arm in self.arms.items():
+                q[ARM_SLICES[side]], qd[ARM_SLICES[side]], controller_t[side] = arm.read()
+            for side, hand in self.hands.items():
+                q[HAND_SLICES[side]], qd[HAND_SLICES[side]] = hand.read()
+            poses, tips = {}, {}
+            for side in SIDES:
+                T = self._trees[side].forward_kinematics(
+                    {n: float(v) for n, v in zip(JOINT_NAMES, q, strict=True) if n.startswith(side)}
+                )  # T_armbase_link
+                T_armbase_wrist = T[root_link(side)]
+                poses[side] = transform_to_pose(self.description.T_base_armbase(side) @ T_armbase_wrist)
+                R_w, p_w = T_armbase_wrist[:3, :3], T_armbase_wrist[:3, 3]
+                p_tips = np.array([T[f][:3, 3] for f in fingertip_links(side)])
+                tips[side] = (p_tips - p_w) @ R_w  # R_w^T (p - p_w), row-wise
+            images, image_t, dev_t, dev_dom = {}, {}, {}, {}
+            if self.cameras is not None:
+                for name, fr in self.cameras.frames().items():
+                    if fr is None:
+                        continue  # no frame yet: absent, not a made-up image
+                    images[name], image_t[name] = fr.image, fr.t_ns
+                    dev_t[name], dev_dom[name] = fr.device_t_ms, fr.device_t_domain
+            return RealObservation(
+                t_ns=t_ns, q=q, qd=qd, images=images, image_t_ns=image_t, pose_base_wrist=poses,
+                p_wrist_fingertips=tips, sim_time=None, target=self._target.copy(), image_device_t_ms=dev_t,
+                image_device_t_domain=dev_dom, arm_controller_t_s=controller_t,
+            )  # fmt: skip
 
     def close(self) -> None:
         if self._closed:
@@ -278,36 +287,40 @@ class RealRig(Rig):
         evaluator while the operator judges): the rig moves again only when every holder has resumed,
         so a link that comes back cannot release a hold the session still needs. A held arm's
         deadman is suspended (it holds by design, not because its caller died)."""
-        self._holds.setdefault(by, reason)
-        for arm in self.arms.values():
-            arm.hold(reason)
-        for side, hand in self.hands.items():
-            hand.command(self._target[HAND_SLICES[side]])
+        with self._io:
+            self._holds.setdefault(by, reason)
+            for arm in self.arms.values():
+                arm.hold(reason)
+            for side, hand in self.hands.items():
+                hand.command(self._target[HAND_SLICES[side]])
 
     def resume(self, by: str = "session") -> None:
         """Leave ``by``'s hold; when no other holder remains the next command continues from the current
         target (rate-limited, no jump)."""
-        self._holds.pop(by, None)
-        if self._holds:
-            return
-        for side, arm in self.arms.items():
-            arm.resume()
-            self._target[ARM_SLICES[side]] = arm.q_sent
-        self._period_target = self._target.copy()
+        with self._io:
+            self._holds.pop(by, None)
+            if self._holds:
+                return
+            for side, arm in self.arms.items():
+                arm.resume()
+                self._target[ARM_SLICES[side]] = arm.q_sent
+            self._period_target = self._target.copy()
 
     def stop(self, reason: str) -> None:
         """Decelerate the arms and latch; the hands hold their positions."""
-        if self.stopped_reason is None:
-            self.stopped_reason = reason
-        for arm in self.arms.values():
-            arm.stop(reason)
+        with self._io:
+            if self.stopped_reason is None:
+                self.stopped_reason = reason
+            for arm in self.arms.values():
+                arm.stop(reason)
 
     def rearm(self) -> None:
-        for arm in self.arms.values():
-            arm.rearm()
-        self.stopped_reason = None
-        self._holds.clear()
-        self._target = self._measured_q()
+        with self._io:
+            for arm in self.arms.values():
+                arm.rearm()
+            self.stopped_reason = None
+            self._holds.clear()
+            self._target = self._measured_q()
 
     def status(self) -> dict:
         """Counters of every device: for the progress line, the doctor and the episode attributes."""
@@ -324,12 +337,13 @@ class RealRig(Rig):
     # --- internals ---------------------------------------------------------------------------------
     def _measured_q(self) -> np.ndarray:
         """The measured pose; joints not driven by this rig file read as the target they already had."""
-        q = self._target.copy()
-        for side, arm in self.arms.items():
-            q[ARM_SLICES[side]] = arm.read()[0]
-        for side, hand in self.hands.items():
-            q[HAND_SLICES[side]] = hand.read()[0]
-        return self.limits.clip(q)
+        with self._io:
+            q = self._target.copy()
+            for side, arm in self.arms.items():
+                q[ARM_SLICES[side]] = arm.read()[0]
+            for side, hand in self.hands.items():
+                q[HAND_SLICES[side]] = hand.read()[0]
+            return self.limits.clip(q)
 
     def _check_open(self) -> None:
         if self._closed:

@@ -39,6 +39,7 @@ class HandEntry:
     kp: float = 5.0  # can: position gain, N m/rad
     kd: float = 0.2  # can: velocity gain, N m s/rad
     reply_timeout_s: float = 0.005  # can: how long to wait for each reply
+    reply_id: int = 0  # can: the arbitration id the motors answer on (the MIT firmware's master id)
 
     def __post_init__(self) -> None:
         if self.driver not in ("sharpa_sdk", "can"):
@@ -50,6 +51,15 @@ class HandEntry:
                 raise ValueError("a can hand needs its channel")
             if len(self.motor_ids) != 22 or len(set(self.motor_ids)) != 22:
                 raise ValueError(f"a can hand needs 22 distinct motor_ids, got {list(self.motor_ids)}")
+            bad = [i for i in self.motor_ids if not 1 <= int(i) <= 255]
+            if bad:
+                raise ValueError(
+                    f"can hand motor_ids {bad} are outside 1..255: an MIT reply names its motor in one byte"
+                )
+            if not 0 <= self.reply_id < 0x800 or self.reply_id in self.motor_ids:
+                raise ValueError(
+                    f"can hand reply_id {self.reply_id} must be an 11-bit id no motor has (the master id)"
+                )
             for name in ("signs", "offsets"):
                 if len(getattr(self, name)) not in (0, 22):
                     raise ValueError(

@@ -7,14 +7,23 @@ target starts a linear ramp from the position last sent to the target over one c
 tick is then limited to the software joint-velocity limit and refused (held) if the wrist flange would
 leave the software workspace box. The deadman watches the age of the latest target: older than
 ``hold_after_s`` the arm holds where it is, older than ``stop_after_s`` it decelerates with
-``servoStop`` and stays stopped until re-armed. A protective or emergency stop reported by the
-controller stops streaming at once and is surfaced as :class:`SafetyStopError`.
+``servoStop`` and stays stopped until re-armed.
+
+Every way the stream can fail ends in a latched stop, never in a dead thread that leaves a stale set
+point: an exception in the servo thread, ``servoJ`` returning False (the control script is not
+running), a lost connection, the program no longer running, and any safety status bit other than
+normal mode (protective, safeguard and emergency stops, reduced mode, recovery mode, violation, fault,
+stopped due to safety) — each is surfaced as :class:`SafetyStopError` on the next command. The
+controller-side watchdog (``setWatchdog``) is armed and kicked every servo tick, so a host that hangs
+or is killed stops the arm from the controller's side. ``servoStop`` is sent only from the servo
+thread (a stop asked from another thread is handed to it), so no ``servoJ`` can follow a stop.
 
 The ur-rtde calls used (its documented Python API): ``RTDEControlInterface(hostname, frequency)``,
 ``initPeriod()``, ``servoJ(q, speed, acceleration, time, lookahead_time, gain)``, ``waitPeriod(t)``,
-``servoStop(a)``, ``stopScript()``, ``reuploadScript()``, ``disconnect()``;
+``servoStop(a)``, ``setWatchdog(min_frequency)``, ``kickWatchdog()``, ``isConnected()``,
+``isProgramRunning()``, ``stopScript()``, ``reuploadScript()``, ``disconnect()``;
 ``RTDEReceiveInterface(hostname, frequency)``, ``getActualQ()``, ``getActualQd()``, ``getTimestamp()``,
-``isProtectiveStopped()``, ``isEmergencyStopped()``, ``getSafetyMode()``, ``disconnect()``.
+``getSafetyStatusBits()``, ``getSafetyMode()``, ``isConnected()``, ``disconnect()``.
 """
 
 from __future__ import annotations
@@ -35,6 +44,13 @@ from robots.serial_chain import SerialChain
 from robots.sharpa_wave import Side, root_link
 
 SERVO_HZ = {"cb3": 125.0, "e-series": 500.0}
+# RTDE ``safety_status_bits``: every bit but "normal mode" (bit 0) stops the stream; reduced mode too,
+# since set points sized for normal limits would run into a protective stop under reduced ones
+SAFETY_STOP_BITS = {
+    1: "reduced mode", 2: "protective stop", 3: "recovery mode", 4: "safeguard stop",
+    5: "system emergency stop", 6: "robot emergency stop", 7: "emergency stop", 8: "safety violation",
+    9: "safety fault", 10: "stopped due to safety",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -50,6 +66,10 @@ class UrServoConfig:
     servo_stop_deceleration: float = 10.0  # m/s^2 passed to servoStop (ur_rtde: tool-space deceleration)
     workspace_min: tuple[float, float, float] = (-0.4, -0.9, 0.0)  # flange box in the rig base frame, m
     workspace_max: tuple[float, float, float] = (1.0, 0.9, 1.2)
+    # controller-side watchdog: no kick for 1/this s and the controller stops the program itself (a host
+    # that hangs or dies); as long as the deadman's stop, so that a busy Python host (the GIL held by a
+    # compile or a torch call) is not stopped sooner by the controller than by its own deadman
+    watchdog_min_hz: float = 2.0
 
     def __post_init__(self) -> None:
         if self.controller not in SERVO_HZ:
@@ -64,6 +84,8 @@ class UrServoConfig:
             raise ValueError(
                 f"need 0 < hold_after_s < stop_after_s, got {self.hold_after_s} and {self.stop_after_s}"
             )
+        if not self.watchdog_min_hz > 0:
+            raise ValueError(f"watchdog_min_hz must be > 0, got {self.watchdog_min_hz}")
         if not self.servo_stop_deceleration > 0:
             raise ValueError(f"servo_stop_deceleration must be > 0, got {self.servo_stop_deceleration}")
         if not all(lo < hi for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True)):
@@ -100,7 +122,8 @@ class ArmCounters:
     velocity_limited: int = 0  # ticks where the joint-velocity limit shortened the step
     workspace_refused: int = 0  # ticks held because the flange would leave the workspace box
     deadman_holds: int = 0  # transitions into hold on a stale target
-    overruns: int = 0  # ticks that took longer than one servo period
+    overruns: int = 0  # servo periods (tick start to tick start) longer than 1.5 nominal periods
+    max_period_s: float = 0.0  # the longest servo period seen
     events: list[str] = field(default_factory=list)
 
 
@@ -139,6 +162,7 @@ class UrArm:
         self._last_target_s = 0.0
         self._held = False  # deadman hold (clears on a fresh target)
         self._frozen = False  # external hold (the link watchdog); clears on resume()
+        self._stop_request: str | None = None  # a stop asked from another thread, for the servo thread
         self.stopped_reason: str | None = None
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -150,13 +174,14 @@ class UrArm:
             raise DeviceError(
                 f"{self.side} arm at {self.ip} starts outside the joint limits: q = {q.round(3)}"
             )
-        with self._lock:
-            self._q_sent = q.copy()
-            self._ramp_start, self._ramp_end = q.copy(), q.copy()
-            self._last_target_s = time.monotonic()
-        self._stop_thread.clear()
-        self._thread = threading.Thread(target=self._servo_loop, name=f"UrArm-{self.side}", daemon=True)
-        self._thread.start()
+        if not self.in_workspace(q):
+            p = self.flange_position(q).round(3)
+            raise DeviceError(
+                f"{self.side} arm at {self.ip}: the flange is at {p.tolist()} m, outside the workspace box "
+                f"{list(self.config.workspace_min)}..{list(self.config.workspace_max)} (rig base frame); "
+                "jog it inside on the pendant, or fix the box in the rig file"
+            )
+        self.start_streaming_from_actual()
         return self
 
     def close(self) -> None:
@@ -176,8 +201,9 @@ class UrArm:
     # --- commands ----------------------------------------------------------------------------------
     def set_target(self, q: np.ndarray) -> None:
         """A new 6-joint target (already clamped and rate-limited by the rig); starts a ramp to it."""
-        if self.stopped_reason is not None:
-            raise SafetyStopError(f"{self.side} arm stopped: {self.stopped_reason}")
+        why = self.stopped_reason or self._stop_request
+        if why is not None:
+            raise SafetyStopError(f"{self.side} arm stopped: {why}")
         q = np.clip(np.asarray(q, float), self._lower, self._upper)
         now = time.monotonic()
         with self._lock:
@@ -202,14 +228,18 @@ class UrArm:
             self._last_target_s = time.monotonic()
 
     def stop(self, reason: str) -> None:
-        """Decelerate and stay stopped until :meth:`rearm`."""
+        """Decelerate and stay stopped until :meth:`rearm`. Callable from any thread: while the servo
+        thread runs, it sends the ``servoStop`` (so no ``servoJ`` of its can follow); otherwise it is sent
+        here."""
         with self._lock:
-            first = self.stopped_reason is None
-            if first:
-                self.stopped_reason = reason
-                self.counters.events.append(f"stop: {reason}")
-        if first and self.control is not None and not self._controller_stopped():
-            self.control.servoStop(self.config.servo_stop_deceleration)
+            if self.stopped_reason is not None or self._stop_request is not None:
+                return
+            thread = self._thread
+            if thread is not None and thread.is_alive() and thread is not threading.current_thread():
+                self._stop_request = reason
+                return
+            self._latch(reason)
+        self._send_servo_stop()
 
     def rearm(self) -> None:
         """Resume after a stop whose cause is cleared (protective stops are unlocked on the pendant first)."""
@@ -222,6 +252,7 @@ class UrArm:
         if not self.control.reuploadScript():
             raise DeviceError(f"{self.side} arm at {self.ip}: reuploading the control script failed")
         self.stopped_reason = None
+        self._stop_request = None
         self._frozen = False
         self.start_streaming_from_actual()
 
@@ -230,6 +261,8 @@ class UrArm:
         with self._lock:
             self._q_sent, self._ramp_start, self._ramp_end = q.copy(), q.copy(), q.copy()
             self._last_target_s = time.monotonic()
+        if not self.control.setWatchdog(self.config.watchdog_min_hz):
+            raise DeviceError(f"{self.side} arm at {self.ip}: the controller refused to arm its watchdog")
         self._stop_thread.clear()
         self._thread = threading.Thread(target=self._servo_loop, name=f"UrArm-{self.side}", daemon=True)
         self._thread.start()
@@ -266,42 +299,94 @@ class UrArm:
             raise DeviceError(f"{self.side} arm at {self.ip} returned an invalid joint state {q}")
         return q
 
-    def _controller_stopped(self) -> bool:
-        return bool(self.receive.isProtectiveStopped() or self.receive.isEmergencyStopped())
+    def _safety_problem(self) -> str | None:
+        """Why the controller cannot take set points now (the safety system, the connection), or None."""
+        if not (self.receive.isConnected() and self.control.isConnected()):
+            return "the RTDE connection to the controller is lost"
+        bits = int(self.receive.getSafetyStatusBits())
+        for bit, name in SAFETY_STOP_BITS.items():
+            if bits & (1 << bit):
+                return (
+                    f"{name} reported by the controller (safety status bits {bits:#05x}, "
+                    f"safety mode {self.receive.getSafetyMode()})"
+                )
+        return None
 
     def _check_safety(self, latch: bool = True) -> None:
-        if self.receive.isEmergencyStopped():
-            why = "emergency stop"
-        elif self.receive.isProtectiveStopped():
-            why = "protective stop"
-        else:
+        reason = self._safety_problem()
+        if reason is None:
             return
-        reason = f"{why} reported by the controller (safety mode {self.receive.getSafetyMode()})"
-        if latch and self.stopped_reason is None:
-            self.stopped_reason = reason
-            self.counters.events.append(f"stop: {reason}")
+        if latch:
+            with self._lock:
+                if self.stopped_reason is None:
+                    self._latch(reason)
         raise SafetyStopError(f"{self.side} arm at {self.ip}: {reason}")
+
+    def _latch(self, reason: str) -> None:  # with the lock held
+        self.stopped_reason = reason
+        self.counters.events.append(f"stop: {reason}")
+
+    def _send_servo_stop(self) -> None:
+        """Decelerate, unless the controller has already stopped the arm (it would refuse)."""
+        c = self.control
+        if c is None:
+            return
+        try:
+            if self._safety_problem() is None:
+                c.servoStop(self.config.servo_stop_deceleration)
+        except Exception as exc:  # the stop is latched either way; say why the deceleration failed
+            self.counters.events.append(f"servoStop failed: {type(exc).__name__}: {exc}")
 
     # --- the servo thread --------------------------------------------------------------------------
     def _servo_loop(self) -> None:
+        try:
+            self._stream()
+        except Exception as exc:  # a fault of the thread itself: latched, and the arm decelerates
+            with self._lock:
+                if self.stopped_reason is None:
+                    self._latch(f"servo thread failed: {type(exc).__name__}: {exc}")
+            self._send_servo_stop()
+
+    def _stream(self) -> None:
         cfg = self.config
         dt = 1.0 / cfg.servo_hz
         c = self.control
+        last_tick: float | None = None
         while not self._stop_thread.is_set() and self.stopped_reason is None:
             t_start = c.initPeriod()
             tick_s = time.monotonic()
-            try:
-                self._check_safety()
-            except SafetyStopError:
-                break  # the controller has stopped the arm; sending more set points would be refused
+            if last_tick is not None:
+                period = tick_s - last_tick
+                self.counters.max_period_s = max(self.counters.max_period_s, period)
+                if period > 1.5 * dt:
+                    self.counters.overruns += 1
+            last_tick = tick_s
+            with self._lock:
+                asked = self._stop_request
+                if asked is not None:
+                    self._latch(asked)
+            if asked is not None:  # a stop from another thread: decelerate from here, then nothing more
+                self._send_servo_stop()
+                break
+            problem = self._safety_problem()
+            if problem is not None:
+                with self._lock:
+                    self._latch(problem)
+                self._send_servo_stop()  # only where the controller still takes it (a lost program)
+                break
             q_next = self._next_set_point(tick_s, dt)
             if q_next is None:  # the deadman stopped the arm
-                c.servoStop(cfg.servo_stop_deceleration)
+                self._send_servo_stop()
                 break
-            c.servoJ(q_next.tolist(), 0.0, 0.0, dt, cfg.lookahead_time, cfg.gain)
+            if not c.servoJ(q_next.tolist(), 0.0, 0.0, dt, cfg.lookahead_time, cfg.gain):
+                running = c.isProgramRunning()
+                with self._lock:
+                    self._latch("servoJ refused by the controller" + ("" if running else
+                                " (the control script is not running)"))  # fmt: skip
+                self._send_servo_stop()
+                break
+            c.kickWatchdog()
             self.counters.ticks += 1
-            if time.monotonic() - tick_s > dt:
-                self.counters.overruns += 1
             c.waitPeriod(t_start)
 
     def _next_set_point(self, now: float, dt: float) -> np.ndarray | None:

@@ -246,7 +246,7 @@ def _cmd_doctor(a: argparse.Namespace) -> int:
     checks = run_doctor(a.rig_file, a.timeout)
     for c in checks:
         print(c.format())
-    return 0 if all(c.status == "ok" for c in checks) else 2
+    return 0 if all(c.status in ("ok", "WARN") for c in checks) else 2  # a warning is advice
 
 
 def tracker_serials(left: str, right: str) -> dict[str, str]:

@@ -21,7 +21,7 @@ RTDE_REQUEST_PROTOCOL_VERSION = 86  # RTDE command 'V'; payload: uint16 version;
 @dataclass(frozen=True)
 class Check:
     what: str
-    status: str  # ok | MISSING | FAIL
+    status: str  # ok | WARN (advice; the doctor still passes) | MISSING | FAIL
     detail: str = ""
 
     def format(self) -> str:
@@ -58,6 +58,55 @@ def rtde_handshake(ip: str, port: int = RTDE_PORT, timeout: float = 1.0, version
     return None if accepted else f"the controller refused RTDE protocol version {version}"
 
 
+MIN_TXQUEUELEN = 64  # a hand's 22 set points back to back, plus room: SocketCAN's default is 10
+
+
+def _ip_link_json(channel: str) -> str:
+    import subprocess
+
+    r = subprocess.run(["ip", "-json", "-details", "link", "show", channel], capture_output=True,
+                       text=True, check=False, timeout=5)  # fmt: skip
+    if r.returncode != 0:
+        raise OSError(r.stderr.strip() or f"ip link show {channel} failed")
+    return r.stdout
+
+
+def socketcan_checks(
+    side: str, channel: str, bitrate: int, sysfs: Path = Path("/sys/class/net"), ip_json=_ip_link_json
+) -> list[Check]:
+    """A SocketCAN interface as the hand needs it: up, at the rig file's bit rate, with a transmit queue
+    that holds a whole hand command (``ip link set CH txqueuelen 64``); the kernel's, not python-can's."""
+    name = f"{side} hand CAN {channel}"
+    out = []
+    try:
+        qlen = int((sysfs / channel / "tx_queue_len").read_text())
+    except (OSError, ValueError) as exc:
+        return [Check(f"{name} interface", "MISSING", f"no such network interface ({exc})")]
+    if qlen < MIN_TXQUEUELEN:
+        out.append(Check(f"{name} txqueuelen", "WARN", f"{qlen} < {MIN_TXQUEUELEN}: sends will wait on a "
+                         f"full queue (sudo ip link set {channel} txqueuelen {MIN_TXQUEUELEN})"))  # fmt: skip
+    else:
+        out.append(Check(f"{name} txqueuelen", "ok", str(qlen)))
+    try:
+        import json
+
+        info = json.loads(ip_json(channel))[0]
+        rate = int(info["linkinfo"]["info_data"]["bittiming"]["bitrate"])
+        up = "UP" in info.get("flags", [])
+    except (OSError, ValueError, KeyError, IndexError, TypeError) as exc:
+        out.append(Check(f"{name} bitrate", "FAIL", f"cannot read it with ip -details link show: {exc}"))
+        return out
+    if rate != bitrate:
+        out.append(Check(f"{name} bitrate", "FAIL", f"the interface runs {rate} bit/s, the rig file says "
+                         f"{bitrate} (sudo ip link set {channel} type can bitrate {bitrate})"))  # fmt: skip
+    else:
+        out.append(Check(f"{name} bitrate", "ok", f"{rate} bit/s"))
+    out.append(
+        Check(f"{name} link", "ok" if up else "FAIL", "up" if up else f"down (sudo ip link set {channel} up)")
+    )
+    return out
+
+
 def run_doctor(path: str | Path, timeout_s: float = 1.0) -> list[Check]:
     from robots.rig_file import load_rig_file
 
@@ -77,6 +126,8 @@ def run_doctor(path: str | Path, timeout_s: float = 1.0) -> list[Check]:
         if h.driver == "sharpa_sdk":
             out.append(_module(h.sdk_module, f"{side} hand SDK"))
         else:
+            if h.interface == "socketcan":
+                out += socketcan_checks(side, h.channel, h.bitrate)
             try:
                 import can
 

@@ -15,7 +15,11 @@ timestamp and replay check then stays pymavlink's.
 
 Liveness: the sender's HEARTBEAT (10 Hz by default) feeds a watchdog. Without a valid heartbeat for
 ``hold_after_s`` the link calls ``on_hold`` (the rig freezes); for ``stop_after_s``, ``on_stop`` (the rig
-stops and stays stopped until re-armed); heartbeats coming back after a hold call ``on_resume``.
+stops and stays stopped until re-armed). Heartbeats coming back after a hold do not move the rig by
+themselves: ``on_resume`` is called only once the operator has released the clutch and engaged it again
+(the ``engaged`` flag of their frames goes false, then true), so the robot never lurches back toward a
+hand that moved during the gap. A callback that raises cannot end the receiver: a failed hold or
+resume escalates to ``on_stop``, a failed stop is counted, and the receiver keeps reading.
 MAVLink sequence numbers reveal lost packets: gaps are counted per sender.
 
 One MAVLink packet per datagram. UDP binds 127.0.0.1 unless the rig file names another address.
@@ -129,6 +133,8 @@ class LinkCounters:
     seq_gaps: int = 0  # packets missing according to MAVLink sequence numbers
     holds: int = 0
     stops: int = 0
+    resumes: int = 0
+    callback_errors: list[str] = field(default_factory=list)  # what a hold / resume / stop raised
     latency_ns: list[int] = field(default_factory=list)  # not filled unless measure_latency (benchmarks)
 
 
@@ -167,7 +173,7 @@ class LinkWatchdog:
         self.state = state
         self.events.append((time.monotonic(), state))
         if fn is not None:
-            fn(*args)
+            fn(*args)  # the receiver's callbacks never raise (StationLinkReceiver._safely)
 
 
 class StationLinkReceiver(ThreadedSource):
@@ -190,8 +196,10 @@ class StationLinkReceiver(ThreadedSource):
             raise LinkKeyError(f"the link key must be {KEY_BYTES} bytes, got {len(key)}")
         self.key, self.host, self.port = key, host, port
         self.counters = LinkCounters()
-        self.watchdog = LinkWatchdog(hold_after_s, stop_after_s, self._hold, self._stop_rig, on_resume)
-        self._on_hold, self._on_stop = on_hold, on_stop
+        self.watchdog = LinkWatchdog(hold_after_s, stop_after_s, self._hold, self._stop_rig, self._beats_back)
+        self._on_hold, self._on_stop, self._on_resume = on_hold, on_stop, on_resume
+        self._held = False  # the rig was held and has not been resumed
+        self._released = False  # since the heartbeats came back, the operator released the clutch
         self._last_seq: dict[tuple[int, int], int] = {}
         self.last_sender_t_us: int | None = None  # the operator PC's clock, kept beside ours
         self.sock: socket.socket | None = None
@@ -277,17 +285,49 @@ class StationLinkReceiver(ThreadedSource):
                 ok = bool(msg.flags & FLAGS[f"glove_{side}"])
                 g = glove[N_GLOVE * i : N_GLOVE * (i + 1)] if ok else None
                 self.state.update_glove(side, g, ok, t_ns=t_ns - ages[2 + i] * 1000)
-            self.state.set_engaged(bool(msg.flags & FLAGS["engaged"]), t_ns=t_ns)
+            engaged = bool(msg.flags & FLAGS["engaged"])
+            self.state.set_engaged(engaged, t_ns=t_ns)
+            if self._held and self.watchdog.state == "ok":  # heartbeats are back: wait for a re-engage
+                if not engaged:
+                    self._released = True
+                elif self._released:
+                    self._resume()
 
     def _hold(self, reason: str) -> None:
         self.counters.holds += 1
+        self._held, self._released = True, False
         if self._on_hold is not None:
-            self._on_hold(f"operator link: {reason}")
+            self._safely("hold", self._on_hold, f"operator link: {reason}")
+
+    def _beats_back(self) -> None:
+        """Heartbeats after a hold: the rig stays held until the operator re-engages the clutch."""
+        self._released = False
+
+    def _resume(self) -> None:
+        self._held = False
+        self.counters.resumes += 1
+        if self._on_resume is not None:
+            self._safely("resume", self._on_resume)
 
     def _stop_rig(self, reason: str) -> None:
         self.counters.stops += 1
+        self._held = False  # a stop is latched: only rearming the rig moves it again
         if self._on_stop is not None:
-            self._on_stop(f"operator link: {reason}")
+            self._safely("stop", self._on_stop, f"operator link: {reason}")
+
+    def _safely(self, what: str, fn: Callable, *args) -> None:
+        """Run a watchdog callback; what it raises is counted, and a failed hold or resume escalates
+        to a stop, so the receiver thread never dies of it."""
+        try:
+            fn(*args)
+        except Exception as exc:
+            self.counters.callback_errors.append(f"{what}: {type(exc).__name__}: {exc}")
+            if what != "stop" and self._on_stop is not None:
+                try:
+                    self.counters.stops += 1
+                    self._on_stop(f"operator link: {what} failed ({type(exc).__name__}: {exc})")
+                except Exception as exc2:
+                    self.counters.callback_errors.append(f"stop: {type(exc2).__name__}: {exc2}")
 
 
 class StationLinkSender:

@@ -89,3 +89,54 @@ def test_config_errors():
         MitMotor(0)
     with pytest.raises(ValueError, match="unique"):
         MitMotorBus(object(), {"a": MitMotor(1), "b": MitMotor(1)})
+
+
+def test_a_full_transmit_queue_is_waited_out_not_fatal():
+    """22 set points back to back overflow SocketCAN's default queue of 10 (ENOBUFS)."""
+    from hardware_fakes import BoundedTxBus
+
+    ch = f"test_can_mit_{next(_channels)}"
+    host, peer = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    node = MitActuatorNode(peer, {i: MitRanges() for i in range(1, 23)}).start()
+    try:
+        tx = BoundedTxBus(host, txqueuelen=10)
+        with pytest.raises(can.CanOperationError, match="No buffer space"):  # the fake refuses as the kernel
+            for i in range(1, 23):
+                tx.send(can.Message(arbitration_id=i, data=b"\xff" * 8, is_extended_id=False))
+        time.sleep(0.01)
+        while host.recv(timeout=0.01) is not None:  # the replies to those frames
+            pass
+        mb = MitMotorBus(tx, {f"m{i}": MitMotor(i) for i in range(1, 23)}, reply_timeout_s=0.05)
+        mb.enable()
+        out = mb.positions(**{f"m{i}": 0.1 for i in range(1, 23)})
+        assert all(s is not None for s in out.values()) and mb.counters.send_errors == 0
+        assert mb.counters.tx_full > 0 and tx.refused > 1  # the queue filled, and the sends waited
+    finally:
+        node.stop()
+        host.shutdown()
+        peer.shutdown()
+
+
+def test_replies_are_matched_by_arbitration_id_as_well(bus_pair):
+    host, node = bus_pair
+    mb = MitMotorBus(host, {"a": MitMotor(1), "b": MitMotor(2)}, reply_timeout_s=0.05)
+    mb.enable()
+    p_before = mb.state["a"].p
+    # another node on the bus whose frames happen to start with our motor's id
+    node.bus.send(
+        can.Message(arbitration_id=0x123, data=bytes([1, 0xFF, 0xFF, 0x80, 0x08, 0x00]), is_extended_id=False)
+    )
+    mb.positions(a=p_before, b=0.0)
+    assert mb.counters.foreign >= 1 and mb.state["a"].p == pytest.approx(p_before, abs=0.05)
+
+
+def test_motor_ids_must_fit_the_reply_byte(tmp_path):
+    with pytest.raises(ValueError, match=r"1\.\.255"):
+        MitMotor(300)
+    from robots.rig_file import load_rig_file
+
+    ids = ", ".join(str(i) for i in range(250, 272))
+    p = tmp_path / "rig.yaml"
+    p.write_text(f"hands:\n  left: {{driver: can, channel: can0, motor_ids: [{ids}]}}\n")
+    with pytest.raises(ValueError, match=r"outside 1\.\.255"):
+        load_rig_file(p)

@@ -71,3 +71,21 @@ def test_rtde_check_needs_a_real_handshake_not_just_an_open_port():
     assert err is not None and "no RTDE reply" in err
     port, _ = _serve_once(b"\x00\x04V\x00")
     assert "refused RTDE protocol version 2" in rtde_handshake("127.0.0.1", port, timeout=2.0)
+
+
+def test_socketcan_queue_length_bitrate_and_link_are_checked(tmp_path):
+    import json
+
+    from teleop.doctor import socketcan_checks
+
+    (tmp_path / "can0").mkdir()
+    (tmp_path / "can0" / "tx_queue_len").write_text("10\n")
+    link = [{"ifname": "can0", "flags": ["NOARP", "UP", "LOWER_UP"],
+             "linkinfo": {"info_kind": "can", "info_data": {"bittiming": {"bitrate": 500000}}}}]  # fmt: skip
+    checks = {c.what.split()[-1]: c for c in socketcan_checks("right", "can0", 1_000_000, tmp_path,
+                                                               lambda ch: json.dumps(link))}  # fmt: skip
+    assert checks["txqueuelen"].status == "WARN" and "txqueuelen 64" in checks["txqueuelen"].detail
+    assert checks["bitrate"].status == "FAIL" and "500000" in checks["bitrate"].detail
+    assert checks["link"].status == "ok"
+    missing = socketcan_checks("right", "can9", 1_000_000, tmp_path, lambda ch: "")
+    assert [c.status for c in missing] == ["MISSING"]

@@ -165,6 +165,9 @@ def test_stop_latches_and_hand_fault_surfaces(rig):
     r, ctls, sdk, *_ = rig
     r.reset()
     r.stop("operator link: no heartbeat")
+    end = time.monotonic() + 2.0  # the servo thread sends it, on its next tick
+    while time.monotonic() < end and not ctls["10.0.0.1"].named("servoStop"):
+        time.sleep(0.005)
     assert ctls["10.0.0.1"].named("servoStop")
     with pytest.raises(SafetyStopError, match="no heartbeat"):
         r.command(r.observe().q)

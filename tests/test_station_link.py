@@ -126,7 +126,14 @@ def test_sequence_gaps_counted(link):
     assert rx.counters.seq_gaps == 3
 
 
-def test_watchdog_holds_then_stops_then_resumes_only_from_hold():
+def _clutch(tx, engaged):
+    f = _frame(time.monotonic_ns())
+    f.engaged = engaged
+    tx.send_heartbeat()
+    tx.send_frame(f)
+
+
+def test_watchdog_holds_then_stops_and_resumes_only_on_a_re_engaged_clutch():
     calls = []
     rx = StationLinkReceiver(
         KEY, "127.0.0.1", 0, hold_after_s=0.15, stop_after_s=0.5,
@@ -142,8 +149,15 @@ def test_watchdog_holds_then_stops_then_resumes_only_from_hold():
             time.sleep(0.1)
         assert calls == []
         assert _wait(lambda: [c[0] for c in calls] == ["hold"], 2.0)
-        tx.send_heartbeat()
+        _clutch(tx, True)  # heartbeats and an engaged clutch are back: still held
+        time.sleep(0.05)
+        assert [c[0] for c in calls] == ["hold"] and rx.watchdog.state == "ok"
+        _clutch(tx, False)  # the operator releases the pedal ...
+        time.sleep(0.02)
+        assert [c[0] for c in calls] == ["hold"]
+        _clutch(tx, True)  # ... and engages it again: now the rig moves
         assert _wait(lambda: [c[0] for c in calls] == ["hold", "resume"], 2.0)
+        assert rx.counters.resumes == 1
         t_silent = time.monotonic()
         assert _wait(lambda: [c[0] for c in calls][-1] == "stop", 3.0)
         names = [c[0] for c in calls]
@@ -176,3 +190,26 @@ def test_key_files(tmp_path):
         load_key(tmp_path / "short")
     with pytest.raises(LinkKeyError, match="cannot read"):
         load_key(tmp_path / "missing")
+
+
+def test_a_hold_callback_that_raises_escalates_to_a_stop_and_the_receiver_lives():
+    stops = []
+
+    def bad_hold(reason):
+        raise TimeoutError("CAN motors missed 3 replies")
+
+    rx = StationLinkReceiver(
+        KEY, "127.0.0.1", 0, hold_after_s=0.1, stop_after_s=0.4, on_hold=bad_hold, on_stop=stops.append
+    ).start()
+    tx = StationLinkSender(KEY, rx.address)
+    try:
+        tx.send_heartbeat()
+        assert _wait(lambda: stops, 2.0)
+        assert "hold failed (TimeoutError" in stops[0]
+        assert rx.counters.callback_errors == ["hold: TimeoutError: CAN motors missed 3 replies"]
+        n = rx.counters.heartbeats
+        tx.send_heartbeat()  # the receiver thread still reads
+        assert _wait(lambda: rx.counters.heartbeats == n + 1, 2.0) and rx._thread.is_alive()
+    finally:
+        tx.close()
+        rx.stop()

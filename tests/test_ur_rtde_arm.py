@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hardware_fakes import FakeRTDEControl, FakeRTDEReceive, FakeUrController, rtde_factory
 
-from robots.hardware_errors import SafetyStopError
+from robots.hardware_errors import DeviceError, SafetyStopError
 from robots.rig_description import home_configuration
 from robots.ur_rtde_arm import UrArm, UrServoConfig
 
@@ -167,3 +167,104 @@ def test_config_errors_name_the_value():
         UrServoConfig(controller="cb2")
     with pytest.raises(ValueError, match="hold_after_s"):
         UrServoConfig(hold_after_s=1.0, stop_after_s=0.5)
+
+
+def _after(ctl, name, t_ns):
+    return [c for c in ctl.named(name) if c[0] > t_ns]
+
+
+def test_a_fault_in_the_servo_thread_latches_a_stop():
+    arm, ctl = _arm()
+    arm.set_target(HOME)
+    ctl.servoj_error = RuntimeError("RTDE control script was stopped")
+    assert _wait(lambda: arm.stopped_reason is not None)
+    assert "servo thread failed: RuntimeError" in arm.stopped_reason
+    assert ctl.named("servoStop") and not _after(ctl, "servoJ", ctl.named("servoStop")[0][0])
+    with pytest.raises(SafetyStopError, match="servo thread failed"):
+        arm.set_target(HOME)
+    arm.close()
+
+
+def test_servoj_refused_latches_a_stop():
+    arm, ctl = _arm()
+    arm.set_target(HOME)
+    assert _wait(lambda: len(ctl.named("servoJ")) > 3)
+    ctl.script_running = False  # the control script ended (stopped from the pendant, say)
+    assert _wait(lambda: arm.stopped_reason is not None)
+    assert "servoJ refused" in arm.stopped_reason and "not running" in arm.stopped_reason
+    refused = ctl.named("servoJ")[-1][0]
+    time.sleep(0.05)
+    assert not _after(ctl, "servoJ", refused)  # nothing after the refusal
+    arm.close()
+
+
+@pytest.mark.parametrize(
+    ("flag", "name"),
+    [("safeguard_stop", "safeguard stop"), ("reduced_mode", "reduced mode"),
+     ("violation", "safety violation"), ("fault", "safety fault")],
+)  # fmt: skip
+def test_every_safety_status_bit_stops_the_stream(flag, name):
+    arm, ctl = _arm()
+    arm.set_target(HOME)
+    setattr(ctl, flag, True)
+    assert _wait(lambda: arm.stopped_reason is not None)
+    assert name in arm.stopped_reason
+    n = len(ctl.named("servoJ"))
+    time.sleep(0.05)
+    assert len(ctl.named("servoJ")) == n
+    with pytest.raises(SafetyStopError, match=name):
+        arm.rearm()  # not cleared yet
+    setattr(ctl, flag, False)
+    arm.rearm()
+    arm.set_target(HOME)
+    assert _wait(lambda: len(ctl.named("servoJ")) > n)
+    arm.close()
+
+
+def test_a_hung_host_is_stopped_by_the_controller_watchdog():
+    arm, ctl = _arm(UrServoConfig(controller="cb3", watchdog_min_hz=10.0))
+    assert ctl.named("setWatchdog") and ctl.named("setWatchdog")[0][2] == (10.0,)
+    arm.set_target(HOME)
+    assert _wait(lambda: len(ctl.named("servoJ")) > 3) and not ctl.watchdog_tripped
+    ctl.hang.set()  # the host stops in the middle of its servo loop
+    time.sleep(0.3)
+    assert not ctl.program_running() and ctl.watchdog_tripped  # the controller stopped the arm itself
+    ctl.hang.clear()  # the host wakes up: its next set point is refused, and the stop latches
+    assert _wait(lambda: arm.stopped_reason is not None)
+    assert "not running" in arm.stopped_reason
+    assert arm.counters.overruns >= 1 and arm.counters.max_period_s > 0.25  # the hang, period to period
+    arm.close()
+
+
+def test_a_stop_from_another_thread_is_sent_by_the_servo_thread():
+    arm, ctl = _arm()
+    arm.set_target(HOME + 0.01)
+    assert _wait(lambda: len(ctl.named("servoJ")) > 3)
+    arm.stop("operator link: no heartbeat")  # from this (the link's) thread
+    assert _wait(lambda: ctl.named("servoStop"))
+    assert ctl.stop_threads == ["UrArm-left"]
+    assert not _after(ctl, "servoJ", ctl.named("servoStop")[0][0])
+    arm.close()
+
+
+def test_start_refuses_a_flange_outside_the_workspace_box():
+    arm, _ = _arm()
+    p0 = arm.flange_position(HOME)
+    arm.close()
+    cfg = UrServoConfig(controller="cb3", workspace_min=tuple(p0 + 0.05), workspace_max=tuple(p0 + 0.5))
+    ctl = FakeUrController(HOME)
+    arm = UrArm("left", "10.0.0.1", cfg, connect=rtde_factory({"10.0.0.1": ctl}))
+    with pytest.raises(DeviceError, match="outside the workspace box"):
+        arm.start()
+    assert not ctl.named("servoJ")
+
+
+def test_the_fake_refuses_what_ur_rtde_refuses():
+    ctl = FakeUrController(HOME)
+    control, _ = rtde_factory({"10.0.0.1": ctl})("10.0.0.1", 125.0)
+    with pytest.raises(ValueError, match="lookahead_time"):
+        control.servoJ(HOME.tolist(), 0.0, 0.0, 0.008, 0.5, 300.0)
+    with pytest.raises(ValueError, match="gain"):
+        control.servoJ(HOME.tolist(), 0.0, 0.0, 0.008, 0.1, 50.0)
+    ctl.script_running = False
+    assert control.servoJ(HOME.tolist(), 0.0, 0.0, 0.008, 0.1, 300.0) is False
