@@ -8,6 +8,7 @@ lima-teleop recover DIR
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -70,8 +71,10 @@ def _record(a: argparse.Namespace) -> int:
     if a.operator == "link":
         from teleop.link_source import link_receiver_from_rig_file
 
-        def make(i):
-            return link_receiver_from_rig_file(a.rig_file, opened["rig"])
+        def make(i):  # one receiver for the whole session, started with its first episode
+            if "link" not in opened:
+                opened["link"] = link_receiver_from_rig_file(a.rig_file, opened["rig"]).start()
+            return opened["link"]
 
     elif a.operator == "scripted" and a.task in _expert_tasks():
         from teleop.experts import Disturbances, ExpertOperator, make_expert
@@ -131,7 +134,7 @@ def _record(a: argparse.Namespace) -> int:
         config = DashboardConfig(host=a.host, port=a.port)
         live = a.operator in ("live", "link") or a.rig == "real"  # a dashboard session runs in real time
         on = a.retarget_on if a.retarget_on != "auto" else ("sample" if live else "tick")
-        with open_rig() as rig:
+        with open_rig() as rig, _closing(opened, "link"):
             record_with_dashboard(
                 rig, make, a.out, a.episodes, a.seconds, config=config, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, retarget_on=on,
@@ -167,7 +170,7 @@ def _record(a: argparse.Namespace) -> int:
 
         control.bind("c", clutch)
     try:
-        with open_rig() as rig:
+        with open_rig() as rig, _closing(opened, "link"):
             record_episodes(
                 rig, make, a.out, a.episodes, a.seconds, profile=profile, operator=a.operator,
                 recorder=RecorderConfig(flush_interval_s=a.flush_interval), seed=a.seed, control=control,
@@ -177,6 +180,17 @@ def _record(a: argparse.Namespace) -> int:
     finally:
         control.close()
     return 0
+
+
+@contextlib.contextmanager
+def _closing(opened: dict, key: str):
+    """Stop the session-long source ``opened[key]`` (if one was made) when the session ends."""
+    try:
+        yield
+    finally:
+        source = opened.pop(key, None)
+        if source is not None:
+            source.stop()
 
 
 def _cmd_inspect(a: argparse.Namespace) -> int:

@@ -174,8 +174,11 @@ def record_episodes(
                 )
 
         control.recording = True
+        # a source already running belongs to the session (the operator link: one receiver, one replay
+        # window, heartbeats watched between episodes too); any other is started for this episode
+        owned = realtime and not getattr(source, "running", False)
         try:
-            if realtime:
+            if owned:
                 source.start()
             rig.resume()
             stats = loop.run(ticks, on_step, stop=should_stop)
@@ -185,7 +188,7 @@ def record_episodes(
         finally:
             rig.hold("between episodes")
             control.recording = False
-            if realtime:
+            if owned:
                 source.stop()
             source.state.remove_listener(listener)
         if stopped and stopped[-1] is Command.QUIT:

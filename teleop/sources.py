@@ -66,6 +66,11 @@ class ThreadedSource(OperatorSource):
             self._thread.join(timeout=1.0)
         self._close()
 
+    @property
+    def running(self) -> bool:
+        """Started and not stopped: a session that finds its source running leaves it running."""
+        return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
     def _open(self) -> None:
         """Acquire devices (runs in start(), before the thread)."""
 

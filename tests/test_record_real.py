@@ -118,20 +118,29 @@ def _operator_pc(port: int, key, seconds: float) -> threading.Thread:
     return t
 
 
-def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys):
+def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, monkeypatch):
+    import teleop.link_source as link_source
+
     rig_file, port, ctls = lab
+    receivers = []
+    original = link_source.link_receiver_from_rig_file
+    monkeypatch.setattr(link_source, "link_receiver_from_rig_file",
+                        lambda *a: receivers.append(original(*a)) or receivers[-1])  # fmt: skip
     out = tmp_path / "episodes"
-    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=6.0)
+    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=8.0)
     time.sleep(0.3)  # the operator is streaming before the session opens, as in the lab
     rc = cli.main([
         "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link", "--task", "stack_cup",
-        "--episodes", "1", "--seconds", "2", "--auto", "--out", str(out),
+        "--episodes", "2", "--seconds", "2", "--auto", "--out", str(out),
     ])  # fmt: skip
-    pc.join(10)
+    pc.join(12)
     log = capsys.readouterr()
     assert rc == 0, log.err[-2000:]
     files = sorted(out.glob("episode_*.h5"))
-    assert len(files) == 1, log.out[-2000:]
+    assert len(files) == 2, log.out[-2000:]
+    # one link receiver for the session (one replay window), stopped when the session ended
+    assert len(receivers) == 1 and not receivers[0].running
+    assert receivers[0].counters.frames > 300 and receivers[0].counters.stops == 0
     ep = load_episode(files[0])
     attrs, state, action = ep["attrs"], ep["state"], ep["action"]
     n = len(state)
@@ -162,7 +171,7 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/real", root=lr, video_backend="pyav")
-    assert ds.num_episodes == 1 and len(ds) == n
+    assert ds.num_episodes == 2 and len(ds) == n + len(load_episode(files[1], images=False)["state"])
     np.testing.assert_array_equal(ds[5]["action"].numpy(), action[5].astype(np.float32))
 
 
