@@ -92,12 +92,26 @@ def _parse(obj: Any, where: str) -> StreamSample:
     return StreamSample(t, kind, label=obj["label"])
 
 
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+
+
 def read_stream(path: str | Path) -> tuple[dict[str, Any], list[StreamSample]]:
-    """(header, samples sorted by time). Raises :class:`StreamFormatError` naming the line."""
+    """(header, samples sorted by time) of a JSONL operator recording or of a recorded episode file
+    (which keeps every raw operator sample). Raises :class:`StreamFormatError` naming the file and,
+    for JSONL, the line."""
     path = Path(path)
     if not path.is_file():
         raise StreamFormatError(f"operator stream {str(path)!r} does not exist")
-    lines = path.read_text().splitlines()
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if head == HDF5_MAGIC:
+        return _read_episode_stream(path)
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise StreamFormatError(
+            f"{path}: neither an operator recording (JSONL text, format {FORMAT}) nor an episode file (HDF5)"
+        ) from None
     if not lines:
         raise StreamFormatError(f"{path}: empty file")
     try:
@@ -118,6 +132,37 @@ def read_stream(path: str | Path) -> tuple[dict[str, Any], list[StreamSample]]:
             raise StreamFormatError(f"{path}:{i}: not JSON ({exc})") from None
         samples.append(_parse(obj, f"{path}:{i}"))
     samples.sort(key=lambda s: s.t_ns)
+    return header, samples
+
+
+def _read_episode_stream(path: Path) -> tuple[dict[str, Any], list[StreamSample]]:
+    """The raw operator streams of an episode file, as the samples a JSONL recording would hold."""
+    from recorder.episode_file import load_episode
+    from recorder.errors import EpisodeFormatError
+
+    try:
+        ep = load_episode(path, images=False)
+    except EpisodeFormatError as exc:
+        raise StreamFormatError(f"{path}: not a readable episode file ({exc})") from None
+    streams = ep.get("operator") or {}
+    if not any(len(v["t_ns"]) for v in streams.values()):
+        raise StreamFormatError(
+            f"{path}: the episode holds no operator samples (a policy or a replay drove it)"
+        )
+    samples: list[StreamSample] = []
+    for name, d in streams.items():
+        kind, _, side = name.partition("_")
+        for t, v, ok in zip(d["t_ns"], d["value"], d["valid"], strict=True):
+            if kind == "wrist":
+                samples.append(StreamSample(int(t), "wrist", side, pose=v.copy(), valid=bool(ok)))
+            elif kind == "glove":  # stored in radians, as the operator state holds them
+                samples.append(StreamSample(int(t), "glove", side, angles_deg=np.rad2deg(v), valid=bool(ok)))
+            elif kind == "clutch":
+                samples.append(StreamSample(int(t), "clutch", engaged=bool(np.ravel(v)[0] > 0.5)))
+    samples.sort(key=lambda s: s.t_ns)
+    attrs = ep["attrs"]
+    header = {"format": FORMAT, "version": VERSION, "operator": str(attrs.get("operator", "unknown")),
+              "source": str(path), "created": str(attrs.get("started_at", ""))}  # fmt: skip
     return header, samples
 
 

@@ -134,3 +134,20 @@ def test_check_cli_reports_on_a_recording(tmp_path):
         check=False,
     )
     assert bad.returncode == 2 and "does not exist" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_check_cli_reads_the_operator_streams_of_an_episode_file(episodes_64, tmp_path):
+    """An episode keeps every raw operator sample, so it can be checked like the recording it came from."""
+    from teleop.retarget_cli import main as retarget_main
+
+    episode = sorted(episodes_64.glob("episode_*.h5"))[0]
+    out = tmp_path / "report.json"
+    assert retarget_main(["check", str(episode), "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["frames"] >= 40 and len(report["coverage"]) == 56
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)))
+    res = subprocess.run([str(BIN / "lima-retarget"), "check", str(junk)], capture_output=True, text=True,
+                         check=False)  # fmt: skip
+    assert res.returncode == 2 and str(junk) in res.stderr and "episode file (HDF5)" in res.stderr
+    assert "Traceback" not in res.stderr
