@@ -10,9 +10,9 @@ cd "$ROOT"
 
 log() { printf '[setup] %s\n' "$*"; }
 
-# 1. System packages for headless rendering (MUJOCO_GL=egl), and the chromium the dashboard's browser
-#    tests drive through Playwright.
-SYS_PKGS=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libusb-1.0-0 chromium)
+# 1. System packages for headless rendering (MUJOCO_GL=egl), the chromium the dashboard's browser
+#    tests drive through Playwright, and the compiler that builds the Manus glove bridge (bridges/manus).
+SYS_PKGS=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libusb-1.0-0 chromium cmake g++)
 missing=()
 for p in "${SYS_PKGS[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
