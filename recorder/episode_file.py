@@ -157,8 +157,11 @@ def inspect_episode(path: str | Path) -> EpisodeSummary:
         skew = float(np.abs(img_t - t[:, None]).max() * 1e-6) if n else 0.0
         late = int(np.sum(np.diff(t) > 1.5e9 / fps)) if n > 1 else 0
         op = {k: int(f[f"{schema.OPERATOR}/{k}/t_ns"].shape[0]) for k in f.get(schema.OPERATOR, {})}
-        servo_path = f"{schema.RIG}/servo_state/t_ns"
-        servo = int(f[servo_path].shape[0]) if servo_path in f else 0
+        servo = sum(
+            int(f[f"{schema.RIG}/{k}/t_ns"].shape[0])
+            for k in ("servo_state", *schema.SERVO_STREAMS)
+            if f"{schema.RIG}/{k}/t_ns" in f
+        )
         return EpisodeSummary(
             path=str(path),
             status=str(f.attrs["status"]),
@@ -228,6 +231,11 @@ def load_episode(path: str | Path, images: bool = True, aligned: bool = True) ->
         out["servo_state"] = (
             {d: f[f"{servo}/{d}"][:] for d in ("t_ns", "value", "valid")} if servo in f else None
         )
+        out["arm_servo"] = {
+            k.split("_", 1)[1]: {d: f[f"{schema.RIG}/{k}/{d}"][:] for d in ("t_ns", "value", "valid")}
+            for k in schema.SERVO_STREAMS
+            if f"{schema.RIG}/{k}" in f
+        }
         out["operator"] = {
             k: {d: f[f"{schema.OPERATOR}/{k}/{d}"][:] for d in ("t_ns", "value", "valid")}
             for k in f[schema.OPERATOR]

@@ -65,6 +65,7 @@ class EpisodeMeta:
     object_names: tuple[str, ...] = ()  # task objects whose poses each frame records (simulation only)
     labels_from_frame: int = 0  # first frame whose action is the demonstrator's (after a policy: > 0)
     command_noise: dict[str, Any] | None = None  # DART noise parameters: every frame then carries its noise
+    device_clocks: bool = False  # every frame carries the cameras' and controllers' own clocks (hardware)
 
 
 def episode_paths(directory: Path, index: int) -> tuple[Path, Path]:
@@ -103,6 +104,7 @@ class EpisodeWriter:
         self._queue: queue.Queue = queue.Queue(maxsize=self.config.queue_frames)
         self._pool = ThreadPoolExecutor(self.config.encoder_threads, thread_name_prefix="jpeg")
         self._op_lock = threading.Lock()
+        self._domains: list[str] | None = None  # each camera's clock domain, from the first frame
         self._op_pending: dict[str, list[tuple[int, np.ndarray, bool]]] = {
             k: [] for k in schema.NATIVE_STREAMS
         }
@@ -166,6 +168,19 @@ class EpisodeWriter:
         }
         if objects is not None:
             item[schema.OBJECT_POSES] = objects
+        if self.meta.device_clocks:
+            dev_t = getattr(obs, "image_device_t_ms", {})
+            numbers = getattr(obs, "image_frame_number", {})
+            ctl = getattr(obs, "arm_controller_t_s", {})
+            item[schema.IMAGE_DEVICE_T_MS] = np.array([dev_t.get(c, np.nan) for c in self.meta.camera_names])
+            item[schema.IMAGE_FRAME_NUMBER] = np.array(
+                [numbers.get(c, -1) for c in self.meta.camera_names], np.int64
+            )
+            item[schema.ARM_CONTROLLER_T_S] = np.array([ctl.get(s, np.nan) for s in sides])
+            if self._domains is None:
+                self._domains = [
+                    getattr(obs, "image_device_t_domain", {}).get(c, "") for c in self.meta.camera_names
+                ]
         if command_noise is not None:
             noise = np.asarray(command_noise, float)
             if noise.shape != (56,) or not np.all(np.isfinite(noise)):
@@ -192,6 +207,13 @@ class EpisodeWriter:
         """Joint state at the rig's servo rate (125 Hz on a UR CB3), beside the per-frame state."""
         self._add_native(f"{schema.RIG}/servo_state", t_ns, q, True)
 
+    def add_arm_servo_sample(self, side: str, t_ns: int, controller_t_s: float, q: np.ndarray) -> None:
+        """One servo tick of a UR arm: the controller's clock beside the host's, and the measured joints."""
+        if side not in ("left", "right"):
+            raise RecorderError(f"arm side must be 'left' or 'right', got {side!r}")
+        value = np.concatenate([[float(controller_t_s)], np.asarray(q, float).reshape(6)])
+        self._add_native(f"{schema.RIG}/servo_{side}", t_ns, value, True)
+
     def _add_native(self, path: str, t_ns: int, value, valid: bool) -> None:
         dim = schema.NATIVE_STREAMS[path]
         v = np.full(dim, np.nan) if value is None else np.asarray(value, float).reshape(dim)
@@ -208,6 +230,8 @@ class EpisodeWriter:
             self._file.close()
             with h5py.File(self.partial_path, "r+") as f:
                 f.attrs["status"] = schema.STATUS_COMPLETE
+                if self._domains is not None:
+                    f.attrs["image_device_t_domain"] = json.dumps(self._domains)
                 f.attrs["success"] = bool(success) if success is not None else False
                 f.attrs["success_known"] = success is not None
                 f.attrs["stages"] = json.dumps(stages or {})
@@ -274,6 +298,11 @@ class EpisodeWriter:
         if m.command_noise is not None:
             f.attrs[schema.COMMAND_NOISE] = json.dumps(m.command_noise)
             shapes = {schema.COMMAND_NOISE: ((56,), "f8"), **shapes}
+        f.attrs[schema.DEVICE_CLOCKS] = bool(m.device_clocks)
+        if m.device_clocks:
+            nc = len(m.camera_names)
+            shapes = {schema.IMAGE_DEVICE_T_MS: ((nc,), "f8"), schema.IMAGE_FRAME_NUMBER: ((nc,), "i8"),
+                      schema.ARM_CONTROLLER_T_S: ((2,), "f8"), **shapes}  # fmt: skip
         for name, (shape, dtype) in shapes.items():
             g.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(64, *shape)

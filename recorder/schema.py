@@ -62,7 +62,22 @@ LABELS_FROM_FRAME = "labels_from_frame"
 # root attribute of the same name holds the noise's parameters (JSON). action[t] stays the
 # demonstrator's clean command, the label; what the rig was sent is action[t] + command_noise[t]
 COMMAND_NOISE = "command_noise"
-OPTIONAL_FRAME_DATASETS = (OBJECT_POSES, COMMAND_NOISE)
+# Device clocks, on hardware (root attribute device_clocks true): image_device_t_ms (N, C) each camera's
+# own time stamp of the frame's image, ms, in the domain the root attribute image_device_t_domain (JSON
+# list, camera_names order) names (hardware_clock, global_time, system_time); image_frame_number (N, C)
+# its frame counter; arm_controller_t_s (N, 2) [left, right] the UR controller's clock, s, when the state
+# was read. NaN / -1 where a device is absent.
+IMAGE_DEVICE_T_MS, IMAGE_FRAME_NUMBER, ARM_CONTROLLER_T_S = (
+    "image_device_t_ms", "image_frame_number", "arm_controller_t_s",
+)  # fmt: skip
+DEVICE_CLOCKS = "device_clocks"
+OPTIONAL_FRAME_DATASETS = (
+    OBJECT_POSES,
+    COMMAND_NOISE,
+    IMAGE_DEVICE_T_MS,
+    IMAGE_FRAME_NUMBER,
+    ARM_CONTROLLER_T_S,
+)
 
 
 def frame_dataset_names(frames_group) -> list[str]:
@@ -77,5 +92,12 @@ CAMERAS = "cameras"
 OPERATOR = "operator"  # /operator/<stream>/{t_ns (M,), value (M, D), valid (M,)} at native rates
 OPERATOR_STREAMS = {"wrist_left": 7, "wrist_right": 7, "glove_left": 20, "glove_right": 20, "clutch": 1}
 RIG = "rig"  # /rig/servo_state/{t_ns, value (M, 56), valid}: joint state at the rig's servo rate
+# /rig/servo_<side>/{t_ns, value (M, 7), valid}: each UR arm's servo ticks (hardware): value is the
+# controller's clock (s, RTDE timestamp) then the 6 measured joint positions, t_ns the host's clock
+SERVO_STREAMS = {"servo_left": 7, "servo_right": 7}
 # every native-rate stream, by its group path
-NATIVE_STREAMS = {**{f"{OPERATOR}/{k}": d for k, d in OPERATOR_STREAMS.items()}, f"{RIG}/servo_state": 56}
+NATIVE_STREAMS = {
+    **{f"{OPERATOR}/{k}": d for k, d in OPERATOR_STREAMS.items()},
+    f"{RIG}/servo_state": 56,
+    **{f"{RIG}/{k}": d for k, d in SERVO_STREAMS.items()},
+}

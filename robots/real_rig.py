@@ -65,6 +65,7 @@ class RealObservation(Observation):
     image_device_t_ms: dict[str, float] = field(default_factory=dict)  # camera -> device time stamp, ms
     image_device_t_domain: dict[str, str] = field(default_factory=dict)  # camera -> its clock's domain
     arm_controller_t_s: dict[str, float] = field(default_factory=dict)  # side -> UR controller time, s
+    image_frame_number: dict[str, int] = field(default_factory=dict)  # camera -> its frame counter
 
 
 def make_hand(side: str, entry: HandEntry, backends: RigBackends) -> HandDriver:
@@ -81,6 +82,8 @@ def make_hand(side: str, entry: HandEntry, backends: RigBackends) -> HandDriver:
 
 class RealRig(Rig):
     """The real bimanual rig. Sides or cameras absent from the rig file are simply not driven."""
+
+    records_device_clocks = True
 
     def __init__(
         self, rig_file: RigFile, backends: RigBackends | None = None, hand_command_hz: float = 100.0
@@ -141,6 +144,9 @@ class RealRig(Rig):
         self.hold("opened; waiting for a session to start")
 
     # --- Rig interface ---------------------------------------------------------------------------
+    def drain_servo_samples(self) -> dict[str, list[tuple[int, float, np.ndarray]]]:
+        return {side: arm.drain_samples() for side, arm in self.arms.items()}
+
     def describe(self) -> dict:
         """The rig file (path and text, so an episode says exactly how it was recorded), each device's
         identity and controller, and the control rate. No task tracker: the operator judges success."""
@@ -250,17 +256,18 @@ class RealRig(Rig):
                 R_w, p_w = T_armbase_wrist[:3, :3], T_armbase_wrist[:3, 3]
                 p_tips = np.array([T[f][:3, 3] for f in fingertip_links(side)])
                 tips[side] = (p_tips - p_w) @ R_w  # R_w^T (p - p_w), row-wise
-            images, image_t, dev_t, dev_dom = {}, {}, {}, {}
+            images, image_t, dev_t, dev_dom, numbers = {}, {}, {}, {}, {}
             if self.cameras is not None:
                 for name, fr in self.cameras.frames().items():
                     if fr is None:
                         continue  # no frame yet: absent, not a made-up image
                     images[name], image_t[name] = fr.image, fr.t_ns
                     dev_t[name], dev_dom[name] = fr.device_t_ms, fr.device_t_domain
+                    numbers[name] = fr.frame_number
             return RealObservation(
                 t_ns=t_ns, q=q, qd=qd, images=images, image_t_ns=image_t, pose_base_wrist=poses,
                 p_wrist_fingertips=tips, sim_time=None, target=self._target.copy(), image_device_t_ms=dev_t,
-                image_device_t_domain=dev_dom, arm_controller_t_s=controller_t,
+                image_device_t_domain=dev_dom, arm_controller_t_s=controller_t, image_frame_number=numbers,
             )  # fmt: skip
 
     def close(self) -> None:

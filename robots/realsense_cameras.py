@@ -5,7 +5,10 @@ so the same path serves a USB device from the librealsense context and a ``softw
 synthetic frames go through the real library in tests. The callback runs on librealsense's thread: it
 copies the pixels, stamps host receipt time (``time.monotonic_ns()``) and keeps the device's own time
 stamp (ms, with its domain: hardware clock, global time or system time) beside it. Gaps in the frame
-counter are counted as dropped frames.
+counter are counted as dropped frames. A camera that stops delivering (its newest frame older than
+``stale_after_s``) is counted and reported as stale: :meth:`RealSenseCameras.frames` then raises
+:class:`~robots.hardware_errors.DeviceTimeoutError` naming it, instead of handing out its last image
+again and again.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ class CameraCounters:
     frames: int = 0
     dropped: int = 0  # missing frame numbers
     bad_frames: int = 0  # frames of the wrong size or format
+    stale: int = 0  # reads that found the newest frame older than stale_after_s
 
 
 def find_device(serial: str):
@@ -146,11 +150,15 @@ class RealSenseCameras:
         height: int = 480,
         fps: int = 30,
         find: Callable[[str], object] = find_device,
+        stale_after_s: float = 0.5,
     ):
         if len(set(serials.values())) != len(serials):
             raise ValueError(f"each camera needs its own serial number, got {serials}")
+        if not stale_after_s > 0:
+            raise ValueError(f"stale_after_s must be > 0, got {stale_after_s}")
         self.cameras = {n: RealSenseCamera(n, s, width, height, fps) for n, s in serials.items()}
         self._find = find
+        self.stale_after_s = stale_after_s
 
     def start(self) -> RealSenseCameras:
         started = []
@@ -165,7 +173,23 @@ class RealSenseCameras:
         return self
 
     def frames(self) -> dict[str, CameraFrame | None]:
-        return {n: c.latest() for n, c in self.cameras.items()}
+        """Each camera's newest frame (None before its first). Raises :class:`DeviceTimeoutError` when a
+        camera that has delivered frames stopped: its newest is older than ``stale_after_s``."""
+        now = time.monotonic_ns()
+        out, stale = {}, []
+        for n, c in self.cameras.items():
+            fr = c.latest()
+            if fr is not None and now - fr.t_ns > self.stale_after_s * 1e9:
+                c.counters.stale += 1
+                stale.append(
+                    f"{n} ({c.serial}): newest frame #{fr.frame_number} is {(now - fr.t_ns) / 1e9:.2f} s old"
+                )
+            out[n] = fr
+        if stale:
+            raise DeviceTimeoutError(
+                f"camera stopped delivering frames: {'; '.join(stale)} (check its USB link)"
+            )
+        return out
 
     def counters(self) -> dict[str, CameraCounters]:
         return {n: c.counters for n, c in self.cameras.items()}

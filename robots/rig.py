@@ -100,6 +100,9 @@ class Rig(abc.ABC):
     camera_names: tuple[str, ...]
     filter: CommandFilter  # every command passes it; its counts go into each episode
     description: RigDescription  # geometry: what the dashboard draws and forward kinematics use
+    # observations carry the devices' own clocks (camera time stamps and frame numbers, controller
+    # times) beside the host's, and episodes record them
+    records_device_clocks: bool = False
     joint_names: tuple[str, ...] = JOINT_NAMES
     dim: int = DIM
 
@@ -137,6 +140,11 @@ class Rig(abc.ABC):
 
     def stop(self, reason: str) -> None:  # noqa: B027 (no-op unless hardware)
         """Decelerate and latch until re-armed (hardware); a simulation has nothing to stop."""
+
+    def drain_servo_samples(self) -> dict[str, list[tuple[int, float, np.ndarray]]]:
+        """Each arm's servo ticks since the last call: (host ns, controller clock s, measured q (6,)).
+        Only hardware has a servo rate of its own; the simulation has none."""
+        return {}
 
     def describe(self) -> dict[str, Any]:
         """What an episode file says about the rig that recorded it (its ``rig`` attribute): JSON-able,

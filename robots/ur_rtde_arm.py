@@ -28,6 +28,7 @@ The ur-rtde calls used (its documented Python API): ``RTDEControlInterface(hostn
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -163,6 +164,9 @@ class UrArm:
         self._held = False  # deadman hold (clears on a fresh target)
         self._frozen = False  # external hold (the link watchdog); clears on resume()
         self._stop_request: str | None = None  # a stop asked from another thread, for the servo thread
+        # every servo tick's (host ns, controller clock s, measured q): the recorder drains them; bounded,
+        # so nobody draining costs nothing but the oldest samples
+        self._samples: collections.deque = collections.deque(maxlen=round(4 * self.config.servo_hz))
         self.stopped_reason: str | None = None
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -268,6 +272,15 @@ class UrArm:
         self._thread.start()
 
     # --- state -----------------------------------------------------------------------------------
+    def drain_samples(self) -> list[tuple[int, float, np.ndarray]]:
+        """The servo ticks recorded since the last call, oldest first."""
+        out = []
+        while True:
+            try:
+                out.append(self._samples.popleft())
+            except IndexError:
+                return out
+
     def read(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(q, qd, controller time stamp in s)."""
         return (
@@ -387,6 +400,10 @@ class UrArm:
                 break
             c.kickWatchdog()
             self.counters.ticks += 1
+            r = self.receive
+            self._samples.append(
+                (time.monotonic_ns(), float(r.getTimestamp()), np.asarray(r.getActualQ(), float))
+            )
             c.waitPeriod(t_start)
 
     def _next_set_point(self, now: float, dt: float) -> np.ndarray | None:

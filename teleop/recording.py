@@ -18,6 +18,7 @@ from recorder.episode_writer import EpisodeMeta, EpisodeWriter, RecorderConfig
 from retarget.operator_frame import OperatorFrame
 from retarget.profile import CalibrationProfile
 from retarget.retargeter import RetargetConfig, Retargeter, RetargetResult
+from robots.hardware_errors import DeviceError
 from robots.rig import Observation, Rig
 from teleop.command_noise import CommandNoise, CommandNoiseProcess
 from teleop.loop import LoopStats, TeleopLoop
@@ -73,6 +74,7 @@ def episode_meta(
         calibration_profile=profile.to_json() if profile is not None else None,
         object_names=tuple(rig.object_poses()),
         rig=rig.describe(),
+        device_clocks=rig.records_device_clocks,
     )
 
 
@@ -162,6 +164,9 @@ def record_episodes(
             t_frame = None if realtime else _loop._t0_ns + k * _period
             _w.add_frame(obs, result.command, t_ns=t_frame, object_poses=rig.object_poses(),
                          command_noise=_loop.last_noise)  # fmt: skip
+            for side, samples in rig.drain_servo_samples().items():  # hardware: each arm's servo ticks
+                for t_s, ctl_t, q in samples:
+                    _w.add_arm_servo_sample(side, t_s, ctl_t, q)
             if on_tick is not None:
                 op, n = _loop.source.latest(obs.t_ns), len(kept)
                 on_tick(SessionTick(n + 1, episodes, n, k, obs, result, op, dict(_w.counts), _loop.stats))
@@ -180,10 +185,17 @@ def record_episodes(
         try:
             if owned:
                 source.start()
+            rig.drain_servo_samples()  # the ticks before this episode are not its own
             rig.resume()
             stats = loop.run(ticks, on_step, stop=should_stop)
-        except BaseException:
-            writer.discard()
+        except BaseException as exc:
+            fault = _device_fault(exc)
+            if fault is not None and writer.counts["frames"] > 0:  # what was recorded is kept, unjudged
+                path = writer.finish(counts={"ended_by_fault": f"{type(fault).__name__}: {fault}"})
+                log(f"[record] a device fault ended the episode; its {writer.counts['frames']} frames are "
+                    f"kept in {path.name} (unjudged): {fault}")  # fmt: skip
+            else:
+                writer.discard()
             raise
         finally:
             rig.hold("between episodes")
@@ -239,6 +251,15 @@ def record_episodes(
         log(f"[record] kept {path.name}: {res.frames} frames, success={res.success}, stages={reached}")
         kept.append(res)
     return kept
+
+
+def _device_fault(exc: BaseException) -> DeviceError | None:
+    """The hardware fault behind ``exc`` (itself, or what a worker thread raised), or None."""
+    while exc is not None:
+        if isinstance(exc, DeviceError):
+            return exc
+        exc = exc.__cause__  # type: ignore[assignment]
+    return None
 
 
 KEEPS = (Command.KEEP, Command.KEEP_SUCCESS, Command.KEEP_FAILURE)

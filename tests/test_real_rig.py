@@ -228,3 +228,82 @@ def test_operator_judged_evaluation_on_the_real_rig(rig, tmp_path):
     assert max(c[2][0][0] for c in sent) > q_right0 + 1e-4  # the nudge arrived at the controller
     doc = json.loads((tmp_path / "report.json").read_text())
     assert doc["config"]["rig"] == "real" and doc["summary"]["SR"] == 0.5
+
+
+def test_commands_and_holds_from_two_threads_never_overlap_on_a_bus(rig, monkeypatch):
+    """The sample-driven retarget thread commands while the link's thread holds and resumes: each CAN
+    exchange (22 requests, 22 replies) must finish before the next starts."""
+    import threading
+
+    from robots.can_mit import MitMotorBus
+
+    inside, overlaps = [0], [0]
+    guard = threading.Lock()
+    original = MitMotorBus._exchange
+
+    def exchange(self, frames):
+        with guard:
+            inside[0] += 1
+            overlaps[0] += inside[0] > 1
+        try:
+            return original(self, frames)
+        finally:
+            with guard:
+                inside[0] -= 1
+
+    monkeypatch.setattr(MitMotorBus, "_exchange", exchange)
+    r = rig[0]
+    q = r.reset().q
+    stop = threading.Event()
+    errors = []
+
+    def link():
+        while not stop.is_set():
+            try:
+                r.hold("operator link: no heartbeat", by="link")
+                r.resume(by="link")
+            except Exception as exc:  # any fault here is the finding
+                errors.append(exc)
+
+    t = threading.Thread(target=link)
+    t.start()
+    end = time.monotonic() + 1.0
+    n = 0
+    while time.monotonic() < end:
+        r.command(q)
+        r.hand_period_s = 0.0  # every command goes out: the worst case for the bus
+        n += 1
+    stop.set()
+    t.join(2)
+    assert n > 20 and not errors and overlaps[0] == 0
+
+
+def test_a_judge_slower_than_the_deadman_leaves_the_rig_holding_not_stopped(rig, tmp_path):
+    """lima eval --rig real: the operator takes longer to answer than the arm's deadman allows."""
+    from lima.eval_policies import EvalPolicy
+    from lima.evaluate import EvalConfig
+    from lima.evaluate_real import evaluate_on_rig
+
+    r, ctls, *_ = rig
+
+    class Still(EvalPolicy):  # a test double at the evaluator's policy boundary
+        name = "still"
+
+        def reset(self, seed, instruction):
+            self.first = True
+
+        def act(self, observation):
+            if self.first:  # a first call that warms up for longer than the deadman, too
+                time.sleep(1.0)
+                self.first = False
+            return np.repeat(observation.q[None], 4, axis=0)
+
+    def slow_judge(trial, stages):
+        time.sleep(1.2)  # left arm: stop_after_s 0.8; right: 0.5
+        return {}, False
+
+    cfg = EvalConfig(task="stack_cup", trials=2, max_seconds=0.4, execute_steps=4, video_trials=0)
+    rep = evaluate_on_rig(r, lambda _rig: Still(), tmp_path, cfg, judge=slow_judge, log=lambda m: None)
+    assert [t.steps for t in rep.trials] == [12, 12] and not any(t.notes for t in rep.trials)
+    assert all(a.stopped_reason is None for a in r.arms.values())
+    assert not any(c.named("servoStop") for c in ctls.values())

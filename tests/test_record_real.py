@@ -80,12 +80,14 @@ def lab(tmp_path, monkeypatch):
     monkeypatch.setattr(real_rig, "open_rig", lambda path, _b=None: original(path, backends))
 
     stop = threading.Event()
+    unplugged: set[str] = set()  # serials whose camera stops delivering (a test pulls its cable)
 
     def cameras():  # the cameras deliver 30 frames a second, each with its hardware time stamp
         keep, n = [], 0
         while not stop.is_set():
-            for _, sensor, prof in cams.values():
-                _push(rs, sensor, prof, n, keep)
+            for serial, (_, sensor, prof) in cams.items():
+                if serial not in unplugged:
+                    _push(rs, sensor, prof, n, keep)
             keep = keep[-60:]
             n += 1
             time.sleep(1 / 30)
@@ -93,7 +95,7 @@ def lab(tmp_path, monkeypatch):
     threads = [threading.Thread(target=cameras, daemon=True)]
     for t in threads:
         t.start()
-    yield rig_file, port, ctls
+    yield rig_file, port, ctls, unplugged
     stop.set()
     for t in threads:
         t.join(2)
@@ -121,7 +123,7 @@ def _operator_pc(port: int, key, seconds: float) -> threading.Thread:
 def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, monkeypatch):
     import teleop.link_source as link_source
 
-    rig_file, port, ctls = lab
+    rig_file, port, ctls, _ = lab
     receivers = []
     original = link_source.link_receiver_from_rig_file
     monkeypatch.setattr(link_source, "link_receiver_from_rig_file",
@@ -154,6 +156,20 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     assert rig["task_tracker"] is None
     assert attrs["task"] == "stack_cup" and "red cup" in attrs["instruction"]
     assert not attrs["success_known"]  # --auto on hardware: kept unjudged, never a made-up verdict
+    # the devices' own clocks beside the host's: camera time stamps and frame numbers, controller time
+    assert attrs["device_clocks"] and json.loads(attrs["image_device_t_domain"]) == ["hardware_clock"] * 3
+    dev_t, numbers, ctl_t = ep["image_device_t_ms"], ep["image_frame_number"], ep["arm_controller_t_s"]
+    assert dev_t.shape == numbers.shape == (n, 3) and ctl_t.shape == (n, 2)
+    assert (
+        np.all(dev_t >= 5000.0) and np.all(np.diff(numbers, axis=0) >= 0) and numbers[-1, 0] > numbers[0, 0]
+    )
+    assert np.all(np.isfinite(ctl_t)) and np.all(np.diff(ctl_t, axis=0) >= 0)
+    # and every servo tick of each arm: the controller's clock and the measured joints at 125 / 500 Hz
+    for side, hz in (("left", 125), ("right", 500)):
+        servo = ep["arm_servo"][side]
+        m = len(servo["t_ns"])
+        assert servo["value"].shape == (m, 7) and 0.5 * hz * n / 30 < m < 1.5 * hz * n / 30, (side, m)
+        assert np.all(np.diff(servo["value"][:, 0]) >= 0) and np.all(np.diff(servo["t_ns"]) > 0)
     # the operator moved the rig: the right arm's commands followed the link's frames
     right = ARM_SLICES["right"]
     assert np.abs(action[:, right] - HOME[right]).max() > 1e-3
@@ -173,6 +189,30 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     ds = LeRobotDataset("local/real", root=lr, video_backend="pyav")
     assert ds.num_episodes == 2 and len(ds) == n + len(load_episode(files[1], images=False)["state"])
     np.testing.assert_array_equal(ds[5]["action"].numpy(), action[5].astype(np.float32))
+
+
+def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path, capsys):
+    rig_file, port, ctls, unplugged = lab
+    out = tmp_path / "episodes"
+    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=6.0)
+    time.sleep(0.3)
+    threading.Timer(1.5, lambda: unplugged.add("111")).start()  # the head camera's cable, pulled
+    rc = cli.main([
+        "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link",
+        "--episodes", "1", "--seconds", "4", "--auto", "--out", str(out),
+    ])  # fmt: skip
+    pc.join(10)
+    log = capsys.readouterr()
+    assert rc == 2 and "camera stopped delivering frames: head (111)" in log.err, log.err[-2000:]
+    (path,) = sorted(out.glob("episode_*.h5"))  # the frames before the fault are kept
+    ep = load_episode(path, images=False)
+    counts = json.loads(ep["attrs"]["counts"])
+    assert "DeviceTimeoutError" in counts["ended_by_fault"] and 20 < len(ep["state"]) < 90
+    assert not ep["attrs"]["success_known"]
+    # the session ended holding: the last set points before the rig closed are one held pose
+    for ctl in ctls.values():
+        sent = [np.asarray(c[2][0]) for c in ctl.named("servoJ")]
+        assert len(sent) > 5 and all(np.array_equal(q, sent[-1]) for q in sent[-5:])
 
 
 def test_scripted_operator_is_refused_on_hardware(tmp_path, capsys):
