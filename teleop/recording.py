@@ -189,6 +189,7 @@ def record_episodes(
             rig.resume()
             stats = loop.run(ticks, on_step, stop=should_stop)
         except BaseException as exc:
+            rig.hold("the episode ended by an error")  # first: the arms stop where they are
             fault = _device_fault(exc)
             if fault is not None and writer.counts["frames"] > 0:  # what was recorded is kept, unjudged
                 path = writer.finish(counts={"ended_by_fault": f"{type(fault).__name__}: {fault}"})

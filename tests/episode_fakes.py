@@ -29,3 +29,26 @@ def fake_obs(k: int, size: int = 64, noise: bool = False) -> Observation:
 
 
 META = EpisodeMeta("stack_cup", "stack the cups", 30.0, CAMS, operator="ann", calibration_profile={"x": 1})
+
+
+def check_inspect_and_export(out, tmp_path, capsys, rig_kind: str) -> None:
+    """``lima-teleop inspect`` passes on every episode in ``out`` (naming its rig kind), and ``export``
+    writes a LeRobotDataset whose frames hold the recorded actions, unchanged."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from recorder.episode_file import load_episode
+    from teleop import cli
+
+    files = sorted(out.glob("episode_*.h5"))
+    for f in files:
+        assert cli.main(["inspect", str(f)]) == 0
+        assert f"{rig_kind} rig" in capsys.readouterr().out
+    lr = tmp_path / "lerobot"
+    assert (
+        cli.main(["export", str(out), "--format", "lerobot", "--out", str(lr), "--repo-id", "local/t"]) == 0
+    )
+    ds = LeRobotDataset("local/t", root=lr, video_backend="pyav")
+    actions = [load_episode(f, images=False)["action"] for f in files]
+    assert ds.num_episodes == len(files) and len(ds) == sum(len(a) for a in actions)
+    k = len(actions[0]) // 2
+    np.testing.assert_array_equal(ds[k]["action"].numpy(), actions[0][k].astype(np.float32))

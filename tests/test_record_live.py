@@ -11,6 +11,7 @@ import types
 
 import numpy as np
 import pytest
+from episode_fakes import check_inspect_and_export
 
 from recorder.episode_file import load_episode
 from robots.layout import ARM_SLICES, HAND_SLICES
@@ -120,6 +121,7 @@ def test_record_live_devices_on_the_simulated_rig(tmp_path, monkeypatch, capsys)
     for side in ("left", "right"):
         assert np.abs(ep["action"][:, ARM_SLICES[side]] - home[ARM_SLICES[side]]).max() > 1e-3, side
         assert np.ptp(ep["action"][:, HAND_SLICES[side]], axis=0).max() > 1e-3, side
+    check_inspect_and_export(out, tmp_path, capsys, "sim")
 
 
 def test_live_needs_both_tracker_serials(tmp_path, capsys):

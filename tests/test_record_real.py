@@ -11,6 +11,7 @@ import time
 import can
 import numpy as np
 import pytest
+from episode_fakes import check_inspect_and_export
 from hardware_fakes import FakeSharpaSdk, FakeUrController, rtde_factory
 from test_real_rig import _push, _software_camera
 
@@ -177,18 +178,7 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     sent = ctls["10.0.0.2"].named("servoJ")
     assert sent and max(abs(c[2][0][0] - HOME[right][0]) for c in sent) > 1e-4
 
-    assert cli.main(["inspect", str(files[0])]) == 0
-    assert "real rig" in capsys.readouterr().out
-    lr = tmp_path / "lerobot"
-    assert (
-        cli.main(["export", str(out), "--format", "lerobot", "--out", str(lr), "--repo-id", "local/real"])
-        == 0
-    )
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    ds = LeRobotDataset("local/real", root=lr, video_backend="pyav")
-    assert ds.num_episodes == 2 and len(ds) == n + len(load_episode(files[1], images=False)["state"])
-    np.testing.assert_array_equal(ds[5]["action"].numpy(), action[5].astype(np.float32))
+    check_inspect_and_export(out, tmp_path, capsys, "real")
 
 
 def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path, capsys):
@@ -209,7 +199,7 @@ def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path
     counts = json.loads(ep["attrs"]["counts"])
     assert "DeviceTimeoutError" in counts["ended_by_fault"] and 20 < len(ep["state"]) < 90
     assert not ep["attrs"]["success_known"]
-    # the session ended holding: the last set points before the rig closed are one held pose
+    # the rig held at the fault, while the episode was saved: the last set points are one held pose
     for ctl in ctls.values():
         sent = [np.asarray(c[2][0]) for c in ctl.named("servoJ")]
         assert len(sent) > 5 and all(np.array_equal(q, sent[-1]) for q in sent[-5:])
