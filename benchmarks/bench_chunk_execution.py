@@ -41,6 +41,10 @@ def main() -> None:
     ap.add_argument("--preset", default="regression")
     ap.add_argument("--schedules", nargs="+", default=["paper", "budget"], choices=["paper", "budget"])
     ap.add_argument("--execute-steps", type=int, nargs="+", default=[8, 4, 2])
+    ap.add_argument(
+        "--latent-shifts", type=int, nargs="+", default=[-1],
+        help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
+    )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
     ap.add_argument("--trials", type=int, default=20)
@@ -60,8 +64,12 @@ def main() -> None:
     from lima.trainer import TrainConfig, resolve_preset, train
 
     rows: list[dict] = []
-    for schedule in args.schedules:
-        run = args.out / "runs" / schedule
+    for schedule, shift in [(sc, sh) for sh in args.latent_shifts for sc in args.schedules]:
+        preset = resolve_preset(args.preset)
+        if shift >= 0:
+            preset = preset.replace(latent_shift=shift)
+        name = schedule if shift < 0 else f"{schedule}_shift{shift}"
+        run = args.out / "runs" / name
         timing = run / "bench_train_minutes.json"
         if not (args.reuse and (run / "history.json").is_file()):
             tc = TrainConfig(
@@ -70,10 +78,11 @@ def main() -> None:
                 budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
             )  # fmt: skip
             t0 = time.perf_counter()
-            train(args.data, run, resolve_preset(args.preset), tc, progress=False)
+            train(args.data, run, preset, tc, progress=False)
             timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
         hist = json.loads((run / "history.json").read_text())
-        base = {"schedule": schedule, "run": str(run), "train_steps": int(hist[-1]["step"]),
+        base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
+                "train_steps": int(hist[-1]["step"]),
                 "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
         rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
         base["samples_per_s"] = sum(rates) / len(rates) if rates else None
@@ -88,14 +97,14 @@ def main() -> None:
             ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
                             max_seconds=args.max_seconds, execute_steps=e, image_size=128,
                             video_trials=1)  # fmt: skip
-            report_dir = args.out / "eval" / f"{schedule}_e{e}"
+            report_dir = args.out / "eval" / f"{name}_e{e}"
             if args.reuse and (report_dir / "report.json").is_file():
                 report = json.loads((report_dir / "report.json").read_text())
             else:
                 report = evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()
             rows.append(base | {"execute_steps": e, "summary": report["summary"]})
             s = report["summary"]
-            print(f"[exec] {schedule} E={e}: SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
+            print(f"[exec] {name} E={e}: SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
             _write(args, rows, describe())
 
 
@@ -122,11 +131,11 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials on seeds {args.eval_seed}..{args.eval_seed + args.trials - 1}, "
         f"{args.max_seconds:g} s limit, E actions executed per chunk.",
         "",
-        "| schedule | E | SR | PSR | "
+        "| schedule | latent shift | E | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -134,7 +143,8 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         off, lift = m.get("cup_offset_m_min"), m.get("red_lift_m_max")
         lr = row.get("final_lr")
         lines.append(
-            f"| {row['schedule']} | {row['execute_steps']} | {100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
+            f"| {row['schedule']} | {row.get('latent_shift', '-')} | {row['execute_steps']} | "
+            f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {row['train_steps']} | {'-' if lr is None else f'{lr:.1e}'} | {_fit(row, 'train')} | "
             + f"{_fit(row, 'heldout')} | {'-' if off is None else f'{100 * off:.1f}'} | "

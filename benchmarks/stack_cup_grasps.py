@@ -8,7 +8,10 @@ For every trial that grasped (P1), the table gives:
 - how high the cup was and how far it was from the blue cup's axis at those two moments;
 - the cup's highest lift and its closest offset after the grasp;
 - where the right wrist was relative to the cup when it lifted (forward kinematics of the logged state),
-  whose spread over the trials says how varied the grasps were (the steady expert's hardly vary).
+  whose spread over the trials says how varied the grasps were (the steady expert's hardly vary);
+- over all trials, whether the cup was taken to where the blue cup is: the cup's position where the
+  hand opened (or at the end), fitted on the blue cup's and the red cup's start positions. A slope of 1
+  on the blue cup means the policy goes where the blue cup is; 0 means its target ignores it.
 
 With ``--demos`` it prints the same for the recorded expert episodes, which shows how long the
 demonstrator keeps the hand closed. SR and PSR do not say why a grasped cup never got stacked; this does.
@@ -39,6 +42,9 @@ class Grasp:
     highest_cm: float
     closest_cm: float  # closest horizontal offset between the cup axes after the grasp
     wrist_cup_cm: tuple[float, float, float] | None = None  # right wrist site - cup, at the grasp
+    placed_xy: tuple[float, float] | None = None  # the cup where the hand opened (else at the end), m
+    blue_xy: tuple[float, float] | None = None  # the blue cup at the start, m
+    start_xy: tuple[float, float] | None = None  # the red cup at the start, m
 
 
 def grasp_of(
@@ -64,6 +70,9 @@ def grasp_of(
         highest_cm=100 * float(red_xyz[:, 2].max() - z0),
         closest_cm=100 * float(offset[i:].min()),
         wrist_cup_cm=None if wrist_xyz is None else tuple(100 * (wrist_xyz[i] - red_xyz[i])),
+        placed_xy=tuple(red_xyz[-1 if j is None else j, :2]),
+        blue_xy=tuple(blue_xyz[0, :2]),
+        start_xy=tuple(red_xyz[0, :2]),
     )
 
 
@@ -137,6 +146,22 @@ def format_table(grasps: list[Grasp]) -> str:
     return "\n".join(lines)
 
 
+def target_fit(grasps: list[Grasp]) -> str:
+    """Per axis, the placed cup's position fitted as a * blue + b * red start + c (least squares)."""
+    rows = [g for g in grasps if g.placed_xy is not None]
+    if len(rows) < 5:
+        return ""
+    placed, blue, start = (
+        np.array([getattr(g, k) for g in rows]) for k in ("placed_xy", "blue_xy", "start_xy")
+    )
+    out = []
+    for ax, name in enumerate("xy"):
+        A = np.c_[blue[:, ax], start[:, ax], np.ones(len(rows))]
+        (a, b, _), *_ = np.linalg.lstsq(A, placed[:, ax], rcond=None)
+        out.append(f"{name} {a:.2f} (red start {b:.2f})")
+    return "placed cup vs the blue cup, slope " + ", ".join(out)
+
+
 def summary(grasps: list[Grasp]) -> str:
     held = [g.t_open - g.t_grasp for g in grasps if g.t_open is not None]
     high = [g.highest_cm for g in grasps]
@@ -156,6 +181,9 @@ def summary(grasps: list[Grasp]) -> str:
             f"closest offset median {np.median(closest):.1f} cm, {int((closest < tol).sum())} within "
             f"{tol:.1f} cm (P2's tolerance)"
         )
+    targeting = target_fit(grasps)
+    if targeting:
+        parts.append(targeting)
     offsets = np.array([g.wrist_cup_cm for g in grasps if g.wrist_cup_cm is not None])
     if len(offsets) > 1:
         sx, sy, sz = offsets.std(axis=0)

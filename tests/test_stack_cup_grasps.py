@@ -73,3 +73,23 @@ def test_reads_eval_trial_logs(tmp_path):
     assert n == 1 and grasps[0].t_open == pytest.approx(2.0)
     with pytest.raises(FileNotFoundError, match="no trial logs"):
         trial_grasps(tmp_path / "missing", 6.0)
+
+
+def test_target_fit_tells_a_policy_that_follows_the_blue_cup_from_one_that_ignores_it():
+    from benchmarks.stack_cup_grasps import Grasp, target_fit
+
+    fit = "placed cup vs the blue cup, slope x 1.00 (red start 0.00), y 1.00 (red start 0.00)"
+    rng = np.random.default_rng(0)
+
+    def grasps(follow: bool) -> list[Grasp]:
+        out = []
+        for i in range(12):
+            blue, start = rng.normal(0, 0.03, 2), rng.normal(0, 0.03, 2)
+            placed = blue if follow else start + 0.2  # the demonstrator's, or the mean-seeking policy's
+            xy = {"placed_xy": tuple(placed), "blue_xy": tuple(blue), "start_xy": tuple(start)}
+            out.append(Grasp(f"t{i}", 1.0, 2.0, 5.0, 10.0, 1.0, 1.0, 10.0, 1.0, **xy))
+        return out
+
+    assert target_fit(grasps(True)).replace("-0.00", "0.00") == fit
+    assert "x 0.00 (red start 1.00)" in target_fit(grasps(False)).replace("-0.00", "0.00")
+    assert target_fit(grasps(True)[:3]) == ""  # too few trials to fit
