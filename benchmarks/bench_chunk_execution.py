@@ -45,6 +45,10 @@ def main() -> None:
         "--latent-shifts", type=int, nargs="+", default=[-1],
         help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
     )  # fmt: skip
+    ap.add_argument(
+        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT",
+        help="the runs to make, e.g. paper:-1 budget:-1 paper:0 (instead of every schedule x shift)",
+    )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
     ap.add_argument("--trials", type=int, default=20)
@@ -64,7 +68,10 @@ def main() -> None:
     from lima.trainer import TrainConfig, resolve_preset, train
 
     rows: list[dict] = []
-    for schedule, shift in [(sc, sh) for sh in args.latent_shifts for sc in args.schedules]:
+    combos = [(sc, sh) for sh in args.latent_shifts for sc in args.schedules]
+    if args.runs:
+        combos = [(r.split(":")[0], int(r.split(":")[1])) for r in args.runs]
+    for schedule, shift in combos:
         preset = resolve_preset(args.preset)
         if shift >= 0:
             preset = preset.replace(latent_shift=shift)

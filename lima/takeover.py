@@ -125,13 +125,14 @@ def record_takeovers(
                 except BaseException:
                     writer.discard()
                     raise
+                outcome = rig.task_outcome()
                 path = writer.finish(
-                    success=rig.tracker.success,
-                    stages=dict(rig.tracker.reached),
+                    success=outcome.success,
+                    stages=outcome.stages,
                     counts={"rejected_commands": rig.filter.counts["rejected"]},
                 )
                 res = TakeoverResult(
-                    path, seed, k_takeover, k + 1, bool(rig.tracker.success),
+                    path, seed, k_takeover, k + 1, outcome.success,
                     expert_finished=expert.done(), notes=expert.trial_notes(),
                 )  # fmt: skip
                 results.append(res)
