@@ -95,10 +95,10 @@ def main() -> None:
         base["samples_per_s"] = sum(rates) / len(rates) if rates else None
         if timing.is_file():
             base["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
-        for name, folder in (("train", args.data), ("heldout", args.heldout)):
+        for split, folder in (("train", args.data), ("heldout", args.heldout)):
             if folder is not None:
                 rep = open_loop_check(run, folder, samples=args.open_loop_samples, seed=0)
-                base[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
+                base[f"open_loop_{split}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
                                              "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
         for e in args.execute_steps:
             ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
