@@ -16,9 +16,13 @@ side by side on the same demonstrations, the same frozen tokenizer and the same 
   count stays near the peak learning rate (the bench sets decay over 10x the step cap); "budget" anneals
   with a cosine to 0.06x over the wall clock (``TrainConfig.schedule``).
 
+- ``--runs SCHEDULE:SHIFT``: also the random-shift augmentation of the cached latents (grid cells;
+  -1: the preset's), which moves each camera's view against the proprioception.
+
 Each run trains for the same minutes of optimizer steps (encoding is not in them), is measured open
 loop (``lima check``: training frames and held-out episodes) and then closed loop. Results:
-``benchmarks/results/chunk_execution_<task>.md`` / ``.json`` (``--results``).
+``benchmarks/results/chunk_execution_<task>.md`` / ``.json`` (``--results``); with ``--keep-rows``
+the file's rows that this command does not remake stay, each row naming the command that made it.
 """
 
 from __future__ import annotations
@@ -57,6 +61,10 @@ def main() -> None:
     ap.add_argument("--open-loop-samples", type=int, default=64)
     ap.add_argument("--results", type=Path, default=None, help="results stem")
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
+    ap.add_argument(
+        "--keep-rows", action="store_true",
+        help="keep the results file's rows that this command does not remake (each row names its command)",
+    )  # fmt: skip
     args = ap.parse_args()
     if args.results is None:
         args.results = Path("benchmarks/results") / f"chunk_execution_{args.task}"
@@ -67,6 +75,8 @@ def main() -> None:
     from lima.open_loop import open_loop_check
     from lima.trainer import TrainConfig, resolve_preset, train
 
+    cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    kept = _kept_rows(args) if args.keep_rows else []
     rows: list[dict] = []
     combos = [(sc, sh) for sh in args.latent_shifts for sc in args.schedules]
     if args.runs:
@@ -109,10 +119,27 @@ def main() -> None:
                 report = json.loads((report_dir / "report.json").read_text())
             else:
                 report = evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()
-            rows.append(base | {"execute_steps": e, "summary": report["summary"]})
+            rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": report["summary"],
+                                "command": cmd})  # fmt: skip
             s = report["summary"]
             print(f"[exec] {name} E={e}: SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
-            _write(args, rows, describe())
+            remade = {_key(r) for r in rows}
+            _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
+
+
+def _key(row: dict) -> tuple:
+    return row["schedule"], row.get("latent_shift"), row["execute_steps"], row.get("eval_seed", 20000)
+
+
+def _kept_rows(args) -> list[dict]:
+    """The rows of an earlier results file, each with the command that made it."""
+    path = args.results.with_suffix(".json")
+    if not path.is_file():
+        return []
+    doc = json.loads(path.read_text())
+    words = doc["command"].split()
+    seed = int(words[words.index("--eval-seed") + 1]) if "--eval-seed" in words else 20000
+    return [{"command": doc["command"], "eval_seed": seed} | r for r in doc["rows"]]
 
 
 def _fit(row: dict, name: str) -> str:
@@ -121,8 +148,8 @@ def _fit(row: dict, name: str) -> str:
 
 
 def _write(args, rows: list[dict], machine: dict) -> None:
-    cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    doc = {"command": cmd, "machine": machine, "rows": rows}
+    commands = list(dict.fromkeys(r["command"] for r in rows))
+    doc = {"command": commands[-1], "commands": commands, "machine": machine, "rows": rows}
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
     stages = list(rows[0]["summary"]["stage_rates"]) if rows else []
@@ -132,17 +159,17 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         "",
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
         f"torch {machine.get('torch')}.",
-        f"Command: `{cmd}`",
+        *(f"Command {i + 1}: `{c}`" for i, c in enumerate(commands)),
         f"Data: the {n_demos} demonstrations of `{args.data}`; the frozen tokenizer of "
         f"`{args.tokenizer_from}`. Each run: {args.budget_minutes:g} min of optimizer steps. "
-        f"Evaluation: {args.trials} trials on seeds {args.eval_seed}..{args.eval_seed + args.trials - 1}, "
-        f"{args.max_seconds:g} s limit, E actions executed per chunk.",
+        f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
+        "E actions executed per chunk.",
         "",
-        "| schedule | latent shift | E | SR | PSR | "
+        "| command | schedule | latent shift | E | seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -150,7 +177,8 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         off, lift = m.get("cup_offset_m_min"), m.get("red_lift_m_max")
         lr = row.get("final_lr")
         lines.append(
-            f"| {row['schedule']} | {row.get('latent_shift', '-')} | {row['execute_steps']} | "
+            f"| {commands.index(row['command']) + 1} | {row['schedule']} | {row.get('latent_shift', '-')} | "
+            f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {row['train_steps']} | {'-' if lr is None else f'{lr:.1e}'} | {_fit(row, 'train')} | "

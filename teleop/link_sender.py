@@ -6,6 +6,7 @@ or a scripted operator, and stream signed operator frames and heartbeats to the 
 
 from __future__ import annotations
 
+import threading
 import time
 
 from teleop.sources import OperatorSource
@@ -13,14 +14,16 @@ from teleop.station_link import StationLinkSender
 
 
 def stream(source: OperatorSource, sender: StationLinkSender, rate_hz: float = 120.0,
-           heartbeat_hz: float = 10.0, duration_s: float | None = None) -> int:  # fmt: skip
-    """Send the latest frame at ``rate_hz`` and heartbeats at ``heartbeat_hz``; return frames sent."""
+           heartbeat_hz: float = 10.0, duration_s: float | None = None,
+           stop: threading.Event | None = None) -> int:  # fmt: skip
+    """Send the latest frame at ``rate_hz`` and heartbeats at ``heartbeat_hz`` until ``duration_s`` has
+    passed or ``stop`` is set (whichever comes first; neither: forever); return frames sent."""
     if rate_hz <= 0 or heartbeat_hz <= 0:
         raise ValueError(f"rates must be > 0 Hz, got {rate_hz} and {heartbeat_hz}")
     period, hb_period = 1.0 / rate_hz, 1.0 / heartbeat_hz
     t0 = next_frame = next_beat = time.monotonic()
     n = 0
-    while duration_s is None or time.monotonic() - t0 < duration_s:
+    while (duration_s is None or time.monotonic() - t0 < duration_s) and not (stop and stop.is_set()):
         now = time.monotonic()
         if now >= next_beat:
             sender.send_heartbeat()
@@ -29,5 +32,9 @@ def stream(source: OperatorSource, sender: StationLinkSender, rate_hz: float = 1
             sender.send_frame(source.latest(time.monotonic_ns()))
             n += 1
             next_frame += period
-        time.sleep(max(0.0, min(next_frame, next_beat) - time.monotonic()))
+        pause = max(0.0, min(next_frame, next_beat) - time.monotonic())
+        if stop is None:
+            time.sleep(pause)
+        else:
+            stop.wait(pause)
     return n

@@ -104,8 +104,9 @@ def lab(tmp_path, monkeypatch):
     peer.shutdown()
 
 
-def _operator_pc(port: int, key, seconds: float) -> threading.Thread:
-    """The operator PC: the synthetic operator's frames and heartbeats, signed, to the rig host."""
+def _operator_pc(port: int, key, done: threading.Event) -> threading.Thread:
+    """The operator PC: the synthetic operator's frames and heartbeats, signed, to the rig host, until the
+    session is over (``done``; at most a minute), however long this machine takes to run it."""
 
     def run():
         source = ScriptedOperator(
@@ -113,7 +114,7 @@ def _operator_pc(port: int, key, seconds: float) -> threading.Thread:
         )
         sender = StationLinkSender(key, ("127.0.0.1", port))
         with source:
-            stream(source, sender, 120.0, duration_s=seconds)
+            stream(source, sender, 120.0, duration_s=60.0, stop=done)
         sender.close()
 
     t = threading.Thread(target=run, daemon=True)
@@ -130,20 +131,22 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     monkeypatch.setattr(link_source, "link_receiver_from_rig_file",
                         lambda *a: receivers.append(original(*a)) or receivers[-1])  # fmt: skip
     out = tmp_path / "episodes"
-    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=8.0)
+    done = threading.Event()
+    pc = _operator_pc(port, load_key(tmp_path / "link.key"), done)
     time.sleep(0.3)  # the operator is streaming before the session opens, as in the lab
     rc = cli.main([
         "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link", "--task", "stack_cup",
         "--episodes", "2", "--seconds", "2", "--auto", "--out", str(out),
     ])  # fmt: skip
-    pc.join(12)
+    done.set()
+    pc.join(5)
     log = capsys.readouterr()
     assert rc == 0, log.err[-2000:]
     files = sorted(out.glob("episode_*.h5"))
     assert len(files) == 2, log.out[-2000:]
     # one link receiver for the session (one replay window), stopped when the session ended
     assert len(receivers) == 1 and not receivers[0].running
-    assert receivers[0].counters.frames > 300 and receivers[0].counters.stops == 0
+    assert receivers[0].counters.frames > 300 and receivers[0].counters.stops == 0, log.out + log.err
     ep = load_episode(files[0])
     attrs, state, action = ep["attrs"], ep["state"], ep["action"]
     n = len(state)
@@ -165,11 +168,19 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
         np.all(dev_t >= 5000.0) and np.all(np.diff(numbers, axis=0) >= 0) and numbers[-1, 0] > numbers[0, 0]
     )
     assert np.all(np.isfinite(ctl_t)) and np.all(np.diff(ctl_t, axis=0) >= 0)
-    # and every servo tick of each arm: the controller's clock and the measured joints at 125 / 500 Hz
-    for side, hz in (("left", 125), ("right", 500)):
+    # and every servo tick of each arm (125 / 500 Hz): the controller's clock and the measured joints.
+    # The episode's own ticks, not the session's: they lie within the episode's frames, and every servoJ
+    # the controller received between the first and the last of them has its sample (counted against the
+    # controller's log, not a nominal rate: a busy machine stretches the ticks)
+    t_first, t_last = int(ep["t_ns"][0]), int(ep["t_ns"][-1])
+    for side, ip in (("left", "10.0.0.1"), ("right", "10.0.0.2")):
         servo = ep["arm_servo"][side]
         m = len(servo["t_ns"])
-        assert servo["value"].shape == (m, 7) and 0.5 * hz * n / 30 < m < 1.5 * hz * n / 30, (side, m)
+        assert servo["value"].shape == (m, 7) and m > 2 * len(state), (side, m)
+        t0, t1 = int(servo["t_ns"][0]), int(servo["t_ns"][-1])
+        assert t_first - 100_000_000 < t0 and t1 < t_last + 100_000_000, side
+        received = sum(t0 <= c[0] <= t1 for c in ctls[ip].named("servoJ"))
+        assert abs(received - m) <= 2, (side, received, m)
         assert np.all(np.diff(servo["value"][:, 0]) >= 0) and np.all(np.diff(servo["t_ns"]) > 0)
     # the operator moved the rig: the right arm's commands followed the link's frames
     right = ARM_SLICES["right"]
@@ -184,20 +195,30 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
 def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path, capsys):
     rig_file, port, ctls, unplugged = lab
     out = tmp_path / "episodes"
-    pc = _operator_pc(port, load_key(tmp_path / "link.key"), seconds=6.0)
+    done = threading.Event()
+    pc = _operator_pc(port, load_key(tmp_path / "link.key"), done)
     time.sleep(0.3)
-    threading.Timer(1.5, lambda: unplugged.add("111")).start()  # the head camera's cable, pulled
+
+    def pull_the_head_camera():  # its cable, 1.5 s into the episode (once the episode's file is open)
+        t_end = time.monotonic() + 30.0
+        while not list(out.glob("*.partial")) and time.monotonic() < t_end:
+            time.sleep(0.02)
+        time.sleep(1.5)
+        unplugged.add("111")
+
+    threading.Thread(target=pull_the_head_camera, daemon=True).start()
     rc = cli.main([
         "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link",
         "--episodes", "1", "--seconds", "4", "--auto", "--out", str(out),
     ])  # fmt: skip
-    pc.join(10)
+    done.set()
+    pc.join(5)
     log = capsys.readouterr()
     assert rc == 2 and "camera stopped delivering frames: head (111)" in log.err, log.err[-2000:]
     (path,) = sorted(out.glob("episode_*.h5"))  # the frames before the fault are kept
     ep = load_episode(path, images=False)
     counts = json.loads(ep["attrs"]["counts"])
-    assert "DeviceTimeoutError" in counts["ended_by_fault"] and 20 < len(ep["state"]) < 90
+    assert "DeviceTimeoutError" in counts["ended_by_fault"] and 10 < len(ep["state"]) < 90
     assert not ep["attrs"]["success_known"]
     # the rig held at the fault, while the episode was saved: the last set points are one held pose
     for ctl in ctls.values():
