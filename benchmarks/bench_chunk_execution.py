@@ -114,7 +114,7 @@ def main() -> None:
             ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
                             max_seconds=args.max_seconds, execute_steps=e, image_size=128,
                             video_trials=1)  # fmt: skip
-            report_dir = args.out / "eval" / f"{name}_e{e}"
+            report_dir = args.out / "eval" / f"{name}_e{e}_s{args.eval_seed}"
             if args.reuse and (report_dir / "report.json").is_file():
                 report = json.loads((report_dir / "report.json").read_text())
             else:

@@ -31,7 +31,10 @@ class RegressionConfig:
     relative_actions: bool = True  # deltas to the state at the chunk's start
     optimizer_lr: float = 1e-3
     train_batch: int = 64
-    latent_shift: int = 1  # random-shift augmentation of the cached latents, grid cells
+    # random-shift augmentation of the cached latents, grid cells. Off: a shift of one cell moves each view
+    # 8 px against the proprioception, and placing needs the blue cup's absolute position (measured in
+    # benchmarks/results/chunk_execution_stack_cup.md: without it SR 4/40 and P2 7/40 against 1/40 and 1/40)
+    latent_shift: int = 0
     intent_lag: int = 0  # no intent: the trainer's lagged windows are not built
     text_dim: int = 128  # unused (one task per run); kept so the trainer's shared fields exist
 
