@@ -117,6 +117,9 @@ def evaluate_on_rig(
     log=print,
 ) -> EvalReport:
     """``config.trials`` operator-judged trials of ``config.task`` on ``rig``; the report goes to ``out``."""
+    # held while the policy loads (a checkpoint can take seconds): an unheld arm left without targets
+    # would reach its deadman and stop before the first trial
+    rig.hold("loading the policy")
     task = make_task(config.task)  # the stage names and the instruction; no simulation is built
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

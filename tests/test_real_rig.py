@@ -279,7 +279,8 @@ def test_commands_and_holds_from_two_threads_never_overlap_on_a_bus(rig, monkeyp
 
 
 def test_a_judge_slower_than_the_deadman_leaves_the_rig_holding_not_stopped(rig, tmp_path):
-    """lima eval --rig real: the operator takes longer to answer than the arm's deadman allows."""
+    """lima eval --rig real: loading the policy, its first call and the operator's answer each take longer
+    than the arm's deadman allows; the rig holds through all three and never stops."""
     from lima.eval_policies import EvalPolicy
     from lima.evaluate import EvalConfig
     from lima.evaluate_real import evaluate_on_rig
@@ -303,7 +304,12 @@ def test_a_judge_slower_than_the_deadman_leaves_the_rig_holding_not_stopped(rig,
         return {}, False
 
     cfg = EvalConfig(task="stack_cup", trials=2, max_seconds=0.4, execute_steps=4, video_trials=0)
-    rep = evaluate_on_rig(r, lambda _rig: Still(), tmp_path, cfg, judge=slow_judge, log=lambda m: None)
+
+    def slow_load(_rig):  # loading a checkpoint takes longer than the deadman as well
+        time.sleep(1.0)
+        return Still()
+
+    rep = evaluate_on_rig(r, slow_load, tmp_path, cfg, judge=slow_judge, log=lambda m: None)
     assert [t.steps for t in rep.trials] == [12, 12] and not any(t.notes for t in rep.trials)
-    assert all(a.stopped_reason is None for a in r.arms.values())
+    assert all(a.stopped_reason is None for a in r.arms.values()), [a.stopped_reason for a in r.arms.values()]
     assert not any(c.named("servoStop") for c in ctls.values())
