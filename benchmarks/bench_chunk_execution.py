@@ -50,8 +50,9 @@ def main() -> None:
         help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
     )  # fmt: skip
     ap.add_argument(
-        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT",
-        help="the runs to make, e.g. paper:-1 budget:-1 paper:0 (instead of every schedule x shift)",
+        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT[:OBJECT_AUX]",
+        help="the runs to make, e.g. paper:-1 budget:-1 budget:0:1 (instead of every schedule x shift); "
+        "the optional third field is the weight of the head's object read-out (object_aux)",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -78,14 +79,16 @@ def main() -> None:
     cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     kept = _kept_rows(args) if args.keep_rows else []
     rows: list[dict] = []
-    combos = [(sc, sh) for sh in args.latent_shifts for sc in args.schedules]
+    combos = [(sc, sh, 0.0) for sh in args.latent_shifts for sc in args.schedules]
     if args.runs:
-        combos = [(r.split(":")[0], int(r.split(":")[1])) for r in args.runs]
-    for schedule, shift in combos:
+        combos = [_run_spec(r) for r in args.runs]
+    for schedule, shift, aux in combos:
         preset = resolve_preset(args.preset)
         if shift >= 0:
             preset = preset.replace(latent_shift=shift)
-        name = schedule if shift < 0 else f"{schedule}_shift{shift}"
+        if aux:
+            preset = preset.replace(object_aux=aux)
+        name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
         run = args.out / "runs" / name
         timing = run / "bench_train_minutes.json"
         if not (args.reuse and (run / "history.json").is_file()):
@@ -99,6 +102,7 @@ def main() -> None:
             timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
         hist = json.loads((run / "history.json").read_text())
         base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
+                "object_aux": getattr(preset, "object_aux", 0.0),
                 "train_steps": int(hist[-1]["step"]),
                 "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
         rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
@@ -127,8 +131,17 @@ def main() -> None:
             _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
 
 
+def _run_spec(text: str) -> tuple[str, int, float]:
+    """``SCHEDULE:SHIFT[:OBJECT_AUX]`` as (schedule, shift, object_aux)."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3) or parts[0] not in ("paper", "budget"):
+        raise SystemExit(f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX], SCHEDULE paper or budget")
+    return parts[0], int(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
+
+
 def _key(row: dict) -> tuple:
-    return row["schedule"], row.get("latent_shift"), row["execute_steps"], row.get("eval_seed", 20000)
+    return (row["schedule"], row.get("latent_shift"), row.get("object_aux", 0.0), row["execute_steps"],
+            row.get("eval_seed", 20000))  # fmt: skip
 
 
 def _kept_rows(args) -> list[dict]:
@@ -165,11 +178,11 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | schedule | latent shift | E | seeds S | SR | PSR | "
+        "| command | schedule | latent shift | object aux | E | seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -178,6 +191,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         lr = row.get("final_lr")
         lines.append(
             f"| {commands.index(row['command']) + 1} | {row['schedule']} | {row.get('latent_shift', '-')} | "
+            f"{row.get('object_aux', 0.0):g} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
@@ -192,7 +206,13 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         "holding still in brackets. Closest offset: the trials' mean closest horizontal offset between the "
         "cups' axes (P2 needs 1.5 cm); red cup highest: the mean greatest lift of its lowest point.",
     ]
-    args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    md = args.results.with_suffix(".md")
+    notes = md.read_text().partition(NOTES)[2] if md.is_file() else ""
+    md.write_text("\n".join(lines) + "\n" + (f"\n{NOTES}{notes}" if notes else ""))
+
+
+# the results file's hand-written reading, which regenerating the table keeps
+NOTES = "## What it says"
 
 
 if __name__ == "__main__":

@@ -119,6 +119,8 @@ def collate(
             views["intent_offset"] = torch.from_numpy(
                 np.stack([intent_offset(it["intent_state"], it["state"], ac.std) for it in items])
             ).float()
+    if "objects" in items[0] and all("objects" in it for it in items):  # metres, world frame
+        views["objects"] = torch.from_numpy(np.stack([it["objects"] for it in items])).float()
     return {
         **views,
         "state": torch.from_numpy(np.stack([st.normalize(it["state"]) for it in items])).float(),

@@ -35,6 +35,11 @@ class RegressionConfig:
     # 8 px against the proprioception, and placing needs the blue cup's absolute position (measured in
     # benchmarks/results/chunk_execution_stack_cup.md: without it SR 4/40 and P2 7/40 against 1/40 and 1/40)
     latent_shift: int = 0
+    # weight of an auxiliary read-out of the task objects' positions from the views (L1 on their
+    # normalized xyz, recorded in simulation); the read-out also feeds the MLP, so that where the blue
+    # cup is reaches the chunk through a low-dimensional, supervised path. 0: off.
+    object_aux: float = 0.0
+    object_dims: int = 0  # coordinates read out (3 per object); the trainer sets it from the data
     intent_lag: int = 0  # no intent: the trainer's lagged windows are not built
     text_dim: int = 128  # unused (one task per run); kept so the trainer's shared fields exist
 
@@ -53,6 +58,10 @@ class RegressionConfig:
             bad("optimizer_lr", "must be > 0")
         if self.latent_shift < 0:
             bad("latent_shift", "must be >= 0")
+        if self.object_aux < 0:
+            bad("object_aux", "must be >= 0")
+        if self.object_dims < 0 or self.object_dims % 3:
+            bad("object_dims", "must be a multiple of 3 (xyz per object)")
         if self.intent_lag != 0:
             bad("intent_lag", "the regression head has no intent")
 

@@ -3,7 +3,9 @@
 views (3 cameras, each (B, 16, h, w) frozen-tokenizer latents) --stack--> (B, 48, h, w)
   --conv 3x3, conv 3x3 /2, conv 3x3 /2--> (B, 4 W, h/4, w/4) --flatten, linear--> (B, hidden)
 state (B, 56) normalized --MLP--> (B, state_width)
-[both] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
+with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
+the recorded ones, --linear--> (B, state_width) into the MLP beside the others
+[all] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
 current state; joints that never moved are held (their normalized output is 0).
 """
 
@@ -49,8 +51,16 @@ class LatentRegressionModel(nn.Module):
         )  # fmt: skip
         self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, c.hidden)
         self.state = nn.Sequential(nn.Linear(c.action_dim, c.state_width), nn.GELU())
+        width = c.hidden + c.state_width
+        if c.object_dims:
+            self.object_readout = nn.Linear(c.hidden, c.object_dims)
+            self.object_embed = nn.Sequential(nn.Linear(c.object_dims, c.state_width), nn.GELU())
+            # the objects' position statistics (metres), set from the data by the trainer
+            self.register_buffer("object_mean", torch.zeros(c.object_dims))
+            self.register_buffer("object_std", torch.ones(c.object_dims))
+            width += c.state_width
         self.head = nn.Sequential(
-            nn.GELU(), nn.Linear(c.hidden + c.state_width, c.hidden), nn.GELU(),
+            nn.GELU(), nn.Linear(width, c.hidden), nn.GELU(),
             nn.Linear(c.hidden, c.hidden), nn.GELU(), nn.Linear(c.hidden, c.chunk * max(self.m, 1)),
         )  # fmt: skip
         self.cameras = cameras
@@ -58,17 +68,35 @@ class LatentRegressionModel(nn.Module):
     def encode(self, images: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {cam: self.tokenizer.encode(img) for cam, img in images.items()}
 
+    def set_object_stats(self, mean, std) -> None:
+        """The recorded object positions' mean and std (metres), which the read-out is normalized by."""
+        self.object_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.object_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp(min=1e-3))
+
     def predict(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
         """(B, K, 56) normalized chunk from the views' latents (camera order as given) and the state."""
+        return self._forward(views, state)[0]
+
+    def predict_objects(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+        """(B, 3 n) the objects' positions read from the views, metres (world frame)."""
+        if not self.config.object_dims:
+            raise ValueError("this head has no object read-out (trained with object_aux = 0)")
+        return self._forward(views, state)[1] * self.object_std + self.object_mean
+
+    def _forward(self, views, state) -> tuple[torch.Tensor, torch.Tensor | None]:
         if len(views) != self.cameras:
             raise ValueError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, hidden)
-        out = self.head(torch.cat([f, self.state(state)], dim=-1))  # (B, K M)
+        parts, objects = [f, self.state(state)], None
+        if self.config.object_dims:
+            objects = self.object_readout(f)  # (B, 3 n) normalized
+            parts.append(self.object_embed(objects))
+        out = self.head(torch.cat(parts, dim=-1))  # (B, K M)
         b = state.shape[0]
         chunk = out.new_zeros(b, self.config.chunk, self.config.action_dim)
         chunk[:, :, self.moving] = out.reshape(b, self.config.chunk, -1)[..., : self.m]
-        return chunk  # (B, K, 56)
+        return chunk, objects  # (B, K, 56), (B, 3 n) or None
 
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         if "latents" not in batch:
@@ -76,13 +104,21 @@ class LatentRegressionModel(nn.Module):
         views = batch["latents"]
         if self.config.latent_shift and self.training:
             views = random_latent_shift([views], self.config.latent_shift, generator)[0]
-        pred = self.predict(views, batch["state"])
+        pred, objects = self._forward(views, batch["state"])
         err = F.l1_loss(pred[..., self.moving], batch["action"][..., self.moving], reduction="none").mean(-1)
         pad = batch.get("action_is_pad")
         keep = torch.ones_like(err) if pad is None else (~pad).to(err.dtype)
-        loss = (err * keep).sum() / keep.sum().clamp(min=1.0)
-        zero = torch.zeros((), device=loss.device)
-        return {"loss": loss, "dream": zero, "refine": loss.detach(), "recon": zero}
+        action_loss = (err * keep).sum() / keep.sum().clamp(min=1.0)
+        zero = torch.zeros((), device=action_loss.device)
+        out = {"loss": action_loss, "dream": zero, "refine": action_loss.detach(), "recon": zero}
+        if objects is not None and self.config.object_aux > 0:
+            if "objects" not in batch:
+                raise ValueError("object_aux needs the episodes' recorded object positions (batch 'objects')")
+            target = (batch["objects"] - self.object_mean) / self.object_std
+            object_loss = F.l1_loss(objects, target)
+            out["loss"] = action_loss + self.config.object_aux * object_loss
+            out["objects"] = object_loss.detach()
+        return out
 
     def forward(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         return self.losses(batch, generator)

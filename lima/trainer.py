@@ -260,7 +260,14 @@ def train(
     run.mkdir(parents=True, exist_ok=True)
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     state_stats = input_stats(dataset)
+    if isinstance(cfg, RegressionConfig) and cfg.object_aux > 0 and not cfg.object_dims:
+        if not dataset.object_dims:
+            raise ValueError(f"{data}: object_aux needs episodes with recorded object poses (simulation)")
+        cfg = cfg.replace(object_dims=dataset.object_dims)
     model = build_model(cfg, action_stats.mean, action_stats.std, len(dataset.cameras)).to(device)
+    if getattr(cfg, "object_dims", 0):  # a resumed run's saved statistics replace these
+        objects = np.concatenate([ep["objects"] for ep in dataset.episodes])
+        model.set_object_stats(objects.mean(0), objects.std(0))
     if isinstance(cfg, RegressionConfig) and tc.joint_tokenizer:
         raise ValueError("the regression head trains on a frozen tokenizer's latents, not joint_tokenizer")
     deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes

@@ -103,13 +103,20 @@ class EpisodeDataset:
                         f"{p}: state/action must be (N, 56), got {state.shape}, {action.shape}"
                     )
                 ends = {c: f[f"{schema.CAMERAS}/{c}/end"][:n] for c in cams}
+                # the task objects' positions at each frame, where the rig knew them (the simulation):
+                # a training-time target only (an auxiliary read-out), never a policy input at run time
+                objects = None
+                if schema.OBJECT_POSES in f[schema.FRAMES]:
+                    poses = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][:n]  # (n, objects, 7)
+                    objects = np.ascontiguousarray(poses[:, :, :3].reshape(n, -1), dtype=np.float32)
                 labels_from = aligned_labels_from(int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)), shift)
                 if not 0 <= labels_from <= n - 1:
                     raise EpisodeFormatError(f"{p}: labels_from_frame {labels_from} outside its {n} frames")
                 self.episodes.append(
                     {"path": p, "n": n, "state": state, "action": action, "ends": ends, "label_shift": shift,
                      "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"]),
-                     "fps": float(f.attrs["fps"]), "labels_from": labels_from}
+                     "fps": float(f.attrs["fps"]), "labels_from": labels_from,
+                     "objects": objects}
                 )  # fmt: skip
         self.cameras = tuple(cams or ())
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["labels_from"], ep["n"])]
@@ -146,7 +153,9 @@ class EpisodeDataset:
         e, t = self.index[i]
         ep, K = self.episodes[e], self.config.chunk
         idx = np.minimum(np.arange(t, t + K), ep["n"] - 1)
+        objects = ep.get("objects")
         return {
+            **({} if objects is None else {"objects": objects[t]}),
             "state": ep["state"][t],
             "action": ep["action"][idx],
             "action_is_pad": np.arange(t, t + K) >= ep["n"],
@@ -164,6 +173,13 @@ class EpisodeDataset:
             },
             **self.arrays(i),
         }
+
+    @property
+    def object_dims(self) -> int:
+        """Coordinates of the recorded object positions per frame (3 per object); 0 unless every
+        episode has them, with the same objects."""
+        dims = {None if ep.get("objects") is None else ep["objects"].shape[1] for ep in self.episodes}
+        return dims.pop() if len(dims) == 1 and None not in dims else 0
 
     def stats_json(self) -> dict:
         return {"state": self.state_stats.to_json(), "action": self.action_stats.to_json()}

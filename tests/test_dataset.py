@@ -35,6 +35,7 @@ def test_windows_chunks_padding_and_future_views(tmp_path):
         32,
         3,
     )
+    assert ds.object_dims == 0 and "objects" not in item  # these frames carry no object poses
     last = ds[39]  # last frame of the first episode: the chunk is padded with its last action
     assert last["action_is_pad"].sum() == 7
     np.testing.assert_array_equal(last["action"][:, 0], np.full(8, 39.5))

@@ -14,7 +14,7 @@ import torch
 
 from lima.configuration_lima import preset
 from lima.configuration_regression import RegressionConfig
-from lima.policy import load_policy
+from lima.policy import encode_observation, load_policy
 from lima.trainer import TrainConfig, train
 from recorder import schema
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -40,6 +40,9 @@ CONFIGS = {
         "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0
     ),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
+    "regression_objects": RegressionConfig(
+        image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0
+    ),
 }
 
 
@@ -70,6 +73,13 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
     err, hold = float(np.mean(errors)), float(np.mean(holds))
     # the recorded chunks, to a fifth of what holding still misses them by
     assert err < 0.2 * hold, (name, err, hold)
+    if getattr(cfg, "object_aux", 0):  # and the read-out, saved with the run, places the objects there
+        assert policy.model.config.object_dims == 6  # two cups, xyz each
+        with torch.no_grad():
+            for it in items:
+                obs = encode_observation(policy, {"images": it["images"], "q": it["state"]})
+                got = policy.model.predict_objects(obs["views"], obs["state"])[0].numpy()
+                assert np.abs(got - it["objects"]).max() < 0.01, (got, it["objects"])
 
 
 def test_lima_eval_rolls_out_a_regression_run(five_frames, tmp_path):
