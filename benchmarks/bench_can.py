@@ -80,7 +80,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2000)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/can.md"))
     a = ap.parse_args()
-    from benchmarks.machine import describe
+    from workflows.machine import describe
 
     echo, one, hand = bench_echo(a.rounds), bench_mit(1, a.rounds), bench_mit(22, a.rounds // 4)
     res = {"machine": describe(), "bare_echo": echo, "mit_1_motor": one, "mit_22_motors": hand,

@@ -70,11 +70,7 @@ def main() -> None:
     if args.results is None:
         args.results = Path("benchmarks/results") / f"chunk_execution_{args.task}"
 
-    from benchmarks.machine import describe
-    from lima.eval_policies import choose_policy
-    from lima.evaluate import EvalConfig, evaluate
-    from lima.open_loop import open_loop_check
-    from lima.trainer import TrainConfig, resolve_preset, train
+    from workflows.machine import describe
 
     cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     kept = _kept_rows(args) if args.keep_rows else []
@@ -83,52 +79,68 @@ def main() -> None:
     if args.runs:
         combos = [_run_spec(r) for r in args.runs]
     for schedule, shift, aux in combos:
-        preset = resolve_preset(args.preset)
-        if shift >= 0:
-            preset = preset.replace(latent_shift=shift)
-        if aux:
-            preset = preset.replace(object_aux=aux)
-        name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
-        run = args.out / "runs" / name
-        timing = run / "bench_train_minutes.json"
-        if not (args.reuse and (run / "history.json").is_file()):
-            tc = TrainConfig(
-                steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
-                checkpoint_every=args.max_steps, max_minutes=args.budget_minutes, schedule=schedule,
-                budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
-            )  # fmt: skip
-            t0 = time.perf_counter()
-            train(args.data, run, preset, tc, progress=False)
-            timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
-        hist = json.loads((run / "history.json").read_text())
-        base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
-                "object_aux": getattr(preset, "object_aux", 0.0),
-                "train_steps": int(hist[-1]["step"]),
-                "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
-        rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
-        base["samples_per_s"] = sum(rates) / len(rates) if rates else None
-        if timing.is_file():
-            base["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
-        for split, folder in (("train", args.data), ("heldout", args.heldout)):
-            if folder is not None:
-                rep = open_loop_check(run, folder, samples=args.open_loop_samples, seed=0)
-                base[f"open_loop_{split}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
-                                             "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
+        name, base = _trained_run(args, schedule, shift, aux)
         for e in args.execute_steps:
-            ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
-                            max_seconds=args.max_seconds, execute_steps=e, image_size=128,
-                            video_trials=1)  # fmt: skip
-            report_dir = args.out / "eval" / f"{name}_e{e}_s{args.eval_seed}"
-            if args.reuse and (report_dir / "report.json").is_file():
-                report = json.loads((report_dir / "report.json").read_text())
-            else:
-                report = evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()
-            rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": report["summary"],
+            summary = _evaluated(args, name, Path(base["run"]), e)
+            rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": summary,
                                 "command": cmd})  # fmt: skip
-            s = report["summary"]
-            print(f"[exec] {name} E={e}: SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
+            print(f"[exec] {name} E={e}: SR {summary['SR']:.2f} PSR {summary['PSR']:.2f}", flush=True)
             remade = {_key(r) for r in rows}
             _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
+
+
+def _trained_run(args, schedule: str, shift: int, aux: float) -> tuple[str, dict]:
+    """The run of one (schedule, latent shift, object read-out) point, trained unless ``--reuse`` finds
+    it, with its training facts and open-loop fit: (its name, its row's common fields)."""
+    from lima.trainer import TrainConfig, resolve_preset, train
+    from workflows.open_loop import open_loop_check
+
+    preset = resolve_preset(args.preset)
+    if shift >= 0:
+        preset = preset.replace(latent_shift=shift)
+    if aux:
+        preset = preset.replace(object_aux=aux)
+    name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
+    run = args.out / "runs" / name
+    timing = run / "bench_train_minutes.json"
+    if not (args.reuse and (run / "history.json").is_file()):
+        tc = TrainConfig(
+            steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
+            checkpoint_every=args.max_steps, max_minutes=args.budget_minutes, schedule=schedule,
+            budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        train(args.data, run, preset, tc, progress=False)
+        timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
+    hist = json.loads((run / "history.json").read_text())
+    base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
+            "object_aux": getattr(preset, "object_aux", 0.0),
+            "train_steps": int(hist[-1]["step"]),
+            "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
+    rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
+    base["samples_per_s"] = sum(rates) / len(rates) if rates else None
+    if timing.is_file():
+        base["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
+    for split, folder in (("train", args.data), ("heldout", args.heldout)):
+        if folder is not None:
+            rep = open_loop_check(run, folder, samples=args.open_loop_samples, seed=0)
+            base[f"open_loop_{split}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
+                                         "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
+    return name, base
+
+
+def _evaluated(args, name: str, run: Path, execute_steps: int) -> dict:
+    """The closed-loop summary of ``run`` executing ``execute_steps`` actions per chunk (reused with
+    ``--reuse`` when its report exists)."""
+    from workflows.eval_policies import choose_policy
+    from workflows.evaluate import EvalConfig, evaluate
+
+    ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=args.max_seconds,
+                    execute_steps=execute_steps, image_size=128, video_trials=1)  # fmt: skip
+    report_dir = args.out / "eval" / f"{name}_e{execute_steps}_s{args.eval_seed}"
+    if args.reuse and (report_dir / "report.json").is_file():
+        return json.loads((report_dir / "report.json").read_text())["summary"]
+    return evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()["summary"]
 
 
 def _run_spec(text: str) -> tuple[str, int, float]:

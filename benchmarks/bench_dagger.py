@@ -61,12 +61,8 @@ def main() -> None:
     if args.results is None:
         args.results = Path("benchmarks/results") / f"dagger_{args.task}"
 
-    from benchmarks.machine import describe
-    from lima.eval_policies import choose_policy
-    from lima.evaluate import EvalConfig, evaluate
-    from lima.open_loop import open_loop_check
-    from lima.trainer import TrainConfig, resolve_preset, train
-    from recorder.episode_file import inspect_episode
+    from workflows.evaluate import EvalConfig
+    from workflows.machine import describe
 
     ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=args.max_seconds,
                     image_size=128, video_trials=1)  # fmt: skip
@@ -79,53 +75,72 @@ def main() -> None:
     policy = args.start_policy
     for r in range(args.rounds + 1):
         row: dict = {"round": r, "policy": str(policy), "demos": len(demos), "corrections": len(kept)}
+        data = args.demos
         if r > 0:  # record corrections with the previous round's policy, then train on everything
-            rec_dir = args.out / "corrections" / f"round{r}"
-            t0 = time.perf_counter()
-            n = args.takeovers[min(r, len(args.takeovers)) - 1]
-            recorded = _record(args, policy, rec_dir, args.takeover_seed + 1000 * (r - 1), n)
-            row["record_minutes"] = (time.perf_counter() - t0) / 60
-            good = [p for p in recorded if inspect_episode(p).success]
-            row |= {"recorded": len(recorded), "kept": len(good)}
-            kept += good
-            data = _training_folder(args.out / "data" / f"round{r}", demos, kept)
-            row["corrections"] = len(kept)
-            run = args.out / "runs" / f"round{r}"
-            tc = TrainConfig(
-                steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
-                checkpoint_every=args.max_steps, max_minutes=args.budget_minutes,
-                budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
-            )  # fmt: skip
-            timing = run / "bench_train_minutes.json"
-            if not (args.reuse and (run / "history.json").is_file()):
-                t0 = time.perf_counter()
-                train(data, run, resolve_preset(args.preset), tc, progress=False)
-                timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
-            if timing.is_file():  # set-up (encoding the new episodes' views) included
-                row["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
-            policy = run
-        else:
-            data = args.demos
-        hist = json.loads((Path(policy) / "history.json").read_text())
-        row["train_steps"] = int(hist[-1]["step"])
-        rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
-        row["samples_per_s"] = sum(rates) / len(rates) if rates else None
-        for name, folder in (("train", data), ("heldout", args.heldout)):
-            if folder is not None:
-                rep = open_loop_check(policy, folder, samples=args.open_loop_samples, seed=0)
-                row[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
-                                            "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
-        report_dir = args.out / "eval" / f"round{r}"
-        if args.reuse and (report_dir / "report.json").is_file():
-            report = json.loads((report_dir / "report.json").read_text())
-        else:
-            report = evaluate(choose_policy(str(policy), args.task).make, report_dir, ec).to_json()
-        row["summary"] = report["summary"]
-        row["row_policy"] = report["policy"]
+            policy, data = _new_round(args, r, policy, demos, kept, row)
+        _measure(args, r, Path(policy), data, ec, row)
         rows.append(row)
-        s = report["summary"]
+        s = row["summary"]
         print(f"[dagger] round {r}: {len(kept)} corrections, SR {s['SR']:.2f} PSR {s['PSR']:.2f}", flush=True)
         _write(args, rows, describe(), ec, doc_path)
+
+
+def _new_round(
+    args, r: int, policy: Path, demos: list[Path], kept: list[Path], row: dict
+) -> tuple[Path, Path]:
+    """Round ``r``: corrections recorded with ``policy`` (the successful ones added to ``kept``), then a
+    fresh run trained on the demonstrations and every kept correction. Returns (the run, its data)."""
+    from lima.trainer import TrainConfig, resolve_preset, train
+    from recorder.episode_file import inspect_episode
+
+    rec_dir = args.out / "corrections" / f"round{r}"
+    t0 = time.perf_counter()
+    n = args.takeovers[min(r, len(args.takeovers)) - 1]
+    recorded = _record(args, policy, rec_dir, args.takeover_seed + 1000 * (r - 1), n)
+    row["record_minutes"] = (time.perf_counter() - t0) / 60
+    good = [p for p in recorded if inspect_episode(p).success]
+    row |= {"recorded": len(recorded), "kept": len(good)}
+    kept += good
+    data = _training_folder(args.out / "data" / f"round{r}", demos, kept)
+    row["corrections"] = len(kept)
+    run = args.out / "runs" / f"round{r}"
+    tc = TrainConfig(
+        steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
+        checkpoint_every=args.max_steps, max_minutes=args.budget_minutes,
+        budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
+    )  # fmt: skip
+    timing = run / "bench_train_minutes.json"
+    if not (args.reuse and (run / "history.json").is_file()):
+        t0 = time.perf_counter()
+        train(data, run, resolve_preset(args.preset), tc, progress=False)
+        timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
+    if timing.is_file():  # set-up (encoding the new episodes' views) included
+        row["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
+    return run, data
+
+
+def _measure(args, r: int, policy: Path, data: Path, ec, row: dict) -> None:
+    """Round ``r``'s policy: its training facts, open-loop fit and closed-loop summary, into ``row``."""
+    from workflows.eval_policies import choose_policy
+    from workflows.evaluate import evaluate
+    from workflows.open_loop import open_loop_check
+
+    hist = json.loads((policy / "history.json").read_text())
+    row["train_steps"] = int(hist[-1]["step"])
+    rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
+    row["samples_per_s"] = sum(rates) / len(rates) if rates else None
+    for name, folder in (("train", data), ("heldout", args.heldout)):
+        if folder is not None:
+            rep = open_loop_check(policy, folder, samples=args.open_loop_samples, seed=0)
+            row[f"open_loop_{name}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
+                                        "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
+    report_dir = args.out / "eval" / f"round{r}"
+    if args.reuse and (report_dir / "report.json").is_file():
+        report = json.loads((report_dir / "report.json").read_text())
+    else:
+        report = evaluate(choose_policy(str(policy), args.task).make, report_dir, ec).to_json()
+    row["summary"] = report["summary"]
+    row["row_policy"] = report["policy"]
 
 
 def _record(args, policy: Path, out: Path, seed: int, total: int) -> list[Path]:
@@ -140,7 +155,8 @@ def _record(args, policy: Path, out: Path, seed: int, total: int) -> list[Path]:
         n = min(per, total - j * per)
         if n <= 0:
             continue
-        cmd = [sys.executable, "-m", "lima", "takeover", "--policy", str(policy), "--task", args.task,
+        cmd = [sys.executable, "-m", "workflows.lima_cli", "takeover", "--policy", str(policy),
+               "--task", args.task,
                "--episodes", str(n), "--seed", str(seed + j * per), "--out", str(out / f"job{j}"),
                "--policy-seconds", *map(str, args.policy_seconds), "--max-seconds", "40",
                "--disturbances", "human"]  # fmt: skip

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.machine import describe
+from workflows.machine import describe
 
 NICES = (0, -10)  # the loop thread's niceness: default, and ahead of the browsers
 CHROMIUM_ARGS = [

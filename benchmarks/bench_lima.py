@@ -30,11 +30,11 @@ def main() -> None:
     ap.add_argument("--act-steps", type=int, default=24)
     args = ap.parse_args()
     torch.set_num_threads(2)
-    from benchmarks.machine import describe
     from lima.configuration_lima import preset
     from lima.policy import Policy
     from lima.trainer import TrainConfig, train
     from robots.sim_rig import SimRig
+    from workflows.machine import describe
 
     tmp = Path(tempfile.mkdtemp(prefix="lima_bench_"))
     subprocess.run(
@@ -63,11 +63,7 @@ def main() -> None:
             # two systems do not oversubscribe the cores
             torch.set_num_threads(2 if mode == "sync" else 1)
             policy = Policy.load(run, instruction="stack")
-            policy.runtime.asynchronous = mode == "async"
-            if mode == "async" and policy.runtime._pool is None:
-                from concurrent.futures import ThreadPoolExecutor
-
-                policy.runtime._pool = ThreadPoolExecutor(1)
+            policy.runtime.set_asynchronous(mode == "async")
             policy.act(obs)  # warm-up
             policy.reset()
             times = []
@@ -142,19 +138,18 @@ def main() -> None:
 
 def _smoothing_options(episodes: Path) -> dict:
     """Boundary jumps and tracking error of the Policy's crossfade, for 0, 2, 4 and 8 blended steps."""
-    from lima.policy import Policy
+    from lima.chunk_blend import ChunkBlender
     from recorder.episode_file import load_episode
 
     actions = load_episode(sorted(episodes.glob("episode_*.h5"))[0], images=False)["action"]
     rng = np.random.default_rng(0)
     out = {}
     for blend in (0, 2, 4, 8):
-        p = Policy.__new__(Policy)  # only the blending is exercised here
-        p.blend_steps, p._prev, p._prev_time, p.fps, p.blend_skipped = blend, None, None, 30.0, 0
+        blender = ChunkBlender(blend, fps=30.0)
         executed = []
         for t in range(len(actions) - 33):
             chunk = actions[t : t + 32] + rng.normal(0, 0.02, (1, 56))  # one offset per chunk
-            executed.append(p._blend(chunk, t / 30.0)[0])  # one step executed per chunk
+            executed.append(blender(chunk, t / 30.0)[0])  # one step executed per chunk
         ex = np.array(executed)
         jumps = np.abs(np.diff(ex, axis=0)).max(axis=1)
         out[str(blend)] = {

@@ -39,9 +39,9 @@ def main() -> None:
     if unknown:
         ap.error(f"unknown variants {unknown}; choose from {sorted(VARIANTS)}")
 
-    from benchmarks.machine import describe
-    from lima.eval_policies import LimaEvalPolicy
-    from lima.evaluate import EvalConfig, evaluate
+    from workflows.eval_policies import LimaEvalPolicy
+    from workflows.evaluate import EvalConfig, evaluate
+    from workflows.machine import describe
 
     ec = EvalConfig(task="stack_cup", trials=a.trials, seed=a.seed, max_seconds=25.0, image_size=128,
                     video_trials=1)  # fmt: skip

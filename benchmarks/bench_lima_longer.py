@@ -7,7 +7,9 @@ Same demonstrations (100 scripted Stack Cup episodes, seeds 1000..1099), batch s
 (100 warm-up steps, decay over the whole run) and evaluation (20 trials on seeds 0..19, 25 s limit) as
 ``benchmarks.bench_policy_quality``, which compares every method at 500 steps. This one asks only how
 far LiMA gets with 8x the steps on this CPU; the baselines are not retrained, so it is no comparison.
-Results: ``benchmarks/results/policy_quality_lima_longer.md`` / ``.json``.
+Results: ``--results`` STEM.md / .json (default ``benchmarks/results/policy_quality_lima_longer``); the runs
+so far are folded into ``benchmarks/results/lima_recipe.md``, ``lima_learning_rate.md`` and
+``lima_intent_lag.md`` (one table per question).
 """
 
 from __future__ import annotations
@@ -48,13 +50,13 @@ def main() -> None:
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/policy_quality_lima_longer"))
     a = ap.parse_args()
 
-    from benchmarks.machine import describe
     from lima.configuration_lima import preset
-    from lima.eval_policies import LimaEvalPolicy
-    from lima.evaluate import EvalConfig, evaluate
     from lima.latent_cache import link_cache_file
-    from lima.open_loop import open_loop_check
     from lima.trainer import TrainConfig, train
+    from workflows.eval_policies import LimaEvalPolicy
+    from workflows.evaluate import EvalConfig, evaluate
+    from workflows.machine import describe
+    from workflows.open_loop import open_loop_check
 
     n = a.train_steps
     t0 = time.perf_counter()

@@ -115,7 +115,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/link.md"))
     a = ap.parse_args()
-    from benchmarks.machine import describe
+    from workflows.machine import describe
 
     n = int(a.seconds * RATE_HZ)
     signed, plain = bench_signed(n), bench_plain(n)

@@ -9,7 +9,7 @@ Same data for every method (the recorded demonstrations, seeds 1000+, disjoint f
 seeds 0..trials-1), same training budget (the same number of optimizer steps at the same batch size, so
 every method sees the same samples; a step budget, not a wall-clock one, because on a shared 2-core
 machine the wall clock measures the neighbours as much as the method), same evaluation
-(``lima.evaluate``: same seeds, time limit, chunk execution). ACT is LeRobot's, trained by LeRobot's
+(``workflows.evaluate``: same seeds, time limit, chunk execution). ACT is LeRobot's, trained by LeRobot's
 trainer, sized down like LiMA tiny (ACT_OPTIONS) so that it trains in the same hours on a CPU. The
 scripted expert, evaluated on the same seeds, is the reference the data came from.
 Results: ``benchmarks/results/policy_quality.md`` / ``.json``.
@@ -44,7 +44,7 @@ VARIANTS = {
 }  # fmt: skip
 
 
-def main() -> None:
+def _args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True, help="recorded demonstrations")
     ap.add_argument("--out", type=Path, required=True, help="runs and evaluation reports")
@@ -75,19 +75,19 @@ def main() -> None:
         "--tokenizer-from", type=Path, default=None, metavar="RUN",
         help="every LiMA variant adopts RUN's frozen tokenizer (default: the first variant pretrains one)",
     )  # fmt: skip
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def main() -> None:
+    args = _args()
     if args.results is None:
         stem = "policy_quality" if args.task == "stack_cup" else f"policy_quality_{args.task}"
         args.results = Path("benchmarks/results") / stem
     max_seconds = args.max_seconds if args.max_seconds is not None else _MAX_SECONDS[args.task]
 
-    from benchmarks.machine import describe
-    from lima.configuration_lima import preset
-    from lima.configuration_regression import RegressionConfig
-    from lima.eval_policies import LimaEvalPolicy, RegressionEvalPolicy, ScriptedEvalPolicy
-    from lima.evaluate import EvalConfig, evaluate
-    from lima.open_loop import open_loop_check
-    from lima.trainer import TrainConfig, train
+    from workflows.evaluate import EvalConfig, evaluate
+    from workflows.machine import describe
+    from workflows.open_loop import open_loop_check
 
     methods = args.methods.split(",")
     episodes = sorted(args.data.glob("episode_*.h5"))
@@ -97,61 +97,17 @@ def main() -> None:
         task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=max_seconds, image_size=128,
         video_trials=2,
     )  # fmt: skip
-
-    def train_config(tokenizer_run: Path | None) -> TrainConfig:
-        n = args.train_steps
-        return TrainConfig(
-            steps=n, batch_size=args.batch_size, warmup_steps=min(100, n),
-            decay_steps=n if args.budget_minutes is None else 10 * n, checkpoint_every=n, peak_lr=args.lr,
-            tokenizer_steps=args.tokenizer_steps, tokenizer_batch=16, max_minutes=args.budget_minutes,
-            tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
-        )  # fmt: skip
-
     rows: dict[str, dict] = {}
     tokenizer_run: Path | None = args.tokenizer_from  # else the first LiMA variant's, adopted by the others
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
-        t_train, steps = 0.0, 0
         if m in VARIANTS or m == "regression":
-            if not (args.reuse and (run / "history.json").is_file()):
-                t0 = time.perf_counter()
-                cfg = RegressionConfig() if m == "regression" else preset("tiny", **VARIANTS[m])
-                train(args.data, run, cfg, train_config(tokenizer_run))
-                t_train = time.perf_counter() - t0
+            make, steps, t_train = _lima_or_regression(args, m, run, tokenizer_run)
             tokenizer_run = tokenizer_run or run
-            hist = json.loads((run / "history.json").read_text())
-            steps = int(hist[-1]["step"])
-            if m == "regression":
-                make = lambda rig, _run=run: RegressionEvalPolicy(_run)  # noqa: E731
-            else:
-                make = lambda rig, _run=run: LimaEvalPolicy(_run)  # noqa: E731
         elif m == "act":
-            from lima.lerobot_baseline import LeRobotEvalPolicy, train_lerobot_policy
-
-            model_dir = run / "pretrained_model_path.txt"
-            if not (args.reuse and model_dir.is_file()):
-                from recorder.lerobot_export import export_lerobot
-
-                ds = args.out / "lerobot_dataset"
-                if not ds.is_dir():
-                    export_lerobot(episodes, ds, repo_id="lima/bench_pq")
-                t0 = time.perf_counter()
-                budget = (
-                    {}
-                    if args.budget_minutes is None
-                    else {"max_minutes": args.budget_minutes, "save_freq": 50}
-                )
-                trained = train_lerobot_policy(
-                    ds, run, "act", steps=args.train_steps, batch_size=args.batch_size or 8, num_workers=2,
-                    extra_args=ACT_OPTIONS, **budget,
-                )  # fmt: skip
-                model_dir.write_text(str(trained))
-                t_train = time.perf_counter() - t0
-            trained_path = Path(model_dir.read_text())
-            steps = int(json.loads((run / "baseline.json").read_text())["steps"])
-            make = lambda rig, _p=trained_path: LeRobotEvalPolicy(_p)  # noqa: E731
+            make, steps, t_train = _act(args, run, episodes)
         elif m == "scripted":
-            make = lambda rig: ScriptedEvalPolicy(rig, args.task)  # noqa: E731
+            make, steps, t_train = _scripted(args.task)
         else:
             sys.exit(f"unknown method {m!r}")
         if args.reuse and (report_dir / "report.json").is_file():
@@ -172,6 +128,69 @@ def main() -> None:
             rows[m] |= json.loads(figures.read_text())
         print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
         _write(args, rows, describe(), len(episodes), ec)
+
+
+def _train_config(args, tokenizer_run: Path | None):
+    from lima.trainer import TrainConfig
+
+    n = args.train_steps
+    return TrainConfig(
+        steps=n, batch_size=args.batch_size, warmup_steps=min(100, n),
+        decay_steps=n if args.budget_minutes is None else 10 * n, checkpoint_every=n, peak_lr=args.lr,
+        tokenizer_steps=args.tokenizer_steps, tokenizer_batch=16, max_minutes=args.budget_minutes,
+        tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
+    )  # fmt: skip
+
+
+def _lima_or_regression(args, m: str, run: Path, tokenizer_run: Path | None):
+    """A LiMA variant or the regression head, trained unless reused: (its policy maker, steps, training s)."""
+    from lima.configuration_lima import preset
+    from lima.configuration_regression import RegressionConfig
+    from lima.trainer import train
+    from workflows.eval_policies import LimaEvalPolicy, RegressionEvalPolicy
+
+    t_train = 0.0
+    if not (args.reuse and (run / "history.json").is_file()):
+        t0 = time.perf_counter()
+        cfg = RegressionConfig() if m == "regression" else preset("tiny", **VARIANTS[m])
+        train(args.data, run, cfg, _train_config(args, tokenizer_run))
+        t_train = time.perf_counter() - t0
+    steps = int(json.loads((run / "history.json").read_text())[-1]["step"])
+    if m == "regression":
+        return (lambda rig, _run=run: RegressionEvalPolicy(_run)), steps, t_train
+    return (lambda rig, _run=run: LimaEvalPolicy(_run)), steps, t_train
+
+
+def _act(args, run: Path, episodes: list[Path]):
+    """LeRobot's ACT on the exported episodes, trained unless reused: (its policy maker, steps,
+    training s)."""
+    from workflows.lerobot_baseline import LeRobotEvalPolicy, train_lerobot_policy
+
+    t_train = 0.0
+    model_dir = run / "pretrained_model_path.txt"
+    if not (args.reuse and model_dir.is_file()):
+        from recorder.lerobot_export import export_lerobot
+
+        ds = args.out / "lerobot_dataset"
+        if not ds.is_dir():
+            export_lerobot(episodes, ds, repo_id="lima/bench_pq")
+        t0 = time.perf_counter()
+        budget = {} if args.budget_minutes is None else {"max_minutes": args.budget_minutes, "save_freq": 50}
+        trained = train_lerobot_policy(
+            ds, run, "act", steps=args.train_steps, batch_size=args.batch_size or 8, num_workers=2,
+            extra_args=ACT_OPTIONS, **budget,
+        )  # fmt: skip
+        model_dir.write_text(str(trained))
+        t_train = time.perf_counter() - t0
+    trained_path = Path(model_dir.read_text())
+    steps = int(json.loads((run / "baseline.json").read_text())["steps"])
+    return (lambda rig, _p=trained_path: LeRobotEvalPolicy(_p)), steps, t_train
+
+
+def _scripted(task: str):
+    from workflows.eval_policies import ScriptedEvalPolicy
+
+    return (lambda rig: ScriptedEvalPolicy(rig, task)), 0, 0.0
 
 
 # Per task, the measures reported per method (each trial's extreme, averaged over the trials): the

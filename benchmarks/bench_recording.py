@@ -192,7 +192,7 @@ def main() -> None:
     ap.add_argument("--pool", type=int, default=90, help="distinct rendered frame sets to cycle through")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/recording.md"))
     args = ap.parse_args()
-    from benchmarks.machine import describe
+    from workflows.machine import describe
 
     tmp = Path(tempfile.mkdtemp(prefix="lima_rec_bench_"))
     pool = _pool(args.pool)

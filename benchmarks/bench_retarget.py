@@ -40,28 +40,33 @@ def main() -> None:
     args = ap.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
-    import pinocchio as pin
-
-    from benchmarks.machine import describe
-    from retarget.pinch import PinchConfig
     from retarget.retargeter import RetargetConfig, Retargeter
-    from retarget.wrist_ik import WristIK, WristIKConfig
-    from robots.layout import ARM_SLICES, HAND_SLICES
-    from robots.rig_description import RigDescription, home_configuration
-    from robots.sharpa_wave import HAND_JOINTS, fingertip_links
-    from robots.urdf_io import urdf_string
-    from teleop.retarget_cli import calibrator_from_recording
     from teleop.sources import frames_from_recording
     from teleop.synthetic_operator import write_calibration_session, write_session
+    from workflows.machine import describe
+    from workflows.retarget_cli import calibrator_from_recording
 
     tmp = Path(tempfile.mkdtemp(prefix="lima_bench_"))
     session = write_session(tmp / "session.jsonl", seconds=args.seconds)
     profile = calibrator_from_recording(write_calibration_session(tmp / "cal.jsonl"), "synthetic").compute()
     frames = list(frames_from_recording(session, 30.0))
     results: dict = {"machine": describe(), "pinned_cpu": args.cpu, "frames": len(frames)}
-
-    # --- ours: the whole retarget -------------------------------------------------------------
     rt = Retargeter(profile, RetargetConfig(fps=30))
+    side = "right"
+    targets, commands = _full_retarget(rt, frames, results)
+    _arms(side, targets[side], results)
+    _hands(rt, side, frames, commands, args.sharpa_dir, results)
+    _pinch(rt, profile, side, frames, results)
+    _wrist_filter(rt, results)
+    _live_latency(profile, tmp, results)
+    _write(args.out, results)
+
+
+def _full_retarget(rt, frames, results: dict) -> tuple[dict[str, list[np.ndarray]], list[np.ndarray]]:
+    """Ours, the whole retarget: hot, paced as a 30 fps loop calls it, with and without pinch frames.
+    Returns each side's wrist targets and the commands, which the arm and hand measurements replay."""
+    from robots.rig_description import home_configuration
+
     targets: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     rt.reset(home_configuration())
     for f in frames[:60]:  # warm-up: compiled code loaded, caches hot
@@ -76,7 +81,6 @@ def main() -> None:
         for s_, d_ in r.sides.items():
             if d_.T_base_target is not None:
                 targets[s_].append(d_.T_base_target)
-    pinching = np.array(pinching)
     results["ours_full_56dof"] = _stats(times)
     # the same frames, but one every 33 ms as a 30 fps loop runs them (the CPU idles in between)
     rt.reset(home_configuration())
@@ -91,16 +95,26 @@ def main() -> None:
         [t for t, p in zip(times, pinching, strict=True) if not p]
     )
     results["ours_full_56dof_pinch_frames"] = _stats([t for t, p in zip(times, pinching, strict=True) if p])
+    return targets, commands
 
-    # arms alone: ours (compiled DLS, called from Python) and PlaCo vs one Pinocchio DLS iteration
+
+def _arms(side: str, targets: list[np.ndarray], results: dict) -> None:
+    """Arms alone: ours (compiled DLS, called from Python) and PlaCo against one Pinocchio DLS
+    iteration, on the same wrist targets."""
+    import pinocchio as pin
+
+    from retarget.wrist_ik import WristIK, WristIKConfig
+    from robots.layout import ARM_SLICES
+    from robots.rig_description import RigDescription, home_configuration
+    from robots.urdf_io import urdf_string
+
     desc = RigDescription()
-    side = "right"
     arm: dict[str, tuple[list[float], list[float]]] = {}
     for solver in ("dls", "placo"):
         ik = WristIK(side, desc, WristIKConfig(dt=1 / 30, solver=solver))
         q = home_configuration()[ARM_SLICES[side]]
         ts_, es_ = [], []
-        for T in targets[side]:
+        for T in targets:
             t0 = time.perf_counter()
             q, pe, _ = ik.solve(T, q)
             ts_.append(time.perf_counter() - t0)
@@ -112,7 +126,7 @@ def main() -> None:
     T_arm_base = np.linalg.inv(desc.T_base_armbase(side))
     qd = home_configuration()[ARM_SLICES[side]].copy()
     t_dls, e_dls = [], []
-    for T in targets[side]:
+    for T in targets:
         t0 = time.perf_counter()
         target = pin.SE3(T_arm_base @ T)
         pin.framesForwardKinematics(model, data, qd)
@@ -127,9 +141,12 @@ def main() -> None:
         results[f"arm_{solver}"] = {**_stats(ts_), "mean_residual_mm": 1e3 * float(np.mean(es_))}
     results["arm_pinocchio_dls_1iter"] = {**_stats(t_dls), "mean_residual_mm": 1e3 * float(np.mean(e_dls))}
 
-    # hands alone: ours (glove map + pinch) vs dex-retargeting vector optimizer
+
+def _hands(rt, side: str, frames, commands, sharpa_dir: Path, results: dict) -> None:
+    """Hands alone: ours (glove map + pinch) against dex-retargeting's vector optimizer."""
+    from robots.layout import HAND_SLICES
+
     hand, refiner = rt.hands[side], rt.pinch[side]
-    q22s = np.array([c[HAND_SLICES[side]] for c in commands])
     t_ours_hand = []
     for f in frames:
         if f.glove[side] is None:
@@ -139,54 +156,64 @@ def main() -> None:
         refiner(hand.joints(n), n)
         t_ours_hand.append(time.perf_counter() - t0)
     results["hand_ours_map_plus_pinch"] = _stats(t_ours_hand)
+    q22s = np.array([c[HAND_SLICES[side]] for c in commands])
     try:
-        from dex_retargeting.retargeting_config import RetargetingConfig
-
-        urdf = args.sharpa_dir / f"{side}_sharpa_wave" / f"{side}_sharpa_wave.urdf"
-        tips = fingertip_links(side)
-        cfg = RetargetingConfig(
-            type="vector",
-            urdf_path=str(urdf),
-            target_origin_link_names=[f"{side}_hand_C_MC"] * 5,
-            target_task_link_names=tips,
-            target_link_human_indices=np.array([[0] * 5, [1, 2, 3, 4, 5]]),
-            low_pass_alpha=1.0,  # no smoothing: its default 0.1 lags badly
-        )
-        dex = cfg.build()
-        # reference vectors: palm -> fingertips of our retargeted hand, frame by frame
-        hmodel = pin.buildModelFromUrdf(str(urdf))
-        hdata = hmodel.createData()
-        jn = [f"{side}_{n}" for n in HAND_JOINTS]
-        qidx = [hmodel.idx_qs[hmodel.getJointId(n)] for n in jn]
-        root, tip_ids = hmodel.getFrameId(f"{side}_hand_C_MC"), [hmodel.getFrameId(t) for t in tips]
-        refs = []
-        for q22 in q22s:
-            qq = pin.neutral(hmodel)
-            qq[qidx] = q22
-            pin.framesForwardKinematics(hmodel, hdata, qq)
-            o = hdata.oMf[root]
-            refs.append(np.stack([(o.inverse() * hdata.oMf[t]).translation for t in tip_ids]))
-        t_dex, e_dex = [], []
-        dex_names = dex.joint_names
-        order = [dex_names.index(n) for n in jn]
-        for ref in refs:
-            t0 = time.perf_counter()
-            qdex = dex.retarget(ref)
-            t_dex.append(time.perf_counter() - t0)
-            qq = pin.neutral(hmodel)
-            qq[qidx] = np.asarray(qdex)[order]
-            pin.framesForwardKinematics(hmodel, hdata, qq)
-            o = hdata.oMf[root]
-            got = np.stack([(o.inverse() * hdata.oMf[t]).translation for t in tip_ids])
-            e_dex.append(float(np.linalg.norm(got - ref, axis=1).mean()))
-        results["hand_dex_retargeting_vector"] = {
-            **_stats(t_dex),
-            "mean_fingertip_error_mm": 1e3 * float(np.mean(e_dex)),
-        }
+        results["hand_dex_retargeting_vector"] = _dex_retargeting(side, q22s, sharpa_dir)
     except ImportError as exc:
         results["hand_dex_retargeting_vector"] = {"skipped": f"dex-retargeting not installed ({exc})"}
 
-    # --- does pinch refinement help? ----------------------------------------------------------
+
+def _dex_retargeting(side: str, q22s: np.ndarray, sharpa_dir: Path) -> dict:
+    """dex-retargeting's vector optimizer on the vendor's URDF, fed the palm-to-fingertip vectors of our
+    retargeted hand frame by frame (its native input): time and fingertip error."""
+    import pinocchio as pin
+    from dex_retargeting.retargeting_config import RetargetingConfig
+
+    from robots.sharpa_wave import HAND_JOINTS, fingertip_links
+
+    urdf = sharpa_dir / f"{side}_sharpa_wave" / f"{side}_sharpa_wave.urdf"
+    tips = fingertip_links(side)
+    cfg = RetargetingConfig(
+        type="vector",
+        urdf_path=str(urdf),
+        target_origin_link_names=[f"{side}_hand_C_MC"] * 5,
+        target_task_link_names=tips,
+        target_link_human_indices=np.array([[0] * 5, [1, 2, 3, 4, 5]]),
+        low_pass_alpha=1.0,  # no smoothing: its default 0.1 lags badly
+    )
+    dex = cfg.build()
+    hmodel = pin.buildModelFromUrdf(str(urdf))
+    hdata = hmodel.createData()
+    jn = [f"{side}_{n}" for n in HAND_JOINTS]
+    qidx = [hmodel.idx_qs[hmodel.getJointId(n)] for n in jn]
+    root, tip_ids = hmodel.getFrameId(f"{side}_hand_C_MC"), [hmodel.getFrameId(t) for t in tips]
+
+    def tip_vectors(q22) -> np.ndarray:
+        qq = pin.neutral(hmodel)
+        qq[qidx] = q22
+        pin.framesForwardKinematics(hmodel, hdata, qq)
+        o = hdata.oMf[root]
+        return np.stack([(o.inverse() * hdata.oMf[t]).translation for t in tip_ids])
+
+    refs = [tip_vectors(q22) for q22 in q22s]
+    t_dex, e_dex = [], []
+    order = [dex.joint_names.index(n) for n in jn]
+    for ref in refs:
+        t0 = time.perf_counter()
+        qdex = dex.retarget(ref)
+        t_dex.append(time.perf_counter() - t0)
+        got = tip_vectors(np.asarray(qdex)[order])
+        e_dex.append(float(np.linalg.norm(got - ref, axis=1).mean()))
+    return {**_stats(t_dex), "mean_fingertip_error_mm": 1e3 * float(np.mean(e_dex))}
+
+
+def _pinch(rt, profile, side: str, frames, results: dict) -> None:
+    """Does pinch refinement help? The robot's thumb-to-fingertip gap where the operator pinches."""
+    from retarget.pinch import PinchConfig
+    from retarget.retargeter import RetargetConfig, Retargeter
+    from robots.layout import HAND_SLICES
+    from robots.rig_description import home_configuration
+
     def pinch_gaps(enabled: bool) -> list[float]:
         r2 = Retargeter(profile, RetargetConfig(fps=30, pinch=PinchConfig(enabled=enabled)))
         r2.reset(home_configuration())
@@ -210,7 +237,9 @@ def main() -> None:
         "contact_distance_mm": 1e3 * rt.config.pinch.contact_distance,
     }
 
-    # --- the One-Euro wrist filter: real lag and jitter reduction -----------------------------
+
+def _wrist_filter(rt, results: dict) -> None:
+    """The One-Euro wrist filter: its real lag and jitter reduction on a noisy synthetic wrist path."""
     from retarget.one_euro import OneEuroFilter
     from teleop.synthetic_operator import operator_motion
 
@@ -231,13 +260,17 @@ def main() -> None:
         "noise_std_mm": 0.5,
     }
 
-    # --- in-process latency of the live path --------------------------------------------------
+
+def _live_latency(profile, tmp: Path, results: dict) -> None:
+    """In-process latency of the live path: device threads that only hand samples over (as the Manus and
+    tracker drivers do), a recorded stream played back in real time at 250 Hz trackers / 120 Hz
+    gloves, per tick and per sample."""
+    from retarget.retargeter import Retargeter
     from robots.sim_rig import SimRig
     from teleop.loop import TeleopLoop
     from teleop.sources import ReplayOperator
+    from teleop.synthetic_operator import write_session
 
-    # device threads that only hand samples over (as the Manus and tracker drivers do): a recorded
-    # stream played back in real time at 250 Hz trackers / 120 Hz gloves
     live = write_session(tmp / "live.jsonl", seconds=8.0, tracker_hz=250, glove_hz=120)
     results["live_latency"] = {"tracker_hz": 250, "glove_hz": 120}
     for mode in ("tick", "sample"):
@@ -265,7 +298,6 @@ def main() -> None:
                 "retargeted_frames": loop.stats.retargeted_frames,
                 "ticks": loop.stats.ticks,
             }
-    _write(args.out, results)
 
 
 def filt_lag(cfg, noisy, ts):

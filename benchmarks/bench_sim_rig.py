@@ -41,27 +41,43 @@ def main() -> None:
     args = ap.parse_args()
     _pin(args.cpu)
 
-    import mujoco
-
-    from benchmarks.machine import describe
-    from robots.offscreen import CameraRenderer
     from robots.sim_rig import SimRig, SimRigConfig
-    from robots.tasks.stack_cup_script import StackCupScript
+    from workflows.machine import describe
 
     results: dict = {"machine": describe(), "pinned_cpu": args.cpu}
-
-    # 1. physics alone, during a scripted Stack Cup episode (contacts, grasp)
     rig = SimRig(SimRigConfig(render=False))
+    try:
+        results["physics"] = _physics(rig, args.steps)
+        results["render"] = _render(rig, args.frames)
+        results["full_rig_224_3cams_30fps"] = _full_rig(args.steps)
+    finally:
+        rig.close()
+    _write(args.out, results)
+
+
+def _scripted_steps(rig, steps: int, observe: bool) -> tuple[int, float]:
+    """(control steps, wall s) of the scripted Stack Cup grasp (contacts included), observing each step
+    (images included) when ``observe``."""
+    from robots.tasks.stack_cup_script import StackCupScript
+
     rig.reset(1)
-    script = StackCupScript(rig)
-    traj = script.grasp_phase()
-    n = min(args.steps, round(traj.duration * rig.fps))
+    traj = StackCupScript(rig).grasp_phase()
+    n = min(steps, round(traj.duration * rig.fps))
+    if observe:
+        rig.observe()
     t0 = time.perf_counter()
     for k in range(n):
         rig.command(traj.at((k + 1) / rig.fps))
         rig.step()
-    wall = time.perf_counter() - t0
-    results["physics"] = {
+        if observe:
+            rig.observe()
+    return n, time.perf_counter() - t0
+
+
+def _physics(rig, steps: int) -> dict:
+    """1. Physics alone, during a scripted Stack Cup episode (contacts, grasp)."""
+    n, wall = _scripted_steps(rig, steps, observe=False)
+    return {
         "control_steps": n,
         "substeps_per_control_step": rig.n_substeps,
         "physics_dt_s": rig.physics_dt,
@@ -69,7 +85,14 @@ def main() -> None:
         "real_time_factor": (n / rig.fps) / wall,
     }
 
-    # 2. render time per camera: ours against the stock renderer, same model and state
+
+def _render(rig, frames: int) -> dict:
+    """2. Render time per camera: ours against the stock renderer, same model and state."""
+    import mujoco
+
+    from robots.offscreen import CameraRenderer
+    from robots.sim_rig import SimRig, SimRigConfig
+
     cams = rig.camera_names
     shadow_rig = SimRig(SimRigConfig(render=False, shadows=True))
     shadow_rig.reset(1)
@@ -80,7 +103,7 @@ def main() -> None:
         ours = CameraRenderer(rig.model, h, w)
         for c in cams:
             ours.render(rig.data, c)
-        t_ours = _time(lambda r=ours: [r.render(rig.data, c) for c in cams], args.frames)
+        t_ours = _time(lambda r=ours: [r.render(rig.data, c) for c in cams], frames)
         ours.close()
         per_cam = {"ours": statistics.median(t_ours) / len(cams)}
         for label, r_ in (("stock", rig), ("stock_shadows", shadow_rig)):
@@ -93,7 +116,7 @@ def main() -> None:
                     r.render()
 
             stock_set()
-            per_cam[label] = statistics.median(_time(stock_set, args.frames)) / len(cams)
+            per_cam[label] = statistics.median(_time(stock_set, frames)) / len(cams)
             stock.close()
         render[f"{h}x{w}"] = {
             "ours_ms_per_camera": 1000 * per_cam["ours"],
@@ -102,30 +125,25 @@ def main() -> None:
             "speedup_vs_stock": per_cam["stock"] / per_cam["ours"],
             "speedup_vs_stock_shadows": per_cam["stock_shadows"] / per_cam["ours"],
         }
-    results["render"] = render
+    shadow_rig.close()
+    return render
 
-    # 3. the full rig: physics + three 224x224 cameras every control step at 30 fps
+
+def _full_rig(steps: int) -> dict:
+    """3. The full rig: physics + three 224x224 cameras every control step at 30 fps."""
+    from robots.sim_rig import SimRig, SimRigConfig
+
     full = SimRig(SimRigConfig(image_size=(224, 224)))
-    full.reset(1)
-    traj = StackCupScript(full).grasp_phase()
-    n = min(args.steps, round(traj.duration * full.fps))
-    full.observe()
-    t0 = time.perf_counter()
-    for k in range(n):
-        full.command(traj.at((k + 1) / full.fps))
-        full.step()
-        full.observe()
-    wall = time.perf_counter() - t0
-    results["full_rig_224_3cams_30fps"] = {
+    try:
+        n, wall = _scripted_steps(full, steps, observe=True)
+    finally:
+        full.close()
+    return {
         "control_steps": n,
         "ms_per_control_step": 1000 * wall / n,
         "budget_ms": 1000 / full.fps,
         "real_time_factor": (n / full.fps) / wall,
     }
-    full.close()
-    shadow_rig.close()
-    rig.close()
-    _write(args.out, results)
 
 
 def _write(path: Path, r: dict) -> None:

@@ -36,8 +36,9 @@ def rescore(eval_dir: Path) -> dict:
             rig.reset(0)  # the task's per-episode state (Make Coffee's pour timers) starts over
             tracker = ProgressTracker(tuple(rig.task.stages))  # type: ignore[union-attr]
             status = None
+            qadr = rig.joint_qpos_address
             for k in range(len(log["t"])):
-                d.qpos[rig._qadr] = log["state"][k]
+                d.qpos[qadr] = log["state"][k]
                 for j, n in enumerate(names):
                     d.qpos[adr[n] : adr[n] + 7] = log["objects"][k][7 * j : 7 * j + 7]
                 d.time = float(log["t"][k])

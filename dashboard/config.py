@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from robots.errors import ConfigError
+
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -23,17 +25,17 @@ class DashboardConfig:
 
     def __post_init__(self) -> None:
         if not self.host:
-            raise ValueError("host must be a non-empty address, got ''")
+            raise ConfigError("host must be a non-empty address, got ''")
         if not 0 <= self.port <= 65535:
-            raise ValueError(f"port must be in [0, 65535], got {self.port}")
+            raise ConfigError(f"port must be in [0, 65535], got {self.port}")
         for name in ("scene_hz", "image_hz", "text_hz", "plot_window_s", "loop_hz"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v}")
+                raise ConfigError(f"{name} must be a positive number, got {v}")
         if not 0 <= self.thread_nice <= 19:
-            raise ValueError(f"thread_nice must be in [0, 19], got {self.thread_nice}")
+            raise ConfigError(f"thread_nice must be in [0, 19], got {self.thread_nice}")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
+            raise ConfigError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
 
     @property
     def exposed(self) -> bool:

@@ -11,6 +11,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from robots.errors import ConfigError
 from robots.layout import DIM, JOINT_NAMES, LEFT_ARM, LEFT_HAND, RIGHT_ARM, RIGHT_HAND
 
 _LINEAR_X = {"x": uplot.Scale(time=False, auto=True)}  # seconds / steps, not dates
@@ -23,7 +24,7 @@ class JointHistory:
 
     def __init__(self, capacity: int):
         if capacity < 2:
-            raise ValueError(f"capacity must be >= 2, got {capacity}")
+            raise ConfigError(f"capacity must be >= 2, got {capacity}")
         self.t = np.zeros(capacity)
         self.cmd = np.full((capacity, DIM), np.nan)
         self.q = np.zeros((capacity, DIM))

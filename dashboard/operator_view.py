@@ -13,6 +13,7 @@ import numpy as np
 import viser
 
 from retarget.operator_frame import N_GLOVE, SIDES, OperatorFrame
+from robots.errors import ConfigError
 from robots.rotations import matrix_to_quat, quat_to_matrix
 
 ROOT = "/operator"
@@ -35,7 +36,7 @@ def glove_skeleton(side: str, angles: np.ndarray) -> np.ndarray:
     """(N, 2, 3) line segments of a hand posed from 20 glove angles, in the wrist frame."""
     a = np.asarray(angles, dtype=float)
     if a.shape != (N_GLOVE,):
-        raise ValueError(f"glove angles must have shape ({N_GLOVE},), got {a.shape}")
+        raise ConfigError(f"glove angles must have shape ({N_GLOVE},), got {a.shape}")
     mirror = 1.0 if side == "right" else -1.0
     segs = []
     # thumb: spread about the palm normal (x), then three flexions bending towards the palm

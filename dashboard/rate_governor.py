@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from robots.errors import ConfigError
+
 
 @dataclass
 class RateGovernor:
@@ -26,13 +28,13 @@ class RateGovernor:
 
     def __post_init__(self) -> None:
         if not self.nominal_hz > 0:
-            raise ValueError(f"nominal_hz must be > 0, got {self.nominal_hz}")
+            raise ConfigError(f"nominal_hz must be > 0, got {self.nominal_hz}")
         if not 0 < self.slow_below <= self.fast_above <= 1:
-            raise ValueError(
+            raise ConfigError(
                 f"need 0 < slow_below <= fast_above <= 1, got {self.slow_below}, {self.fast_above}"
             )
         if not 0 < self.decrease < 1 or not 0 < self.increase <= 1 or not 0 < self.min_scale <= 1:
-            raise ValueError("decrease must be in (0, 1), increase and min_scale in (0, 1]")
+            raise ConfigError("decrease must be in (0, 1), increase and min_scale in (0, 1]")
         self._last_s: float | None = None
 
     def reset(self) -> None:

@@ -25,6 +25,7 @@ import viser.uplot as uplot
 
 from dashboard.latest_value import LatestValue
 from dashboard.live_sample import LiveSample
+from robots.errors import ConfigError
 from robots.layout import JOINT_NAMES
 from robots.sim_rig import SimRig, SimRigConfig
 
@@ -88,7 +89,7 @@ class RolloutRunner:
 
     def run(self, steps: int, seed: int = 0, on_step: Callable[[RolloutStep], None] | None = None) -> None:
         if steps < 1:
-            raise ValueError(f"steps must be >= 1, got {steps}")
+            raise ConfigError(f"steps must be >= 1, got {steps}")
         self.stop.clear()
         self.trace = []
         obs = self.rig.reset(seed)

@@ -14,6 +14,8 @@ import itertools
 import torch
 import torch.nn.functional as F
 
+from robots.errors import ConfigError
+
 __all__ = ["random_latent_shift"]
 
 
@@ -23,7 +25,7 @@ def random_latent_shift(
     """Each dict maps camera -> (B, C, h, w) latents; returns shifted copies. Per sample and camera an
     offset (dy, dx) in [-max_shift, max_shift]^2 is drawn and applied to that camera in every dict."""
     if max_shift < 0:
-        raise ValueError(f"max_shift must be >= 0, got {max_shift}")
+        raise ConfigError(f"max_shift must be >= 0, got {max_shift}")
     if max_shift == 0 or not groups:
         return groups
     cams = list(groups[0])

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from recorder.dataset import EpisodeDataset, NormStats
+from robots.errors import ConfigError
 
 # rad: the least std a joint is normalized by, inputs and outputs alike. A joint whose recorded motion is
 # smaller (only tremor and glove noise, as on the idle hand of a one-handed task) is not blown up into
@@ -86,7 +87,7 @@ def collate(
     st = state_stats or input_stats(dataset)  # the trainer passes it once instead of per batch
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
-        raise ValueError("relative actions need their own statistics (action_stats(..., relative=True))")
+        raise ConfigError("relative actions need their own statistics (action_stats(..., relative=True))")
 
     def imgs(key: str, future: bool) -> dict[str, torch.Tensor]:
         out = {}

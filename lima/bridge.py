@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import torch
 
+from robots.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class BridgeConfig:
@@ -41,14 +43,14 @@ class BridgeConfig:
     def __post_init__(self) -> None:
         if self.n_timesteps < 2 or self.sampling_steps < 1:
             got = (self.n_timesteps, self.sampling_steps)
-            raise ValueError(f"n_timesteps >= 2 and sampling_steps >= 1 required, got {got}")
+            raise ConfigError(f"n_timesteps >= 2 and sampling_steps >= 1 required, got {got}")
         if not 0 < self.beta_min < self.beta_max:
-            raise ValueError(f"need 0 < beta_min < beta_max, got {self.beta_min}, {self.beta_max}")
+            raise ConfigError(f"need 0 < beta_min < beta_max, got {self.beta_min}, {self.beta_max}")
         if not 0 <= self.sampling_noise <= 1:
-            raise ValueError(f"sampling_noise must be in [0, 1], got {self.sampling_noise}")
+            raise ConfigError(f"sampling_noise must be in [0, 1], got {self.sampling_noise}")
         if not 0 <= self.p_bni <= 1 or self.bni_gamma < 0 or self.sigma1 < 0:
             got = (self.p_bni, self.bni_gamma, self.sigma1)
-            raise ValueError(f"p_bni in [0, 1], bni_gamma >= 0 and sigma1 >= 0 required, got {got}")
+            raise ConfigError(f"p_bni in [0, 1], bni_gamma >= 0 and sigma1 >= 0 required, got {got}")
 
 
 class LatentBridge:

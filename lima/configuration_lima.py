@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from lima.bridge import BridgeConfig
+from robots.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ class LimaConfig:
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
     # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;
-    # benchmarks/results/policy_quality_lr.md)
+    # benchmarks/results/lima_learning_rate.md)
     optimizer_lr: float = 1e-3
     bridge: BridgeConfig = field(default_factory=BridgeConfig)
     # --- the paper's ablations as switches ---
@@ -98,9 +99,17 @@ class LimaConfig:
     asynchronous: bool = True  # False: the Dreamer runs every control step
 
     def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> None:
-            raise ValueError(f"LimaConfig.{name} = {getattr(self, name)!r}: {why}")
+        self._check_sizes()
+        self._check_choices()
+        self._check_action_layout()
+        self._check_training()
 
+    def _bad(self, name: str, why: str) -> None:
+        raise ConfigError(f"LimaConfig.{name} = {getattr(self, name)!r}: {why}")
+
+    def _check_sizes(self) -> None:
+        """The views, patches, widths and chunk fit together."""
+        bad = self._bad
         if self.image_size % self.downsample:
             bad("image_size", f"must be divisible by downsample {self.downsample}")
         if self.latent_hw % self.patch:
@@ -113,6 +122,10 @@ class LimaConfig:
             bad("coarse_steps", f"must divide chunk {self.chunk}")
         if self.delta_t < 1:
             bad("delta_t", "must be >= 1")
+
+    def _check_choices(self) -> None:
+        """Every switch holds one of its values, and the intent lag fits the chunk."""
+        bad = self._bad
         if self.refiner_prior not in ("bridge", "gaussian_crossattn"):
             bad("refiner_prior", "expected 'bridge' or 'gaussian_crossattn'")
         if self.refiner_intent not in ("preliminary", "training_sample"):
@@ -129,6 +142,10 @@ class LimaConfig:
             bad("objective", "expected 'bridge' or 'flow_matching'")
         if self.action_layout not in ("tile", "per_step"):
             bad("action_layout", "expected 'tile' or 'per_step'")
+
+    def _check_action_layout(self) -> None:
+        """A per-step token can hold its steps' values."""
+        bad = self._bad
         if self.action_layout == "per_step":
             tokens = (self.latent_hw // self.patch) ** 2
             if self.chunk % tokens and tokens % self.chunk:
@@ -139,6 +156,10 @@ class LimaConfig:
             widest = self.action_dim if not self.multi_action_tokens else 22
             if widest * max(1, self.chunk // tokens) > self.latent_channels * self.patch**2:
                 bad("action_layout", "a token cannot hold its steps' values at this patch size")
+
+    def _check_training(self) -> None:
+        """Loss weights, bridge time, augmentation and batch, and a chunk that fits a slot."""
+        bad = self._bad
         if self.future_loss_weight < 0:
             bad("future_loss_weight", "must be >= 0")
         if not self.bridge_time_power > 0:
@@ -199,5 +220,5 @@ PRESETS = {
 
 def preset(name: str, **overrides) -> LimaConfig:
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; presets: {sorted(PRESETS)}")
+        raise ConfigError(f"unknown preset {name!r}; presets: {sorted(PRESETS)}")
     return PRESETS[name].replace(**overrides) if overrides else PRESETS[name]

@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from robots.errors import ConfigError
+
 __all__ = ["RegressionConfig"]
 
 
@@ -45,7 +47,7 @@ class RegressionConfig:
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
-            raise ValueError(f"RegressionConfig.{name} = {getattr(self, name)!r}: {why}")
+            raise ConfigError(f"RegressionConfig.{name} = {getattr(self, name)!r}: {why}")
 
         if self.model != "regression":
             bad("model", "must be 'regression'")

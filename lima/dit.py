@@ -13,6 +13,8 @@ import math
 import torch
 from torch import nn
 
+from robots.errors import ConfigError
+
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     return x * (1 + scale.unsqueeze(1)) + shift.unsqueeze(1)
@@ -39,7 +41,7 @@ class SlotPatchEmbed(nn.Module):
     def __init__(self, channels: int, slots: int, height: int, width: int, patch: int, dim: int):
         super().__init__()
         if height % patch or width % patch:
-            raise ValueError(f"latent {height}x{width} is not divisible by patch {patch}")
+            raise ConfigError(f"latent {height}x{width} is not divisible by patch {patch}")
         self.c, self.s, self.h, self.w, self.p = channels, slots, height, width, patch
         self.proj = nn.Linear(channels * patch * patch, dim)
         self.per_slot = (height // patch) * (width // patch)
@@ -72,7 +74,7 @@ class AdaLNZeroBlock(nn.Module):
     def __init__(self, dim: int, heads: int, mlp_ratio: float = 4.0, cond_dim: int | None = None):
         super().__init__()
         if dim % heads:
-            raise ValueError(f"width {dim} is not divisible by {heads} heads")
+            raise ConfigError(f"width {dim} is not divisible by {heads} heads")
         self.norm1 = nn.LayerNorm(dim, elementwise_affine=False, eps=1e-6)
         self.attn = nn.MultiheadAttention(dim, heads, batch_first=True)
         self.norm2 = nn.LayerNorm(dim, elementwise_affine=False, eps=1e-6)

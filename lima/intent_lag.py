@@ -21,6 +21,7 @@ from collections.abc import Callable
 import torch
 
 from recorder.dataset import EpisodeDataset
+from robots.errors import ConfigError
 
 
 class LaggedIntentWindows(torch.utils.data.Dataset):
@@ -35,9 +36,9 @@ class LaggedIntentWindows(torch.utils.data.Dataset):
         views_at: Callable[[int, int], dict],
     ):
         if max_lag < 0:
-            raise ValueError(f"max_lag must be >= 0, got {max_lag}")
+            raise ConfigError(f"max_lag must be >= 0, got {max_lag}")
         if len(windows) != len(dataset):
-            raise ValueError(f"windows ({len(windows)} items) and dataset ({len(dataset)}) differ")
+            raise ConfigError(f"windows ({len(windows)} items) and dataset ({len(dataset)}) differ")
         self.windows, self.dataset, self.max_lag, self.views_at = windows, dataset, max_lag, views_at
 
     def __len__(self) -> int:
@@ -60,7 +61,7 @@ def shift_prior(replicated: torch.Tensor, lag: torch.Tensor | None) -> torch.Ten
         return replicated
     b, k, d = replicated.shape
     if lag.shape != (b,):
-        raise ValueError(f"lag must be ({b},) control steps, got {tuple(lag.shape)}")
+        raise ConfigError(f"lag must be ({b},) control steps, got {tuple(lag.shape)}")
     idx = torch.arange(k, device=replicated.device)[None] + lag.to(replicated.device).long()[:, None]
     idx = idx.clamp(0, k - 1)  # (B, K)
     return replicated.gather(1, idx[..., None].expand(b, k, d))

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 
 from lima.tokenizers import ConvAutoencoder
 from recorder.dataset import EpisodeDataset
+from robots.errors import ConfigError
 
 
 def _batch_to_tensor(frames: list[np.ndarray]) -> torch.Tensor:
@@ -46,7 +47,7 @@ def pretrain_tokenizer(
     Stops early once ``time.monotonic()`` passes ``deadline`` (the training's wall-clock budget)."""
     if steps < 0 or batch_size < 1:
         got = (steps, batch_size)
-        raise ValueError(f"pretrain_tokenizer: need steps >= 0 and batch_size >= 1, got {got}")
+        raise ConfigError(f"pretrain_tokenizer: need steps >= 0 and batch_size >= 1, got {got}")
     from tqdm import tqdm
 
     device = next(tokenizer.parameters()).device
@@ -99,7 +100,7 @@ class LatentCache:
         self.episode_keys = self.keys_of_episodes(dataset)
         self.tokenizer_key = self.key_of_tokenizer(tokenizer)
         if reuse is not None and reuse.tokenizer_key != self.tokenizer_key:
-            raise ValueError("LatentCache: the cache to reuse was encoded by another tokenizer")
+            raise ConfigError("LatentCache: the cache to reuse was encoded by another tokenizer")
         held = {} if reuse is None else {k: e for e, k in enumerate(reuse.episode_keys)}
         self.latents: dict[str, torch.Tensor] = {}
         todo = [e for e, k in enumerate(self.episode_keys) if k not in held]

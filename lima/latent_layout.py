@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import torch
 
+from lima.errors import LayoutError
+
 DREAMER_SLOTS = (
     "blank", "left_wrist", "right_wrist", "primary", "action",
     "left_future", "right_future", "primary_future",
@@ -21,10 +23,6 @@ REFINER_SLOTS = (
 )  # fmt: skip
 # camera -> slot of its current view; the head camera is the paper's "primary" view
 CAMERA_SLOTS = {"left_wrist": "left_wrist", "right_wrist": "right_wrist", "head": "primary"}
-
-
-class LayoutError(ValueError):
-    """A latent or a value tensor whose shape does not fit the layout."""
 
 
 def copies(dim: int, slot_numel: int) -> int:

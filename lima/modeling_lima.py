@@ -80,55 +80,53 @@ class LimaModel(nn.Module):
             out[n] = err.mean() if w is None else (err * w).sum() / w.sum().clamp(min=1.0)
         return out
 
-    def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def _training_views(self, batch: dict, generator) -> tuple[dict, dict, dict | None, torch.Tensor]:
+        """(current views, future views, intent views or None, the tokenizer's reconstruction loss):
+        cached latents, shifted alike per camera when augmenting, or views encoded by a tokenizer that
+        trains jointly through its reconstruction loss."""
         c = self.config
         intent_views = batch.get("intent_views")
-        if "latents" in batch:  # views encoded once by the frozen tokenizer (lima.latent_cache)
-            views, fut = batch["latents"], batch["future_latents"]
-            recon = torch.zeros((), device=batch["action"].device)
-            if c.latent_shift and self.training:  # the same shift for a camera's views of one sample
-                groups = [views, fut] + ([intent_views] if intent_views is not None else [])
-                shifted = random_latent_shift(groups, c.latent_shift, generator)
-                views, fut = shifted[0], shifted[1]
-                intent_views = shifted[2] if intent_views is not None else None
-        else:  # the tokenizer trains jointly through its reconstruction loss
+        if "latents" not in batch:
             images, futures = batch["images"], batch["future_images"]
             recon = sum(F.mse_loss(self.tokenizer(img), img) for img in images.values()) / len(images)
             views = {k: v.detach() for k, v in self.encode(images).items()}
             fut = {k: v.detach() for k, v in self.encode(futures).items()}
-        chunk = batch["action"]  # (B, K, 56) normalized
-        pad = batch.get("action_is_pad")  # (B, K) steps past the episode's end
-        b = chunk.shape[0]
-        text, tmask = self.text(batch["instruction"])
-        wf = c.future_loss_weight
+            return views, fut, intent_views, recon
+        views, fut = batch["latents"], batch["future_latents"]
+        recon = torch.zeros((), device=batch["action"].device)
+        if c.latent_shift and self.training:  # the same shift for a camera's views of one sample
+            groups = [views, fut] + ([intent_views] if intent_views is not None else [])
+            shifted = random_latent_shift(groups, c.latent_shift, generator)
+            views, fut = shifted[0], shifted[1]
+            intent_views = shifted[2] if intent_views is not None else None
+        return views, fut, intent_views, recon
 
-        # Dreamer: rectified noising of its target slots, x0 prediction
-        z0 = self.processor.dreamer_target(views, fut, chunk, batch["state"])
+    def _dreamer_loss(self, views, fut, chunk, state, text, tmask, keep, generator):
+        """Rectified noising of the Dreamer's target slots and its x0 prediction. Returns (the clean
+        target z0, the prediction, the loss, its action and imagined-view terms)."""
+        wf = self.config.future_loss_weight
+        z0 = self.processor.dreamer_target(views, fut, chunk, state)
+        b = z0.shape[0]
         t = torch.rand(b, generator=generator, device=z0.device)
         eps = torch.randn(z0.shape, generator=generator, device=z0.device)
         m = _mask(DREAM_TARGET, z0)
         tt = t.view(-1, 1, 1, 1, 1)
         z_t = torch.where(m, (1 - tt) * z0 + tt * eps, z0)
         z0_hat = self._dream_x0(z_t, t, text, tmask, z0)
-        # padded steps past an episode's end (their targets repeat the last action) left out, through
-        # the same layout as the chunk, so every copy of a step is weighted alike (the sampler feeds
-        # whole slots back, so every copy must be fit, not only their mean)
-        keep = None
-        if c.pad_mask and pad is not None:
-            keep = (~pad).to(chunk.dtype)[..., None].expand(chunk.shape)  # (B, K, 56)
         d_masks = None if keep is None else self.processor.dreamer_action_mask(keep)
         d_terms = self._slot_terms(z0_hat, z0, DREAMER_SLOTS, _DREAM_TARGETS, d_masks)
         dream_action, dream_future = _split(d_terms, ("action",))
         # mean over the target slots (the paper's MSE over them), the imagined views weighted by wf
         dream = (dream_action + wf * dream_future * (len(d_terms) - 1)) / len(d_terms)
+        return z0, z0_hat, dream, dream_action, dream_future
 
-        # Refiner: the latent bridge from the intent prior to the execution latent
-        x0 = self.processor.refiner_target(views, fut, chunk)
-        lag = batch.get("intent_lag")  # (B,) control steps, with LimaConfig.intent_lag
-        offset = batch.get("intent_offset")  # (B, 56), relative actions: re-refers the older prior
+    def _training_intent(self, batch, z0, z0_hat, intent_views, text, tmask, generator) -> torch.Tensor:
+        """Z_int the Refiner trains on: the Dreamer's preliminary denoising (of an older frame with an
+        intent lag), as inference hands it over, or its training-time x0 prediction; then BNI."""
+        c = self.config
         if c.refiner_intent == "preliminary":  # the intent inference hands over, not a near-clean one
             with torch.no_grad():
-                if lag is None:
+                if batch.get("intent_lag") is None:
                     cond = z0
                 else:  # the intent of an older frame, as the runtime's cached intent is (lima.intent_lag)
                     iv = intent_views if "latents" in batch else self.encode(intent_views)
@@ -136,7 +134,15 @@ class LimaModel(nn.Module):
                 z_int = self._denoise(cond, text, tmask, generator, c.dreamer_steps)
         else:
             z_int = z0_hat.detach()
-        z_int = self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path
+        return self.bridge.inject_boundary_noise(z_int, generator)  # BNI on the conditioning path
+
+    def _refiner_loss(self, batch, views, fut, chunk, z_int, keep, generator):
+        """The latent bridge from the intent prior to the execution latent (or an ablation's source).
+        Returns (the loss, its action and imagined-view terms)."""
+        c = self.config
+        x0 = self.processor.refiner_target(views, fut, chunk)
+        lag = batch.get("intent_lag")  # (B,) control steps, with LimaConfig.intent_lag
+        offset = batch.get("intent_offset")  # (B, 56), relative actions: re-refers the older prior
         r = _mask(REFINE_TARGET, x0)
         if c.refiner_prior == "bridge" and c.objective == "bridge":
             x1 = self.processor.bridge_prior(z_int, views, lag, offset)
@@ -147,7 +153,7 @@ class LimaModel(nn.Module):
                 if c.objective == "flow_matching"
                 else None
             )
-            tb = torch.rand(b, generator=generator, device=x0.device) ** c.bridge_time_power
+            tb = torch.rand(x0.shape[0], generator=generator, device=x0.device) ** c.bridge_time_power
             noise = torch.randn(x0.shape, generator=generator, device=x0.device)
             src = noise if src is None else src
             w = tb.view(-1, 1, 1, 1, 1)
@@ -158,7 +164,28 @@ class LimaModel(nn.Module):
         r_terms = self._slot_terms(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, r_masks)
         refine_action, refine_future = _split(r_terms, _REFINE_ACTIONS)
         n_act = len(r_terms) - 1
-        refine = (refine_action * n_act + wf * refine_future) / len(r_terms)
+        refine = (refine_action * n_act + c.future_loss_weight * refine_future) / len(r_terms)
+        return refine, refine_action, refine_future
+
+    def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        c = self.config
+        views, fut, intent_views, recon = self._training_views(batch, generator)
+        chunk = batch["action"]  # (B, K, 56) normalized
+        pad = batch.get("action_is_pad")  # (B, K) steps past the episode's end
+        text, tmask = self.text(batch["instruction"])
+        # padded steps past an episode's end (their targets repeat the last action) left out, through
+        # the same layout as the chunk, so every copy of a step is weighted alike (the sampler feeds
+        # whole slots back, so every copy must be fit, not only their mean)
+        keep = None
+        if c.pad_mask and pad is not None:
+            keep = (~pad).to(chunk.dtype)[..., None].expand(chunk.shape)  # (B, K, 56)
+        z0, z0_hat, dream, dream_action, dream_future = self._dreamer_loss(
+            views, fut, chunk, batch["state"], text, tmask, keep, generator
+        )
+        z_int = self._training_intent(batch, z0, z0_hat, intent_views, text, tmask, generator)
+        refine, refine_action, refine_future = self._refiner_loss(
+            batch, views, fut, chunk, z_int, keep, generator
+        )
         total = dream + c.refine_loss_weight * refine + recon
         parts = {"dream_action": dream_action, "dream_future": dream_future,
                  "refine_action": refine_action, "refine_future": refine_future}  # fmt: skip

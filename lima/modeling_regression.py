@@ -19,6 +19,7 @@ from lima.augment import random_latent_shift
 from lima.batching import CONSTANT_STD
 from lima.configuration_regression import RegressionConfig
 from lima.tokenizers import ConvAutoencoder
+from robots.errors import ConfigError
 
 __all__ = ["LatentRegressionModel"]
 
@@ -80,12 +81,12 @@ class LatentRegressionModel(nn.Module):
     def predict_objects(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
         """(B, 3 n) the objects' positions read from the views, metres (world frame)."""
         if not self.config.object_dims:
-            raise ValueError("this head has no object read-out (trained with object_aux = 0)")
+            raise ConfigError("this head has no object read-out (trained with object_aux = 0)")
         return self._forward(views, state)[1] * self.object_std + self.object_mean
 
     def _forward(self, views, state) -> tuple[torch.Tensor, torch.Tensor | None]:
         if len(views) != self.cameras:
-            raise ValueError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
+            raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, hidden)
         parts, objects = [f, self.state(state)], None
@@ -100,7 +101,7 @@ class LatentRegressionModel(nn.Module):
 
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         if "latents" not in batch:
-            raise ValueError("the regression head trains on cached latents (a frozen tokenizer)")
+            raise ConfigError("the regression head trains on cached latents (a frozen tokenizer)")
         views = batch["latents"]
         if self.config.latent_shift and self.training:
             views = random_latent_shift([views], self.config.latent_shift, generator)[0]
@@ -113,7 +114,9 @@ class LatentRegressionModel(nn.Module):
         out = {"loss": action_loss, "dream": zero, "refine": action_loss.detach(), "recon": zero}
         if objects is not None and self.config.object_aux > 0:
             if "objects" not in batch:
-                raise ValueError("object_aux needs the episodes' recorded object positions (batch 'objects')")
+                raise ConfigError(
+                    "object_aux needs the episodes' recorded object positions (batch 'objects')"
+                )
             target = (batch["objects"] - self.object_mean) / self.object_std
             object_loss = F.l1_loss(objects, target)
             out["loss"] = action_loss + self.config.object_aux * object_loss

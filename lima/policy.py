@@ -5,22 +5,23 @@ and the real rig alike.
 and returns the next action chunk, (K, 56) absolute joint targets, de-normalized (a run trained on
 relative chunks gets the measured q added back). Calls go through the asynchronous runtime (Dreamer
 every ``delta_t`` calls, Refiner every call). Consecutive chunks are blended over ``blend_steps`` so the
-commanded trajectory stays continuous at chunk boundaries: the new chunk fades in from where the previous
-one would be now, which is as many steps on as the observations' time stamps say were executed.
+commanded trajectory stays continuous at chunk boundaries (:mod:`lima.chunk_blend`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from lima.batching import intent_offset
+from lima.checkpoint import load_model
+from lima.chunk_blend import ChunkBlender
 from lima.intent_lag import lag_steps
+from lima.observation import encode_observation
 from lima.runtime import AsyncRuntime
-from lima.trainer import load_model
+from robots.errors import ConfigError
 
 
 class Policy:
@@ -46,18 +47,15 @@ class Policy:
         self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
         self.instruction = instruction or ""
-        self.blend_steps = blend_steps
         self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.asynchronous)
         self.generator = torch.Generator().manual_seed(0)
-        self._prev: np.ndarray | None = None
-        self._prev_time: float | None = None
         # the data's control rate, which turns the intent's age into steps; every run trained with an
         # intent lag has it saved (runs without one never need it)
         self.fps = state.get("fps")
         if self.config.intent_lag and self.fps is None:
-            raise ValueError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
+            raise ConfigError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
-        self.blend_skipped = 0  # chunks not blended: no time stamps (or no fps) to place the previous one
+        self.blender = ChunkBlender(blend_steps, self.fps)
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:
@@ -69,8 +67,8 @@ class Policy:
             self.instruction = instruction
         self.runtime.reset()
         self.generator = torch.Generator().manual_seed(seed)
-        self._prev, self._prev_time = None, None
-        self.lag_clipped = self.blend_skipped = 0
+        self.blender.reset()
+        self.lag_clipped = 0
 
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
@@ -98,55 +96,15 @@ class Policy:
     def act(self, observation) -> np.ndarray:
         obs = encode_observation(self, observation)
         chunk = self.runtime.step(obs).numpy().astype(np.float64)
-        return self._blend(chunk, obs["time"])
+        return self.blender(chunk, obs["time"])
 
-    def _blend(self, chunk: np.ndarray, t_now: float | None) -> np.ndarray:
-        """Crossfade the start of the new chunk from the previous chunk's continuation: the previous
-        chunk advanced by the steps executed since it was issued (the caller may run 1 or 8 of them)."""
-        prev, t_prev = self._prev, self._prev_time
-        self._prev, self._prev_time = chunk, t_now
-        if prev is None:
-            return chunk
-        if t_now is None or t_prev is None or not self.fps:
-            self.blend_skipped += 1  # nowhere to place the previous chunk in time: take the new one
-            return chunk
-        executed = max(1, round((t_now - t_prev) * self.fps))
-        n = min(self.blend_steps, len(chunk) - 1, len(prev) - executed)
-        if n < 1:  # the previous chunk has run out
-            return chunk
-        continuation = prev[executed : executed + n]  # (n, 56) where the previous chunk is now
-        w = np.linspace(0.0, 1.0, n + 2)[1:-1, None]  # (n, 1) weights of the new chunk
-        out = chunk.copy()
-        out[:n] = (1 - w) * continuation + w * chunk[:n]
-        self._prev = out
-        return out
+    @property
+    def blend_skipped(self) -> int:
+        """Chunks not blended this trial: no time stamps (or no fps) to place the previous one."""
+        return self.blender.skipped
 
     def close(self) -> None:
         self.runtime.close()
-
-
-def encode_observation(policy, observation) -> dict:
-    """A rig observation (or a dict with ``images``, ``q``) as a policy's model takes it: each of
-    ``policy.cameras`` resized to the model's views and encoded by its frozen tokenizer, the state
-    normalized, the raw q and the observation's time (seconds, or None)."""
-    images = observation.images if hasattr(observation, "images") else observation["images"]
-    q = observation.q if hasattr(observation, "q") else observation["q"]
-    missing = [c for c in policy.cameras if c not in images]
-    if missing:
-        raise ValueError(f"observation lacks camera images {missing}")
-    size = policy.config.image_size
-    tensors = {}
-    for cam in policy.cameras:
-        img = images[cam]
-        if img.shape[:2] != (size, size):
-            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-        tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
-    views = policy.model.encode(tensors)
-    q = np.asarray(q, np.float32)
-    if q.shape != (policy.config.action_dim,):
-        raise ValueError(f"observation q must be ({policy.config.action_dim},), got {q.shape}")
-    state = torch.from_numpy(((q - policy.state_mean) / policy.state_std)[None])
-    return {"views": views, "state": state, "q": torch.from_numpy(q), "time": _obs_time(observation)}
 
 
 def load_policy(run: str | Path, instruction: str | None = None, **kw):
@@ -158,16 +116,6 @@ def load_policy(run: str | Path, instruction: str | None = None, **kw):
 
         given = {k: v for k, v in kw.items() if v is not None}
         if given:
-            raise ValueError(f"{sorted(given)} apply to LiMA runs only, not to the regression head")
+            raise ConfigError(f"{sorted(given)} apply to LiMA runs only, not to the regression head")
         return RegressionPolicy(model, state, instruction)
     return Policy(model, state, instruction, **kw)
-
-
-def _obs_time(observation) -> float | None:
-    """Seconds of an observation: simulated time on the sim rig, the host clock on hardware, None for
-    a bare dict (then each intent counts as fresh)."""
-    sim = getattr(observation, "sim_time", None)
-    if sim is not None:
-        return float(sim)
-    t_ns = getattr(observation, "t_ns", None)
-    return None if t_ns is None else t_ns * 1e-9

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import torch
 
-from lima.policy import encode_observation
+from lima.observation import encode_observation
 
 __all__ = ["RegressionPolicy"]
 

@@ -24,6 +24,7 @@ from lima.latent_layout import (
     read_steps,
     write_steps,
 )
+from robots.errors import ConfigError
 from robots.layout import ARMS, LEFT_HAND, RIGHT_HAND
 
 PARTS = {"arm_action": ARMS, "left_hand_action": LEFT_HAND, "right_hand_action": RIGHT_HAND}
@@ -79,9 +80,9 @@ class LimaProcessor:
         self._views(self.dream, z, views)
         if self.config.dreamer_state:
             if state_norm is None:
-                raise ValueError("LimaConfig.dreamer_state is on: the Dreamer needs the (B, 56) state")
+                raise ConfigError("LimaConfig.dreamer_state is on: the Dreamer needs the (B, 56) state")
             if state_norm.ndim != 2 or state_norm.shape != (ref.shape[0], self.config.action_dim):
-                raise ValueError(
+                raise ConfigError(
                     f"state must be (B, {self.config.action_dim}) for B = {ref.shape[0]}, "
                     f"got {tuple(state_norm.shape)}"
                 )

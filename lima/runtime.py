@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import torch
 
+from robots.errors import ConfigError
+
 
 @dataclass
 class RuntimeStats:
@@ -47,10 +49,17 @@ class AsyncRuntime:
         asynchronous: bool = True,
     ):
         if delta_t < 1:
-            raise ValueError(f"delta_t must be >= 1, got {delta_t}")
+            raise ConfigError(f"delta_t must be >= 1, got {delta_t}")
         self.dream_fn, self.refine_fn, self.delta_t, self.asynchronous = dream, refine, delta_t, asynchronous
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="dreamer") if asynchronous else None
         self._lock = threading.Lock()
+        self.reset()
+
+    def set_asynchronous(self, asynchronous: bool) -> None:
+        """Switch between the asynchronous runtime and the ablation (the Dreamer on every call)."""
+        if asynchronous and self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="dreamer")
+        self.asynchronous = asynchronous
         self.reset()
 
     def reset(self) -> None:

@@ -1,25 +1,24 @@
-"""Visual and text tokenizers behind small interfaces.
+"""The visual tokenizer and the text encoder :class:`~lima.modeling_lima.LimaModel` is built with.
 
-- :class:`ConvAutoencoder` (default): a small convolutional autoencoder giving C=16 latents at 8x
-  spatial downsampling, standardized per channel. ``lima train`` trains it alone on the recorded
-  frames, then freezes it (``lima.latent_cache``), or with ``--joint-tokenizer`` trains it with the
-  policy. It stands in for Wan2.1's VAE, which has the same latent shape.
-- :func:`load_wan_vae` uses Wan2.1's VAE through diffusers when its weights are on this machine.
-- :class:`LearnedTextEncoder` (default): bytes -> embeddings -> a 2-layer Transformer, learned with the
-  policy; :func:`load_t5_encoder` uses T5 through transformers from a local folder.
-Missing optional libraries or weights give a clear error naming what to install or where to point.
+- :class:`ConvAutoencoder`: a small convolutional autoencoder giving C=16 latents at 8x spatial
+  downsampling, standardized per channel. ``lima train`` trains it alone on the recorded frames, then
+  freezes it (``lima.latent_cache``), or with ``--joint-tokenizer`` trains it with the policy. It stands
+  in for the paper's frozen Wan2.1 VAE, which has the same latent shape.
+- :class:`LearnedTextEncoder`: bytes -> embeddings -> a 2-layer Transformer, learned with the policy,
+  in place of the paper's T5-XXL.
+
+The paper's pretrained Wan2.1 VAE and T5 are not wired in: their weights cannot be fetched here and no
+package ships a small model of either to test them against (``docs/design_notes.md``).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 from torch import nn
 
+from robots.errors import ConfigError
 
-class TokenizerUnavailable(RuntimeError):
-    """An optional tokenizer whose library or local weights are missing."""
+__all__ = ["ConvAutoencoder", "LearnedTextEncoder"]
 
 
 class ConvAutoencoder(nn.Module):
@@ -54,7 +53,7 @@ class ConvAutoencoder(nn.Module):
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3 or images.shape[2] % 8 or images.shape[3] % 8:
-            raise ValueError(
+            raise ConfigError(
                 f"images must be (B, 3, H, W) with H, W divisible by 8, got {tuple(images.shape)}"
             )
         raw = self.encoder(images * 2 - 1)  # (B, C, H/8, W/8)
@@ -67,7 +66,7 @@ class ConvAutoencoder(nn.Module):
     def set_latent_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """Standardize future encodings with these per-channel raw statistics (std floored)."""
         if mean.shape != (self.latent_channels,) or std.shape != (self.latent_channels,):
-            raise ValueError(
+            raise ConfigError(
                 f"latent stats must be ({self.latent_channels},), got {tuple(mean.shape)}, {tuple(std.shape)}"
             )
         self.latent_shift.copy_(mean)
@@ -75,17 +74,6 @@ class ConvAutoencoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.decode(self.encode(images))
-
-
-def load_wan_vae(path: str | Path) -> nn.Module:
-    """Wan2.1's VAE from a local diffusers folder (no download)."""
-    try:
-        from diffusers import AutoencoderKLWan  # type: ignore[import-not-found]
-    except ImportError as exc:
-        raise TokenizerUnavailable("the Wan2.1 VAE needs diffusers: pip install diffusers") from exc
-    if not Path(path).is_dir():
-        raise TokenizerUnavailable(f"no Wan2.1 VAE weights at {path!r} (give a local diffusers folder)")
-    return AutoencoderKLWan.from_pretrained(str(path), local_files_only=True)
 
 
 class LearnedTextEncoder(nn.Module):
@@ -113,16 +101,3 @@ class LearnedTextEncoder(nn.Module):
         ids, mask = ids.to(self.pos.device), mask.to(self.pos.device)
         x = self.embed(ids) + self.pos  # (B, L, D)
         return self.encoder(x, src_key_padding_mask=~mask), mask
-
-
-def load_t5_encoder(path: str | Path):
-    """T5's encoder and tokenizer from a local transformers folder (no download)."""
-    try:
-        from transformers import AutoTokenizer, T5EncoderModel  # type: ignore[import-not-found]
-    except ImportError as exc:
-        raise TokenizerUnavailable("T5 needs transformers: pip install transformers") from exc
-    if not Path(path).is_dir():
-        raise TokenizerUnavailable(f"no T5 weights at {path!r} (give a local transformers folder)")
-    return T5EncoderModel.from_pretrained(str(path), local_files_only=True), AutoTokenizer.from_pretrained(
-        str(path), local_files_only=True
-    )

@@ -1,11 +1,14 @@
-"""``lima train``: the LiMA trainer.
+"""``lima train``: the LiMA trainer, in its phases.
 
-AdamW with the paper's learning-rate schedule (linear warm-up to the peak over ``warmup_steps``, linear
-decay to 0.3x by ``decay_steps``, then 0.06x constant — the paper's numbers are 1e-4, 2.5K and 40K), an
-EMA copy of the weights, mixed precision on GPU, checkpoints as safetensors beside their config and
-normalization statistics, a tqdm progress bar with loss and throughput, TensorBoard logs, loss curves
-saved as a PNG, resume, and multi-GPU/CPU data parallelism with ``torchrun`` (DDP; gloo on CPU, NCCL on
-GPU). Bad data fails before the first step (the dataset checks it).
+1. :func:`setup_run`: the data, the model and its normalization, the optimizer, a resumed state.
+2. :func:`prepare_tokenizer`: adopt another run's frozen tokenizer, or pretrain this one's and freeze it.
+3. :func:`training_windows`: with a frozen tokenizer, every recorded view encoded once (the latent cache).
+4. :func:`update_policy`: one optimizer step and the EMA (as LeRobot keeps it apart from the loop).
+5. :func:`train`: the loop, logging (tqdm, TensorBoard, ``history.json``) and checkpoints.
+
+An EMA copy of the weights, mixed precision on GPU, safetensors checkpoints beside their config and
+statistics, a loss-curve PNG, resume, and data parallelism with ``torchrun`` (DDP; gloo on CPU, NCCL on
+GPU). Bad data fails before the first step (the dataset checks it). The schedule: :mod:`lima.train_config`.
 """
 
 from __future__ import annotations
@@ -14,21 +17,28 @@ import copy
 import dataclasses
 import functools
 import json
-import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 from torch.utils.data import DataLoader
 
 from lima.batching import action_stats as output_stats
 from lima.batching import collate, input_stats
-from lima.bridge import BridgeConfig
-from lima.configuration_lima import LimaConfig, preset
+from lima.checkpoint import (
+    adopt_tokenizer,
+    build_model,
+    load_model,
+    load_weights,
+    resolve_preset,
+    save_run_state,
+)
+from lima.configuration_lima import LimaConfig
 from lima.configuration_regression import RegressionConfig
 from lima.intent_lag import LaggedIntentWindows
 from lima.latent_cache import (
@@ -39,175 +49,409 @@ from lima.latent_cache import (
     pretrain_tokenizer,
     standardized_cache,
 )
-from lima.modeling_lima import LimaModel
-from lima.modeling_regression import LatentRegressionModel
-from lima.processor_lima import LimaProcessor
-from recorder.dataset import EpisodeDataset, WindowConfig
+from lima.train_config import TrainConfig, lr_at
+from recorder.dataset import EpisodeDataset, NormStats, WindowConfig
+from robots.errors import ConfigError
+
+__all__ = [
+    "TrainConfig",
+    "TrainRun",
+    "load_model",
+    "lr_at",
+    "prepare_tokenizer",
+    "resolve_preset",
+    "setup_run",
+    "train",
+    "training_windows",
+    "update_policy",
+]
 
 
-@dataclass(frozen=True)
-class TrainConfig:
-    steps: int = 2000  # optimizer steps
-    batch_size: int | None = None  # None: the model preset's ``LimaConfig.train_batch``
-    peak_lr: float | None = None  # None: the model preset's ``LimaConfig.optimizer_lr``
-    warmup_steps: int = 2500  # linear warm-up (paper: 2.5K)
-    decay_steps: int = 40_000  # reach 0.3x here (paper: 40K), then 0.06x
-    weight_decay: float = 0.01
-    ema_decay: float = 0.999  # upper bound; early on it is (1 + step) / (10 + step), so short runs use it
-    max_minutes: float | None = None  # stop at this wall-clock budget even before ``steps`` (demo)
-    # True: ``max_minutes`` covers the whole run, set-up included (pretraining the tokenizer, encoding
-    # the views), as a newcomer's wall clock does; False: only the optimizer steps, so that runs whose
-    # set-up differs (a DAgger round encodes its new episodes first) get the same training time
-    budget_includes_setup: bool = True
-    # "paper": the schedule over steps (lr_at); "budget": with max_minutes, after the warm-up a cosine
-    # from the peak to 0.06x over the wall-clock budget, so a run stopped by its deadline has annealed
-    # (at a fixed budget the step count is not known in advance, and "paper" would stay near the peak)
-    schedule: str = "paper"
-    seed: int = 0
-    num_workers: int = 2  # DataLoader workers (2 is best on 2 cores)
-    log_every: int = 10
-    checkpoint_every: int = 500
-    grad_clip: float = 1.0
-    # the visual tokenizer is trained alone on the recorded frames for this many steps, then frozen,
-    # and every view encoded once (lima.latent_cache), as the paper's frozen pretrained VAE; 0 freezes
-    # it as initialized
-    tokenizer_steps: int = 500
-    tokenizer_batch: int = 16  # views per tokenizer step (300 x 16 took 4.8 min on 2 CPU cores)
-    tokenizer_lr: float = 1e-3
-    joint_tokenizer: bool = False  # True: no freezing, the tokenizer trains with the policy (no cache)
-    # keep the encoded views in the run folder (latent_cache.pt, ~1 GB per 100 Stack Cup demos) so a
-    # resumed run loads them instead of encoding every view again
-    cache_on_disk: bool = True
-    # a run folder whose pretrained, frozen tokenizer this run adopts instead of pretraining its own,
-    # with its encoded views when they match (linked, not copied): ablations share one visual
-    # tokenizer, as the paper's variants share one frozen VAE
-    tokenizer_from: str | None = None
+@dataclass
+class TrainRun:
+    """Everything one training run holds between its phases."""
 
-    def __post_init__(self) -> None:
-        if self.tokenizer_steps < 0:
-            raise ValueError(f"TrainConfig.tokenizer_steps must be >= 0, got {self.tokenizer_steps}")
-        for name in ("steps", "batch_size", "log_every", "checkpoint_every", "tokenizer_batch"):
-            if getattr(self, name) is not None and getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.peak_lr is not None and not self.peak_lr > 0:
-            raise ValueError(f"TrainConfig.peak_lr must be > 0, got {self.peak_lr}")
-        if self.max_minutes is not None and not self.max_minutes > 0:
-            raise ValueError(f"TrainConfig.max_minutes must be > 0 or None, got {self.max_minutes}")
-        if self.schedule not in ("paper", "budget"):
-            raise ValueError(f"TrainConfig.schedule must be 'paper' or 'budget', got {self.schedule!r}")
-        if self.schedule == "budget" and self.max_minutes is None:
-            raise ValueError("TrainConfig.schedule = 'budget' anneals over max_minutes; set max_minutes")
-        if self.tokenizer_from is not None and self.joint_tokenizer:
-            raise ValueError(
-                f"TrainConfig.tokenizer_from = {self.tokenizer_from!r} adopts a frozen tokenizer; "
-                "it cannot be combined with joint_tokenizer=True"
-            )
+    folder: Path
+    data: Path
+    cfg: LimaConfig | RegressionConfig
+    tc: TrainConfig
+    dataset: EpisodeDataset
+    model: torch.nn.Module
+    device: torch.device
+    action_stats: NormStats  # the chunks' normalization (of ``action - state`` with relative actions)
+    state_stats: NormStats
+    opt: torch.optim.Optimizer | None = None
+    rank: int = 0
+    distributed: bool = False
+    start: int = 0  # the step a resumed run continues from
+    resumed: bool = False
+    history: list[dict] = field(default_factory=list)
+    tokenizer: dict = field(default_factory=lambda: {"frozen": False})  # its record in state.json
+    extra: dict = field(default_factory=dict)  # statistics and facts saved beside each checkpoint
+
+    @property
+    def last(self) -> Path:
+        return self.folder / "checkpoints" / "last"
+
+    @property
+    def main_process(self) -> bool:
+        return self.rank == 0
 
 
-def lr_at(step: int, tc: TrainConfig, budget_used: float | None = None) -> float:
-    """The paper's schedule: warm-up, linear decay to 0.3x by decay_steps, then 0.06x; with
-    ``tc.schedule == "budget"``, after the warm-up a cosine to 0.06x over ``budget_used`` (0..1, the
-    fraction of the wall-clock budget spent)."""
+def _resolve(cfg: LimaConfig | RegressionConfig, tc: TrainConfig) -> TrainConfig:
+    """The model preset's learning rate and batch where the training config leaves them open."""
     if tc.peak_lr is None:
-        raise ValueError("lr_at needs TrainConfig.peak_lr; train() sets it from the preset's optimizer_lr")
-    if step < tc.warmup_steps:
-        return tc.peak_lr * (step + 1) / tc.warmup_steps
-    if tc.schedule == "budget":
-        if budget_used is None:
-            raise ValueError("the 'budget' schedule needs the fraction of the wall-clock budget spent")
-        f = min(max(budget_used, 0.0), 1.0)
-        return tc.peak_lr * (0.06 + 0.94 * 0.5 * (1.0 + math.cos(math.pi * f)))
-    if step < tc.decay_steps:
-        frac = (step - tc.warmup_steps) / max(1, tc.decay_steps - tc.warmup_steps)
-        return tc.peak_lr * (1.0 - 0.7 * frac)
-    return tc.peak_lr * 0.06
+        tc = dataclasses.replace(tc, peak_lr=cfg.optimizer_lr)
+    if tc.batch_size is None:
+        tc = dataclasses.replace(tc, batch_size=cfg.train_batch)
+    return tc
 
 
-def _config_to_json(cfg: LimaConfig) -> dict:
-    return dataclasses.asdict(cfg)
+def _devices(seed: int) -> tuple[torch.device, int, bool]:
+    """The device, this process's rank and whether it is one of several (``torchrun``)."""
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    rank = 0
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if distributed:
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        rank = torch.distributed.get_rank()
+        if device.type == "cuda":
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    torch.manual_seed(seed + rank)
+    return device, rank, distributed
 
 
-def resolve_preset(name: str) -> LimaConfig | RegressionConfig:
-    """A LiMA preset (``tiny``, ``paper``) or the baseline ``regression`` head."""
-    return RegressionConfig() if name == "regression" else preset(name)
+def _with_object_readout(cfg, dataset: EpisodeDataset, data: Path):
+    """A regression config with ``object_aux`` gets the data's object coordinates."""
+    if not (isinstance(cfg, RegressionConfig) and cfg.object_aux > 0 and not cfg.object_dims):
+        return cfg
+    if not dataset.object_dims:
+        raise ConfigError(f"{data}: object_aux needs episodes with recorded object poses (simulation)")
+    return cfg.replace(object_dims=dataset.object_dims)
 
 
-def build_model(cfg: LimaConfig | RegressionConfig, action_mean, action_std, cameras: int = 3):
-    """The model a config describes, with the chunk normalization it is trained and run with."""
-    if isinstance(cfg, RegressionConfig):
-        return LatentRegressionModel(cfg, action_mean, action_std, cameras)
-    return LimaModel(cfg, LimaProcessor(cfg, np.asarray(action_mean), np.asarray(action_std)))
+def setup_run(
+    data: str | Path, out: str | Path, cfg: LimaConfig | RegressionConfig, tc: TrainConfig, resume: bool
+) -> TrainRun:
+    """Phase 1: read and check the data, build the model with its normalization, the optimizer, and
+    load the last checkpoint of a resumed run."""
+    tc = _resolve(cfg, tc)
+    if isinstance(cfg, RegressionConfig) and tc.joint_tokenizer:
+        raise ConfigError("the regression head trains on a frozen tokenizer's latents, not joint_tokenizer")
+    device, rank, distributed = _devices(tc.seed)
+    window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
+    dataset = EpisodeDataset(data, window)
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg = _with_object_readout(cfg, dataset, Path(data))
+    action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
+    state_stats = input_stats(dataset)
+    model = build_model(cfg, action_stats.mean, action_stats.std, len(dataset.cameras)).to(device)
+    if getattr(cfg, "object_dims", 0):  # a resumed run's saved statistics replace these
+        objects = np.concatenate([ep["objects"] for ep in dataset.episodes])
+        model.set_object_stats(objects.mean(0), objects.std(0))
+    run = TrainRun(folder=folder, data=Path(data), cfg=cfg, tc=tc, dataset=dataset, model=model,
+                   device=device, action_stats=action_stats, state_stats=state_stats, rank=rank,
+                   distributed=distributed)  # fmt: skip
+    run.extra = {
+        "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
+        "action_std": action_stats.std.tolist(),
+        "state_mean": state_stats.mean.tolist(),
+        "state_std": state_stats.std.tolist(),
+        "cameras": list(dataset.cameras),
+        "data": str(data),
+        "fps": _data_fps(dataset),  # the control rate the chunks were recorded at (intent lag)
+    }
+    run.resumed = resume and (run.last / "model.safetensors").is_file()
+    if run.resumed:
+        saved = json.loads((run.last / "state.json").read_text())
+        load_weights(model, load_file(str(run.last / "model.safetensors")))
+        run.start, run.tokenizer = saved["step"], saved.get("tokenizer", {"frozen": False})
+        if (folder / "history.json").is_file():
+            run.history = json.loads((folder / "history.json").read_text())
+        if run.tokenizer["frozen"] == tc.joint_tokenizer:
+            raise ConfigError(f"{folder}: cannot resume with joint_tokenizer={tc.joint_tokenizer}; "
+                             f"its tokenizer: {run.tokenizer}")  # fmt: skip
+    return run
 
 
-def config_from_json(d: dict) -> LimaConfig | RegressionConfig:
-    d = dict(d)
-    if d.get("model") == "regression":
-        return RegressionConfig(**d)
-    # runs saved before these switches existed were trained without them
-    d.setdefault("dreamer_state", False)
-    d.setdefault("refiner_intent", "training_sample")
-    d.setdefault("relative_actions", False)
-    d.setdefault("intent_lag", 0)
-    d.setdefault("optimizer_lr", 1e-4)  # the default then; the rate a run used is in its history.json
-    # the action layout and losses before issue 22: tiled chunks, latent MSE, uniform bridge time
-    d.setdefault("action_layout", "tile")
-    d.setdefault("pad_mask", False)
-    d.setdefault("future_loss_weight", 1.0)
-    d.setdefault("bridge_time_power", 1.0)
-    d.setdefault("latent_shift", 0)
-    d.setdefault("train_batch", 8)
-    d["bridge"] = BridgeConfig(**d["bridge"])
-    return LimaConfig(**d)
+def prepare_tokenizer(run: TrainRun, deadline: float | None, progress: bool) -> Path | None:
+    """Phase 2: the visual tokenizer adopted from ``tc.tokenizer_from`` or pretrained alone on the
+    recorded frames, then frozen (unless it trains jointly). Returns the adopted run's saved latent
+    cache, if any, for phase 3."""
+    tc, model = run.tc, run.model
+    shared_cache = None
+    if tc.tokenizer_from is not None and not run.resumed:
+        run.tokenizer = adopt_tokenizer(model, Path(tc.tokenizer_from))
+        shared_cache = Path(tc.tokenizer_from) / "latent_cache.pt"
+    if not tc.joint_tokenizer and not run.tokenizer["frozen"]:
+        history = pretrain_tokenizer(
+            model.tokenizer, run.dataset, tc.tokenizer_steps, tc.tokenizer_batch, tc.tokenizer_lr, tc.seed,
+            progress=progress and run.main_process, deadline=deadline,
+        )  # fmt: skip
+        (run.folder / "tokenizer_history.json").write_text(json.dumps(history))
+        recon = [h["recon"] for h in history]
+        run.tokenizer = {"frozen": True, "pretrain_steps": len(history),
+                         "recon_first": recon[0] if recon else None,
+                         "recon_last": recon[-1] if recon else None}  # fmt: skip
+    if run.tokenizer["frozen"]:
+        freeze(model.tokenizer)
+    return shared_cache
 
 
-def save_checkpoint(
-    run: Path, name: str, model: LimaModel, ema: LimaModel | None, step: int, extra: dict
+def _latent_cache(run: TrainRun, shared_cache: Path | None, progress: bool) -> LatentCache:
+    """The frozen tokenizer's encoding of every recorded view: loaded where a saved one has the same
+    key (this run's, when resumed, or the adopted run's), else encoded (copying the rows a saved cache
+    of the same tokenizer already holds: a DAgger round's folder is the demonstrations plus its
+    corrections) and saved."""
+    tok, dataset, tc = run.model.tokenizer, run.dataset, run.tc
+    cache_file = run.folder / "latent_cache.pt"
+    cache = None
+    if run.resumed and tc.cache_on_disk:  # the key includes the saved standardization
+        cache = LatentCache.load(cache_file, LatentCache.key(tok, dataset))
+    if shared_cache is not None:
+        cache = LatentCache.load(shared_cache, LatentCache.key(tok, dataset))
+        if cache is not None and tc.cache_on_disk and run.main_process:
+            link_cache_file(shared_cache, cache_file)
+    if cache is not None:
+        return cache
+    if run.resumed or shared_cache is not None:  # the standardization comes with the tokenizer
+        reuse = None
+        for src in (shared_cache, cache_file if run.resumed else None):
+            if src is not None and reuse is None:
+                reuse = LatentCache.load_reusable(src, tok)
+        cache = LatentCache(tok, dataset, progress=progress, reuse=reuse)
+    else:
+        cache = standardized_cache(tok, dataset, progress)
+    if tc.cache_on_disk and run.main_process:
+        cache.save(cache_file, LatentCache.key(tok, dataset))
+    return cache
+
+
+def training_windows(
+    run: TrainRun, shared_cache: Path | None, progress: bool
+) -> tuple[torch.utils.data.Dataset, int]:
+    """Phase 3: the items the loader draws and its worker count. With a frozen tokenizer the views are
+    cached latents (cheap items, so no worker processes); with an intent lag each item also carries
+    the older frame its intent is computed from."""
+    dataset, workers = run.dataset, run.tc.num_workers
+    windows: torch.utils.data.Dataset = dataset
+    if run.tokenizer["frozen"]:
+        cache = _latent_cache(run, shared_cache, progress and run.main_process)
+        windows, workers = LatentWindows(dataset, cache), 0
+
+        def views_at(e: int, t: int) -> dict:
+            return {c: cache.get(c, e, t) for c in dataset.cameras}
+    else:
+
+        def views_at(e: int, t: int) -> dict:
+            return {c: dataset.view(e, c, t) for c in dataset.cameras}
+
+    if run.cfg.intent_lag:
+        windows = LaggedIntentWindows(windows, dataset, run.cfg.intent_lag, views_at)
+    return windows, workers
+
+
+def _loader(run: TrainRun, windows, workers: int):
+    sampler = torch.utils.data.DistributedSampler(windows, seed=run.tc.seed) if run.distributed else None
+    collate_fn = functools.partial(
+        collate, dataset=run.dataset, action_stats=run.action_stats, relative=run.cfg.relative_actions,
+        state_stats=run.state_stats,
+    )  # fmt: skip
+    loader = DataLoader(
+        windows,
+        batch_size=run.tc.batch_size,
+        shuffle=sampler is None,
+        sampler=sampler,
+        num_workers=workers,
+        collate_fn=collate_fn,
+        drop_last=len(run.dataset) >= run.tc.batch_size,
+        generator=torch.Generator().manual_seed(run.tc.seed),
+        persistent_workers=workers > 0,
+    )
+    return loader, sampler
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    def move(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {c: v.to(device) for c, v in x.items()}
+        return x.to(device) if torch.is_tensor(x) else x
+
+    return {k: move(x) for k, x in batch.items()}
+
+
+def update_policy(
+    train_model: torch.nn.Module,
+    model: torch.nn.Module,
+    ema: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    batch: dict,
+    lr: float,
+    step: int,
+    tc: TrainConfig,
+    generator: torch.Generator,
+) -> dict[str, torch.Tensor]:
+    """Phase 4: one optimizer step at learning rate ``lr`` on ``batch`` (already on the device), the
+    gradient clipped, then the EMA moved; returns the losses. ``train_model`` is ``model`` or its DDP
+    wrapper."""
+    for group in opt.param_groups:
+        group["lr"] = lr
+    amp = next(model.parameters()).device.type == "cuda"
+    with torch.autocast("cuda" if amp else "cpu", dtype=torch.bfloat16, enabled=amp):
+        losses = train_model(batch, generator)  # forward = losses; through DDP when distributed
+    opt.zero_grad(set_to_none=True)
+    losses["loss"].backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+    opt.step()
+    decay = min(tc.ema_decay, (1 + step) / (10 + step))
+    with torch.no_grad():
+        for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+            pe.lerp_(pm, 1 - decay)
+    return losses
+
+
+def _ema_of(run: TrainRun) -> torch.nn.Module:
+    ema = copy.deepcopy(run.model).eval()
+    if run.resumed and (run.last / "ema.safetensors").is_file():
+        load_weights(ema, load_file(str(run.last / "ema.safetensors")))
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    return ema
+
+
+def _optimizer(run: TrainRun) -> torch.optim.Optimizer:
+    params = [p for p in run.model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=run.tc.peak_lr, weight_decay=run.tc.weight_decay)
+    if run.resumed and (run.last / "optimizer.pt").is_file():
+        opt.load_state_dict(torch.load(run.last / "optimizer.pt", weights_only=True))
+    return opt
+
+
+class _Clock:
+    """The wall-clock budget: the deadline, and the fraction of it spent (the "budget" schedule)."""
+
+    def __init__(self, minutes: float | None):
+        self.minutes = minutes
+        self.t0 = time.monotonic()
+        self.deadline = None if minutes is None else self.t0 + 60.0 * minutes
+
+    def start_loop(self, restart_budget: bool) -> None:
+        """The first optimizer step is now: the schedule anneals over what is left of the budget, or
+        (``restart_budget``) the whole budget starts here, set-up left out of it."""
+        self.t0 = time.monotonic()
+        if restart_budget and self.minutes is not None:
+            self.deadline = self.t0 + 60.0 * self.minutes
+
+    def used(self) -> float | None:
+        if self.deadline is None:
+            return None
+        return (time.monotonic() - self.t0) / max(self.deadline - self.t0, 1e-9)
+
+    def out_of_time(self, distributed: bool) -> bool:
+        if self.deadline is None:
+            return False
+        flag = torch.tensor([float(time.monotonic() > self.deadline)])
+        if distributed:  # every rank stops at the same step, or DDP would hang
+            torch.distributed.broadcast(flag, src=0)
+        return bool(flag.item())
+
+
+class _Log:
+    """Throughput, ``history``, TensorBoard and the progress bar of the main process."""
+
+    def __init__(self, run: TrainRun, progress: bool):
+        from tqdm import tqdm
+
+        self.run, self.seen, self.t_last = run, 0, time.perf_counter()
+        self.writer = None
+        if run.main_process:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(run.folder / "tensorboard"))
+        self.bar = tqdm(total=run.tc.steps, initial=run.start, disable=not (progress and run.main_process),
+                        desc="lima train")  # fmt: skip
+
+    def step(self, step: int, losses: dict, samples: int, lr: float, last: bool) -> None:
+        self.seen += samples
+        if self.writer is not None and (step % self.run.tc.log_every == 0 or last):
+            rate = self.seen / (time.perf_counter() - self.t_last)
+            self.t_last, self.seen = time.perf_counter(), 0
+            rec = {k: float(v.detach()) for k, v in losses.items()}
+            rec |= {"step": step, "lr": lr, "samples_per_s": rate}
+            self.run.history.append(rec)
+            for k, v in rec.items():
+                if k != "step":
+                    self.writer.add_scalar(f"train/{k}", v, step)
+            self.bar.set_postfix(loss=f"{rec['loss']:.4f}", samples_s=f"{rate:.1f}")
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+        if self.writer is not None:
+            self.writer.close()
+
+
+def train(
+    data: str | Path,
+    out: str | Path,
+    config: LimaConfig | RegressionConfig | str = "tiny",
+    train_config: TrainConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
 ) -> Path:
-    ckpt = run / "checkpoints" / name
-    ckpt.mkdir(parents=True, exist_ok=True)
+    """Train on the episodes in ``data``; writes checkpoints, logs and curves into ``out``."""
+    cfg = resolve_preset(config) if isinstance(config, str) else config
+    tc = train_config or TrainConfig()
+    clock = _Clock(tc.max_minutes)
+    run = setup_run(data, out, cfg, tc, resume)
+    tc = run.tc
+    shared_cache = prepare_tokenizer(run, clock.deadline, progress)
+    run.opt = _optimizer(run)
+    train_model = run.model
+    if (
+        run.distributed
+    ):  # DDP copies rank 0's weights and buffers (the pretrained tokenizer too) to every rank
+        ids = [run.device.index] if run.device.type == "cuda" else None
+        train_model = torch.nn.parallel.DistributedDataParallel(run.model, device_ids=ids)
+    windows, workers = training_windows(run, shared_cache, progress)
+    ema = _ema_of(run)
+    loader, sampler = _loader(run, windows, workers)
+    run.extra["tokenizer"] = run.tokenizer
+    log = _Log(run, progress)
+    clock.start_loop(restart_budget=not tc.budget_includes_setup)
+    step, epoch, out_of_time = run.start, 0, False
+    gen = torch.Generator(device=run.device.type).manual_seed(tc.seed + 1000 * run.rank + run.start)
+    while step < tc.steps and not out_of_time:
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        for batch in loader:
+            if step >= tc.steps or out_of_time:
+                break
+            lr = lr_at(step, tc, clock.used())
+            batch = _to_device(batch, run.device)
+            losses = update_policy(train_model, run.model, ema, run.opt, batch, lr, step, tc, gen)
+            step += 1
+            out_of_time = clock.out_of_time(run.distributed)
+            log.step(step, losses, batch["action"].shape[0], lr, last=step == tc.steps or out_of_time)
+            if run.main_process and (step % tc.checkpoint_every == 0 or step == tc.steps):
+                save_run_state(run.folder, run.model, ema, run.opt, step, run.extra, run.history)
+        epoch += 1
+    log.close()
+    if run.main_process:
+        save_run_state(run.folder, run.model, ema, run.opt, step, run.extra, run.history)
+        if run.history:
+            _plot(run.history, run.folder / "loss_curves.png")
+    if run.distributed:
+        torch.distributed.destroy_process_group()
+    return run.folder
 
-    def tensors(m: LimaModel) -> dict[str, torch.Tensor]:
-        return {k: v.detach().cpu().contiguous() for k, v in m.state_dict().items()}
 
-    save_file(tensors(model), str(ckpt / "model.safetensors"))
-    if ema is not None:
-        save_file(tensors(ema), str(ckpt / "ema.safetensors"))
-    (ckpt / "config.json").write_text(json.dumps(_config_to_json(model.config), indent=2))
-    (ckpt / "state.json").write_text(json.dumps({"step": step, **extra}, indent=2))
-    return ckpt
-
-
-def load_model(ckpt: str | Path, use_ema: bool = True) -> tuple[LimaModel, dict]:
-    """A trained model (EMA weights when present) and its saved state (stats, step)."""
-    ckpt = Path(ckpt)
-    if (ckpt / "checkpoints").is_dir():
-        ckpt = ckpt / "checkpoints" / "last"
-    if not (ckpt / "config.json").is_file():
-        raise FileNotFoundError(f"no LiMA checkpoint at {ckpt} (expected config.json and model.safetensors)")
-    cfg = config_from_json(json.loads((ckpt / "config.json").read_text()))
-    state = json.loads((ckpt / "state.json").read_text())
-    model = build_model(
-        cfg, np.array(state["action_mean"]), np.array(state["action_std"]), len(state["cameras"])
-    )
-    weights = ckpt / (
-        "ema.safetensors" if use_ema and (ckpt / "ema.safetensors").is_file() else "model.safetensors"
-    )
-    _load_weights(model, load_file(str(weights)))
-    model.eval()
-    return model, state
-
-
-# buffers that runs saved before they existed lack; their defaults reproduce the old behaviour
-_OPTIONAL_KEYS = {"tokenizer.latent_shift", "tokenizer.latent_scale"}
-
-
-def _load_weights(model: LimaModel, weights: dict[str, torch.Tensor]) -> None:
-    missing, unexpected = model.load_state_dict(weights, strict=False)
-    if unexpected or set(missing) - _OPTIONAL_KEYS:
-        raise RuntimeError(
-            f"checkpoint does not match the model: missing {sorted(set(missing) - _OPTIONAL_KEYS)}, "
-            f"unexpected {sorted(unexpected)}"
-        )
+def _data_fps(dataset: EpisodeDataset) -> float:
+    rates = sorted({ep["fps"] for ep in dataset.episodes})
+    if len(rates) != 1:
+        raise ConfigError(f"{dataset.directory}: episodes recorded at different rates {rates} fps")
+    return rates[0]
 
 
 def _plot(history: list[dict], path: Path) -> None:
@@ -228,262 +472,3 @@ def _plot(history: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-def train(
-    data: str | Path,
-    out: str | Path,
-    config: LimaConfig | str = "tiny",
-    train_config: TrainConfig | None = None,
-    resume: bool = False,
-    progress: bool = True,
-) -> Path:
-    """Train on the episodes in ``data``; writes checkpoints, logs and curves into ``out``."""
-    tc = train_config or TrainConfig()
-    cfg = resolve_preset(config) if isinstance(config, str) else config
-    if tc.peak_lr is None:  # the learning rate that suits the model's size
-        tc = dataclasses.replace(tc, peak_lr=cfg.optimizer_lr)
-    if tc.batch_size is None:
-        tc = dataclasses.replace(tc, batch_size=cfg.train_batch)
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    rank = 0
-    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if distributed:
-        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
-        rank = torch.distributed.get_rank()
-        if device.type == "cuda":
-            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    torch.manual_seed(tc.seed + rank)
-    window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
-    dataset = EpisodeDataset(data, window)
-    run = Path(out)
-    run.mkdir(parents=True, exist_ok=True)
-    action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
-    state_stats = input_stats(dataset)
-    if isinstance(cfg, RegressionConfig) and cfg.object_aux > 0 and not cfg.object_dims:
-        if not dataset.object_dims:
-            raise ValueError(f"{data}: object_aux needs episodes with recorded object poses (simulation)")
-        cfg = cfg.replace(object_dims=dataset.object_dims)
-    model = build_model(cfg, action_stats.mean, action_stats.std, len(dataset.cameras)).to(device)
-    if getattr(cfg, "object_dims", 0):  # a resumed run's saved statistics replace these
-        objects = np.concatenate([ep["objects"] for ep in dataset.episodes])
-        model.set_object_stats(objects.mean(0), objects.std(0))
-    if isinstance(cfg, RegressionConfig) and tc.joint_tokenizer:
-        raise ValueError("the regression head trains on a frozen tokenizer's latents, not joint_tokenizer")
-    deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
-    start = 0
-    history: list[dict] = []
-    last = run / "checkpoints" / "last"
-    resumed = resume and (last / "model.safetensors").is_file()
-    saved_state = json.loads((last / "state.json").read_text()) if resumed else {}
-    if resumed:
-        _load_weights(model, load_file(str(last / "model.safetensors")))
-        start = saved_state["step"]
-        if (run / "history.json").is_file():
-            history = json.loads((run / "history.json").read_text())
-    tok_info = saved_state.get("tokenizer", {"frozen": False})
-    if resumed and tok_info["frozen"] == tc.joint_tokenizer:
-        raise ValueError(
-            f"{run}: cannot resume with joint_tokenizer={tc.joint_tokenizer}; its tokenizer: {tok_info}"
-        )
-    shared_cache: Path | None = None
-    if tc.tokenizer_from is not None and not resumed:
-        tok_info = adopt_tokenizer(model, Path(tc.tokenizer_from))
-        shared_cache = Path(tc.tokenizer_from) / "latent_cache.pt"
-    if not tc.joint_tokenizer and not tok_info["frozen"]:
-        tok_history = pretrain_tokenizer(
-            model.tokenizer, dataset, tc.tokenizer_steps, tc.tokenizer_batch, tc.tokenizer_lr, tc.seed,
-            progress=progress and rank == 0, deadline=deadline,
-        )  # fmt: skip
-        (run / "tokenizer_history.json").write_text(json.dumps(tok_history))
-        recon = [h["recon"] for h in tok_history]
-        tok_info = {"frozen": True, "pretrain_steps": len(tok_history),
-                    "recon_first": recon[0] if recon else None,
-                    "recon_last": recon[-1] if recon else None}  # fmt: skip
-    if tok_info["frozen"]:
-        freeze(model.tokenizer)
-    opt = torch.optim.AdamW(
-        [p for p in model.parameters() if p.requires_grad], lr=tc.peak_lr, weight_decay=tc.weight_decay
-    )
-    if resumed and (last / "optimizer.pt").is_file():
-        opt.load_state_dict(torch.load(last / "optimizer.pt", weights_only=True))
-    train_model = model
-    if distributed:  # DDP copies rank 0's weights and buffers (the pretrained tokenizer too) to every rank
-        ids = [device.index] if device.type == "cuda" else None
-        train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
-    windows: torch.utils.data.Dataset = dataset
-    workers = tc.num_workers
-    if tok_info["frozen"]:  # every view encoded once; items are cheap, so no worker processes
-        tok = model.tokenizer  # a resumed run keeps its saved standardization
-        show = progress and rank == 0
-        cache_file = run / "latent_cache.pt"
-        cache = None
-        if resumed and tc.cache_on_disk:  # the key includes the saved standardization
-            cache = LatentCache.load(cache_file, LatentCache.key(tok, dataset))
-        if shared_cache is not None:  # the adopted tokenizer's views, if they are of this data
-            cache = LatentCache.load(shared_cache, LatentCache.key(tok, dataset))
-            if cache is not None and tc.cache_on_disk and rank == 0:
-                link_cache_file(shared_cache, cache_file)
-        if cache is None:
-            if resumed or shared_cache is not None:  # the standardization comes with the tokenizer
-                # episodes the adopted tokenizer's (or this run's) saved cache holds are copied, not
-                # encoded again: a DAgger round's folder is the demonstrations plus its corrections
-                reuse = None
-                for src in (shared_cache, cache_file if resumed else None):
-                    if src is not None and reuse is None:
-                        reuse = LatentCache.load_reusable(src, tok)
-                cache = LatentCache(tok, dataset, progress=show, reuse=reuse)
-                del reuse
-            else:
-                cache = standardized_cache(tok, dataset, show)
-            if tc.cache_on_disk and rank == 0:
-                cache.save(cache_file, LatentCache.key(tok, dataset))
-        windows, workers = LatentWindows(dataset, cache), 0
-    if cfg.intent_lag:
-        if tok_info["frozen"]:
-
-            def views_at(e: int, t: int) -> dict:
-                return {c: cache.get(c, e, t) for c in dataset.cameras}
-        else:
-
-            def views_at(e: int, t: int) -> dict:
-                return {c: dataset.view(e, c, t) for c in dataset.cameras}
-
-        windows = LaggedIntentWindows(windows, dataset, cfg.intent_lag, views_at)
-    ema = copy.deepcopy(model).eval()
-    if resumed and (last / "ema.safetensors").is_file():
-        _load_weights(ema, load_file(str(last / "ema.safetensors")))
-    for p in ema.parameters():
-        p.requires_grad_(False)
-    sampler = torch.utils.data.DistributedSampler(windows, seed=tc.seed) if distributed else None
-    g = torch.Generator().manual_seed(tc.seed)
-    loader = DataLoader(
-        windows,
-        batch_size=tc.batch_size,
-        shuffle=sampler is None,
-        sampler=sampler,
-        num_workers=workers,
-        collate_fn=functools.partial(
-            collate,
-            dataset=dataset,
-            action_stats=action_stats,
-            relative=cfg.relative_actions,
-            state_stats=state_stats,
-        ),
-        drop_last=len(dataset) >= tc.batch_size,
-        generator=g,
-        persistent_workers=workers > 0,
-    )
-    writer = None
-    if rank == 0:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(run / "tensorboard"))
-    extra = {
-        "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
-        "action_std": action_stats.std.tolist(),
-        "state_mean": state_stats.mean.tolist(),
-        "state_std": state_stats.std.tolist(),
-        "cameras": list(dataset.cameras),
-        "data": str(data),
-        "tokenizer": tok_info,
-        "fps": _data_fps(dataset),  # the control rate the chunks were recorded at (intent lag)
-    }
-    from tqdm import tqdm
-
-    if deadline is not None and not tc.budget_includes_setup:  # the budget starts with the first step
-        deadline = time.monotonic() + 60.0 * tc.max_minutes  # type: ignore[operator]
-    t_loop = time.monotonic()
-
-    def budget_used() -> float | None:  # the fraction of the training budget left behind, for "budget"
-        if deadline is None:
-            return None
-        return (time.monotonic() - t_loop) / max(deadline - t_loop, 1e-9)
-
-    bar = tqdm(total=tc.steps, initial=start, disable=not (progress and rank == 0), desc="lima train")
-    amp = device.type == "cuda"
-    step, t_last, seen = start, time.perf_counter(), 0
-    gen = torch.Generator(device=device.type).manual_seed(tc.seed + 1000 * rank + start)
-    epoch = 0
-    out_of_time = False
-    while step < tc.steps and not out_of_time:
-        if sampler is not None:
-            sampler.set_epoch(epoch)
-        for batch in loader:
-            if step >= tc.steps or out_of_time:
-                break
-            batch = {k: ({c: v.to(device) for c, v in x.items()} if isinstance(x, dict) else x.to(device)
-                         if torch.is_tensor(x) else x) for k, x in batch.items()}  # fmt: skip
-            for group in opt.param_groups:
-                group["lr"] = lr_at(step, tc, budget_used())
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-                losses = train_model(batch, gen)  # forward = losses; through DDP when distributed
-            opt.zero_grad(set_to_none=True)
-            losses["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
-            opt.step()
-            decay = min(tc.ema_decay, (1 + step) / (10 + step))
-            with torch.no_grad():
-                for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
-                    pe.lerp_(pm, 1 - decay)
-            step += 1
-            seen += batch["action"].shape[0]
-            if deadline is not None:
-                flag = torch.tensor([float(time.monotonic() > deadline)])
-                if distributed:  # every rank stops at the same step, or DDP would hang
-                    torch.distributed.broadcast(flag, src=0)
-                out_of_time = bool(flag.item())
-            if rank == 0 and (step % tc.log_every == 0 or step == tc.steps or out_of_time):
-                rate = seen / (time.perf_counter() - t_last)
-                t_last, seen = time.perf_counter(), 0
-                rec = {k: float(v.detach()) for k, v in losses.items()}
-                rec |= {"step": step, "lr": lr_at(step - 1, tc, budget_used()), "samples_per_s": rate}
-                history.append(rec)
-                for k, v in rec.items():
-                    if k != "step":
-                        writer.add_scalar(f"train/{k}", v, step)  # type: ignore[union-attr]
-                bar.set_postfix(loss=f"{rec['loss']:.4f}", samples_s=f"{rate:.1f}")
-            bar.update(1)
-            if rank == 0 and (step % tc.checkpoint_every == 0 or step == tc.steps):
-                _save_all(run, model, ema, opt, step, extra, history)
-        epoch += 1
-    bar.close()
-    if rank == 0:
-        _save_all(run, model, ema, opt, step, extra, history)
-        if history:
-            _plot(history, run / "loss_curves.png")
-        writer.close()  # type: ignore[union-attr]
-    if distributed:
-        torch.distributed.destroy_process_group()
-    return run
-
-
-def adopt_tokenizer(model: LimaModel, source: Path) -> dict:
-    """Load the frozen, pretrained tokenizer of the run in ``source`` into ``model``; returns its
-    tokenizer record (as saved in ``state.json``) with ``adopted_from`` added."""
-    last = source / "checkpoints" / "last"
-    if not (last / "state.json").is_file() or not (last / "model.safetensors").is_file():
-        raise FileNotFoundError(f"tokenizer_from: no LiMA run at {source} (no {last}/model.safetensors)")
-    info = json.loads((last / "state.json").read_text()).get("tokenizer", {"frozen": False})
-    if not info.get("frozen"):
-        raise ValueError(f"tokenizer_from: the run at {source} trained its tokenizer jointly; none is frozen")
-    weights = {k.removeprefix("tokenizer."): v for k, v in load_file(str(last / "model.safetensors")).items()
-               if k.startswith("tokenizer.")}  # fmt: skip
-    try:
-        model.tokenizer.load_state_dict(weights)
-    except RuntimeError as err:
-        raise ValueError(f"tokenizer_from: the tokenizer of {source} does not fit this model: {err}") from err
-    return {**info, "adopted_from": str(source)}
-
-
-def _data_fps(dataset: EpisodeDataset) -> float:
-    rates = sorted({ep["fps"] for ep in dataset.episodes})
-    if len(rates) != 1:
-        raise ValueError(f"{dataset.directory}: episodes recorded at different rates {rates} fps")
-    return rates[0]
-
-
-def _save_all(run: Path, model, ema, opt, step: int, extra: dict, history: list[dict]) -> None:
-    ckpt = save_checkpoint(run, "last", model, ema, step, extra)
-    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
-    (run / "history.json").write_text(json.dumps(history))

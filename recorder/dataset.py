@@ -27,6 +27,7 @@ from recorder import schema
 from recorder.episode_file import aligned_labels_from, complete_frames, file_label_shift, inspect_episode
 from recorder.errors import EpisodeFormatError
 from recorder.image_codec import decode_jpeg
+from robots.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -38,9 +39,9 @@ class WindowConfig:
 
     def __post_init__(self) -> None:
         if self.chunk < 1:
-            raise ValueError(f"chunk must be >= 1, got {self.chunk}")
+            raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
         if any(o < 1 for o in self.future_offsets):
-            raise ValueError(f"future_offsets must be >= 1, got {self.future_offsets}")
+            raise ConfigError(f"future_offsets must be >= 1, got {self.future_offsets}")
 
 
 @dataclass

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from recorder import schema
 from recorder.episode_file import inspect_episode
+from recorder.errors import EpisodeNotFoundError
 
 MANIFEST = "collected_from.json"
 
@@ -44,10 +45,10 @@ def _episode_files(source: Path) -> list[Path]:
     if source.is_file():
         return [source]
     if not source.is_dir():
-        raise FileNotFoundError(f"{source}: no such episode folder or file")
+        raise EpisodeNotFoundError(f"{source}: no such episode folder or file")
     files = sorted(source.glob(f"episode_*{schema.FINAL_SUFFIX}"))
     if not files:
-        raise FileNotFoundError(f"{source}: no finished episodes (episode_*{schema.FINAL_SUFFIX})")
+        raise EpisodeNotFoundError(f"{source}: no finished episodes (episode_*{schema.FINAL_SUFFIX})")
     return files
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from recorder import schema
 from recorder.errors import RecorderError
 from recorder.image_codec import encode_jpeg
+from robots.errors import ConfigError
 from robots.layout import JOINT_NAMES
 from robots.rig import Observation
 
@@ -42,11 +43,11 @@ class RecorderConfig:
 
     def __post_init__(self) -> None:
         if not 0.05 <= self.flush_interval_s <= 60:
-            raise ValueError(f"flush_interval_s must be in [0.05, 60], got {self.flush_interval_s}")
+            raise ConfigError(f"flush_interval_s must be in [0.05, 60], got {self.flush_interval_s}")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
+            raise ConfigError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
         if self.queue_frames < 1 or self.encoder_threads < 1:
-            raise ValueError(
+            raise ConfigError(
                 f"queue_frames and encoder_threads must be >= 1, got {self.queue_frames}, "
                 f"{self.encoder_threads}"
             )

@@ -9,16 +9,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from robots.errors import ConfigError
+
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> np.ndarray:
     """(H, W, 3) uint8 RGB -> JPEG bytes as a uint8 array."""
     if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"camera image must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        raise ConfigError(f"camera image must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
     ok, buf = cv2.imencode(
         ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
     )
     if not ok:
-        raise ValueError("JPEG encoding failed")
+        raise ConfigError("JPEG encoding failed")
     return buf.reshape(-1)
 
 
@@ -29,5 +31,5 @@ def decode_jpeg(data: np.ndarray | bytes) -> np.ndarray:
     )
     bgr = cv2.imdecode(arr, cv2.IMREAD_COLOR)
     if bgr is None:
-        raise ValueError("not a decodable JPEG image")
+        raise ConfigError("not a decodable JPEG image")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

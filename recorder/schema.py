@@ -5,6 +5,8 @@ Names and shapes are defined here once; the writer, the reader, recovery and ins
 
 from __future__ import annotations
 
+from robots.errors import ConfigError
+
 SCHEMA = "lima-episode"
 SCHEMA_VERSION = 2
 # Version 2: frame t pairs the observation measured at tick t with the command issued after it (observe,
@@ -19,7 +21,7 @@ def label_shift(version: int) -> int:
     """How many frames later than its observation a file of ``version`` stores the command issued after
     it: 1 for version 1, 0 from version 2 on."""
     if version not in READABLE_VERSIONS:
-        raise ValueError(f"schema_version {version}; this toolkit reads {READABLE_VERSIONS}")
+        raise ConfigError(f"schema_version {version}; this toolkit reads {READABLE_VERSIONS}")
     return 1 if version == 1 else 0
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _solve_free(H, g, x, state, xs) -> bool:
+def _solve_free(H, g, x, state, xs) -> bool:  # noqa: C901  (the compiled active-set loop, kept whole as the solver it implements)
     """xs = minimizer over the free variables (state == 0) with the others held at x. Cholesky."""
     n = H.shape[0]
     free = np.empty(n, dtype=np.int64)
@@ -65,7 +65,7 @@ def _solve_free(H, g, x, state, xs) -> bool:
 
 
 @numba.njit(cache=True)
-def solve_box_qp(H, g, lo, hi, x) -> int:
+def solve_box_qp(H, g, lo, hi, x) -> int:  # noqa: C901  (the compiled active-set loop, kept whole as the solver it implements)
     """Solve in place into ``x`` (any start; it is clipped into the box first).
 
     Returns the number of active-set iterations, or -1 if ``H`` is not positive definite on the free

@@ -16,11 +16,9 @@ import numba
 import numpy as np
 import pinocchio as pin
 
+from retarget.errors import ChainError
+
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-
-
-class ChainError(ValueError):
-    """A frame whose path to the root holds a joint the compiled kinematics cannot represent."""
 
 
 @dataclass(frozen=True)

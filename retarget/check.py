@@ -15,6 +15,7 @@ import numpy as np
 
 from retarget.operator_frame import SIDES, OperatorFrame
 from retarget.retargeter import Retargeter
+from robots.errors import ConfigError
 from robots.layout import ARM_SLICES, HAND_SLICES, JOINT_NAMES, joint_limits
 
 
@@ -84,7 +85,7 @@ def check_frames(retargeter: Retargeter, frames: Iterable[OperatorFrame], q_star
             clamps[s] += int(d.clamped > 0)
             pinch += int(d.pinch_finger is not None)
     if n == 0:
-        raise ValueError("no frames to check")
+        raise ConfigError("no frames to check")
     span = lim.upper - lim.lower
     coverage = {name: float(np.clip((hi[i] - lo[i]) / span[i], 0, 1)) for i, name in enumerate(JOINT_NAMES)}
     err = np.array(ik_err) if ik_err else np.array([np.nan])

@@ -31,7 +31,7 @@ N_DIAG = 9
 
 
 @numba.njit(cache=True)
-def retarget_frame(
+def retarget_frame(  # noqa: C901, PLR0915  (the whole frame in one compiled call: the live path)
     x_in, i_in, t_s, rate_scale,
     # state, updated in place
     command, wg_last, wg_t, gg_last, gg_t, wf_x, wf_dx, wf_meta, gf_x, gf_dx, gf_meta, anchors, anchored,

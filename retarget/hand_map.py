@@ -88,12 +88,12 @@ class HandRetargeter:
     def set_calibration(self, calibration: HandCalibration) -> None:
         self.open = calibration.open.copy()
         self.span = calibration.closed - calibration.open
-        self._lo = np.zeros(N_GLOVE)
-        self._lo[SPREAD_INDICES] = -1.0  # spread may go both ways around the relaxed hand
+        self.lo = np.zeros(N_GLOVE)  # the normalized lower bound per glove angle
+        self.lo[SPREAD_INDICES] = -1.0  # spread may go both ways around the relaxed hand
 
     def normalize(self, angles: np.ndarray) -> np.ndarray:
         """Glove angles (rad) -> normalized flexion in [0, 1] (spread in [-1, 1])."""
-        return ((angles - self.open) / self.span).clip(self._lo, 1.0)
+        return ((angles - self.open) / self.span).clip(self.lo, 1.0)
 
     def joints(self, normalized: np.ndarray) -> np.ndarray:
         """22 joint targets within limits from normalized glove values."""

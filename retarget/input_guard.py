@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
+
+from robots.errors import ConfigError
 
 # refusal reasons, by the code the compiled check returns (0 = accepted)
 REASONS = ("", "missing", "invalid", "nonfinite", "stale", "out_of_order", "jump")
@@ -31,7 +34,7 @@ class GuardConfig:
     def __post_init__(self) -> None:
         for name in ("max_age_s", "max_wrist_jump_m", "max_wrist_jump_rad", "max_glove_jump_rad"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
 
     def as_array(self) -> np.ndarray:
         """The limits in the order ``check_sample`` reads them."""
@@ -40,24 +43,38 @@ class GuardConfig:
         )
 
 
-class SampleGuard:
-    """Stateful guard for one stream (one side's wrist, or one side's glove)."""
+class GuardState(NamedTuple):
+    """A guard's state, the arrays :func:`check_sample` updates in place (the retargeter's compiled frame
+    kernel reads and writes the same arrays, one row per side)."""
 
-    def __init__(self, kind: str, config: GuardConfig):
+    last: np.ndarray  # (7,) wrist pose or (20,) glove angles: the last accepted sample
+    last_t: np.ndarray  # (2,) int64: its time stamp (ns) and whether there is one (0/1)
+
+    @classmethod
+    def empty(cls, kind: str) -> GuardState:
+        return cls(np.zeros(7 if kind == "wrist" else 20), np.array([-1, 0], dtype=np.int64))
+
+
+class SampleGuard:
+    """Stateful guard for one stream (one side's wrist, or one side's glove). ``state``: the arrays to
+    keep the state in (the retargeter's kernel shares them); a new, empty one by default."""
+
+    def __init__(self, kind: str, config: GuardConfig, state: GuardState | None = None):
         if kind not in ("wrist", "glove"):
-            raise ValueError(f"kind must be 'wrist' or 'glove', got {kind!r}")
+            raise ConfigError(f"kind must be 'wrist' or 'glove', got {kind!r}")
         self.kind, self.config = kind, config
         self.params = config.as_array()
-        self._last = np.zeros(7 if kind == "wrist" else 20)
-        self._last_t = np.array([-1, 0], dtype=np.int64)  # time of the last accepted sample, has one (0/1)
+        self.state = state if state is not None else GuardState.empty(kind)
+        if self.state.last.shape != GuardState.empty(kind).last.shape or self.state.last_t.shape != (2,):
+            raise ConfigError(f"a {kind} guard's state must be ({self.state.last.shape}, (2,)) arrays")
         self.counts = {r: 0 for r in REASONS[1:]}
 
     @property
     def last_value(self) -> np.ndarray | None:
-        return self._last.copy() if self._last_t[1] else None
+        return self.state.last.copy() if self.state.last_t[1] else None
 
     def reset(self) -> None:
-        self._last_t[:] = (-1, 0)
+        self.state.last_t[:] = (-1, 0)
 
     def check(
         self, value: np.ndarray | None, valid: bool, t_ns: int, now_ns: int
@@ -67,11 +84,19 @@ class SampleGuard:
             self.counts["missing"] += 1
             return None, "missing"
         v = np.array(value, dtype=float).reshape(-1)
-        if v.shape != self._last.shape:
+        if v.shape != self.state.last.shape:
             self.counts["nonfinite"] += 1
             return None, "nonfinite"
         code = check_sample(
-            v, True, valid, t_ns, now_ns, self._last, self._last_t, self.params, self.kind == "wrist"
+            v,
+            True,
+            valid,
+            t_ns,
+            now_ns,
+            self.state.last,
+            self.state.last_t,
+            self.params,
+            self.kind == "wrist",
         )
         if code:
             self.counts[REASONS[code]] += 1
@@ -80,7 +105,7 @@ class SampleGuard:
 
 
 @numba.njit(cache=True)
-def check_sample(v, present, valid, t_ns, now_ns, last, last_t, params, wrist) -> int:
+def check_sample(v, present, valid, t_ns, now_ns, last, last_t, params, wrist) -> int:  # noqa: C901  (one compiled check per sample, each reason a branch)
     """0 if ``v`` is accepted (a wrist quaternion is normalized in place), else the reason's code.
 
     ``last`` / ``last_t`` (time, has-one) hold the last accepted sample and are updated; a jump resets

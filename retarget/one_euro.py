@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
+
+from robots.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -30,38 +33,54 @@ class OneEuroConfig:
     def __post_init__(self) -> None:
         for name in ("min_cutoff", "d_cutoff"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0 Hz, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be > 0 Hz, got {getattr(self, name)}")
         if self.beta < 0:
-            raise ValueError(f"beta must be >= 0, got {self.beta}")
+            raise ConfigError(f"beta must be >= 0, got {self.beta}")
 
     def as_array(self) -> np.ndarray:
         """(enabled, min_cutoff, beta, d_cutoff), as ``one_euro_update`` reads them."""
         return np.array([float(self.enabled), self.min_cutoff, self.beta, self.d_cutoff])
 
 
-class OneEuroFilter:
-    """Filters a vector signal sample by sample; time stamps in seconds."""
+class FilterState(NamedTuple):
+    """A filter's state, the arrays :func:`one_euro_update` updates in place (the retargeter's compiled
+    frame kernel reads and writes the same arrays)."""
 
-    def __init__(self, config: OneEuroConfig | None = None):
+    x: np.ndarray  # (n,) filtered value per channel
+    dx: np.ndarray  # (n,) filtered derivative per channel
+    meta: np.ndarray  # (3,) started (0/1), time of the last sample (s), lag of the last sample (s)
+
+    @classmethod
+    def zeros(cls, channels: int) -> FilterState:
+        return cls(np.zeros(channels), np.zeros(channels), np.zeros(3))
+
+
+class OneEuroFilter:
+    """Filters a vector signal sample by sample; time stamps in seconds. ``channels``: the signal's
+    size, allocated now (else at the first sample)."""
+
+    def __init__(self, config: OneEuroConfig | None = None, channels: int = 0):
         self.config = config or OneEuroConfig()
         self.params = self.config.as_array()
-        self.meta = np.zeros(3)  # started (0/1), time of the last sample (s), lag of the last sample (s)
-        self._x = self._dx = np.zeros(0)
+        self.state = FilterState.zeros(channels)
+
+    @property
+    def meta(self) -> np.ndarray:
+        return self.state.meta
 
     def reset(self) -> None:
-        self.meta[:] = 0.0
+        self.state.meta[:] = 0.0
 
     @property
     def lag_s(self) -> float:
-        return float(self.meta[2])
+        return float(self.state.meta[2])
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
         x = np.asarray(x, dtype=float).reshape(-1)
-        if self._x.shape != x.shape:
-            self._x, self._dx = np.zeros_like(x), np.zeros_like(x)
-            self.meta[0] = 0.0
+        if self.state.x.shape != x.shape:
+            self.state = FilterState.zeros(x.shape[0])
         out = np.empty_like(x)
-        one_euro_update(x, t, self._x, self._dx, self.meta, self.params, out)
+        one_euro_update(x, t, self.state.x, self.state.dx, self.state.meta, self.params, out)
         return out
 
 

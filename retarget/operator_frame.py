@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from retarget.errors import OperatorFrameError
+
 SIDES = ("left", "right")
 GLOVE_ANGLE_NAMES: tuple[str, ...] = (
     "thumb_MCPSpread", "thumb_MCPStretch", "thumb_PIPStretch", "thumb_DIPStretch",
@@ -24,10 +26,6 @@ GLOVE_ANGLE_NAMES: tuple[str, ...] = (
 )  # fmt: skip
 N_GLOVE = len(GLOVE_ANGLE_NAMES)
 _SIDE_SET = frozenset(SIDES)
-
-
-class OperatorFrameError(ValueError):
-    """An operator frame whose arrays have the wrong shape or whose side is unknown."""
 
 
 @dataclass

@@ -30,6 +30,7 @@ import pinocchio as pin
 from retarget.box_qp import solve_box_qp
 from retarget.chain import KinematicChain, chain_fk, chain_jacobian
 from retarget.operator_frame import GLOVE_ANGLE_NAMES, N_GLOVE
+from robots.errors import ConfigError
 from robots.layout import HAND_SLICES, joint_limits
 from robots.sharpa_wave import FINGERS, HAND_JOINTS, Side, fingertip_links, generated_hand
 from robots.urdf_io import urdf_string
@@ -55,14 +56,14 @@ class PinchConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.contact_distance < self.full_distance < self.engage_distance:
-            raise ValueError(
+            raise ConfigError(
                 "need 0 < contact_distance < full_distance < engage_distance, got "
                 f"{self.contact_distance}, {self.full_distance}, {self.engage_distance}"
             )
         if not 0 <= self.intent_radius_in < self.intent_radius_out:
-            raise ValueError(f"need 0 <= intent_radius_in < intent_radius_out, got {self.intent_radius_in}")
+            raise ConfigError(f"need 0 <= intent_radius_in < intent_radius_out, got {self.intent_radius_in}")
         if self.iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+            raise ConfigError(f"iterations must be >= 1, got {self.iterations}")
 
     def as_array(self) -> np.ndarray:
         """The numbers in the order ``refine_pinch`` reads them."""

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from retarget.errors import ProfileError
 from retarget.operator_frame import GLOVE_ANGLE_NAMES, N_GLOVE, SIDES
 
 PROFILE_VERSION = 1
@@ -23,10 +24,6 @@ _PINCH_FINGERS = ("index", "middle", "ring", "pinky")
 # until an operator is calibrated.
 _DEFAULT_OPEN_DEG = [0, 0, 0, 0] + [0, 0, 0, 0] * 4
 _DEFAULT_CLOSED_DEG = [35, 60, 55, 70] + [-20, 85, 100, 70] * 2 + [20, 85, 100, 70] * 2
-
-
-class ProfileError(ValueError):
-    """A calibration profile that is missing, of the wrong version, or has a malformed field."""
 
 
 @dataclass

@@ -24,12 +24,13 @@ import numpy as np
 
 from retarget.frame_kernel import N_DIAG, retarget_frame
 from retarget.hand_map import HandRetargeter
-from retarget.input_guard import REASONS, GuardConfig, SampleGuard
+from retarget.input_guard import REASONS, GuardConfig, GuardState, SampleGuard
 from retarget.one_euro import OneEuroConfig, OneEuroFilter
 from retarget.operator_frame import SIDES, OperatorFrame, OperatorFrameError
 from retarget.pinch import FINGERS, PinchConfig, PinchRefiner
 from retarget.profile import CalibrationProfile
 from retarget.wrist_ik import WristIK, WristIKConfig
+from robots.errors import ConfigError
 from robots.layout import DIM, as_vector, joint_limits
 from robots.rig_description import RigDescription
 
@@ -48,9 +49,9 @@ class RetargetConfig:
 
     def __post_init__(self) -> None:
         if not self.fps > 0:
-            raise ValueError(f"fps must be > 0, got {self.fps}")
+            raise ConfigError(f"fps must be > 0, got {self.fps}")
         if not 0 < self.velocity_scale <= 1:
-            raise ValueError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
+            raise ConfigError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
 
 
 @dataclass
@@ -92,33 +93,33 @@ class Retargeter:
         self.period = 1.0 / self.config.fps
         ik_cfg = self.config.ik or WristIKConfig(dt=self.period)
         if ik_cfg.solver != "dls":
-            raise ValueError(
+            raise ConfigError(
                 f"the retargeter's per-frame path runs the compiled 'dls' IK, got solver={ik_cfg.solver!r} "
                 "(PlaCo is available through retarget.wrist_ik.WristIK)"
             )
         self.ik = {s: WristIK(s, description, ik_cfg) for s in SIDES}
         self.hands = {s: HandRetargeter(s, self.profile.hands[s]) for s in SIDES}
         self.pinch = {s: PinchRefiner(s, self.config.pinch) for s in SIDES}
-        self.wrist_guard = {s: SampleGuard("wrist", self.config.guard) for s in SIDES}
-        self.glove_guard = {s: SampleGuard("glove", self.config.guard) for s in SIDES}
+        # kernel state: the guards' last samples (a row per side), the filters, clutch anchors and pinch
+        # carry-over; the components keep theirs in these arrays, which the compiled kernel updates
+        self._wg_last, self._wg_t = np.zeros((2, 7)), np.zeros((2, 2), dtype=np.int64)
+        self._gg_last, self._gg_t = np.zeros((2, 20)), np.zeros((2, 2), dtype=np.int64)
+        guard = self.config.guard
+        self.wrist_guard = {s: SampleGuard("wrist", guard, GuardState(self._wg_last[i], self._wg_t[i]))
+                            for i, s in enumerate(SIDES)}  # fmt: skip
+        self.glove_guard = {s: SampleGuard("glove", guard, GuardState(self._gg_last[i], self._gg_t[i]))
+                            for i, s in enumerate(SIDES)}  # fmt: skip
         # one filter per kind over both sides (a NaN channel = that side has no sample: it restarts)
-        self.wrist_filter = OneEuroFilter(self.config.wrist_filter)  # 2 x 7 channels, left then right
-        self.glove_filter = OneEuroFilter(self.config.glove_filter)  # 2 x 20 channels
+        self.wrist_filter = OneEuroFilter(self.config.wrist_filter, channels=14)  # 2 x 7, left then right
+        self.glove_filter = OneEuroFilter(self.config.glove_filter, channels=40)  # 2 x 20
         lim = joint_limits()
         self.lower, self.upper = lim.lower, lim.upper
         self.max_step = lim.velocity * self.config.velocity_scale * self.period
         self.command = np.zeros(DIM)
         self.counts = {"frames": 0, "malformed": 0, "arm_holds": 0, "hand_holds": 0}
-        # kernel state: guards' last samples, filters, clutch anchors, pinch carry-over
-        self._wg_last, self._wg_t = np.zeros((2, 7)), np.zeros((2, 2), dtype=np.int64)
-        self._gg_last, self._gg_t = np.zeros((2, 20)), np.zeros((2, 2), dtype=np.int64)
-        self.wrist_filter._x, self.wrist_filter._dx = np.zeros(14), np.zeros(14)
-        self.glove_filter._x, self.glove_filter._dx = np.zeros(40), np.zeros(40)
         self._anchors, self._anchored = np.zeros((2, 2, 4, 4)), np.zeros(2, dtype=np.int64)
         self._pinch_state = np.zeros((2, 23))
-        for i, s in enumerate(SIDES):  # the components see the kernel's state as their own
-            self.wrist_guard[s]._last, self.wrist_guard[s]._last_t = self._wg_last[i], self._wg_t[i]
-            self.glove_guard[s]._last, self.glove_guard[s]._last_t = self._gg_last[i], self._gg_t[i]
+        for i, s in enumerate(SIDES):  # the pinch refiners carry over in the kernel's rows
             self.pinch[s].state = self._pinch_state[i]
         self._x_in, self._i_in = np.zeros(54), np.zeros(14, dtype=np.int64)
         self._diag, self._meta, self._targets = np.zeros((2, N_DIAG)), np.zeros(1), np.zeros((2, 4, 4))
@@ -153,7 +154,7 @@ class Retargeter:
             np.stack([k.home for k in ik]), np.stack([k.lower for k in ik]), np.stack([k.upper for k in ik]),
             np.stack([k.step_max for k in ik]), ik[0].weights, ik[0].config.iterations,
             M, np.concatenate([x.base for x in h]), np.concatenate([x.open for x in h]),
-            np.concatenate([x.span for x in h]), np.concatenate([x._lo for x in h]),
+            np.concatenate([x.span for x in h]), np.concatenate([x.lo for x in h]),
             np.stack([t.placements for t in tips]), np.stack([t.axes for t in tips]),
             np.stack([t.q_index for t in tips]), np.stack([t.n_joints for t in tips]),
             np.stack([t.T_joint_tip for t in tips]), p[0].cols, p[0].n_cols, p[0].params,
@@ -163,8 +164,7 @@ class Retargeter:
         )  # fmt: skip
         self._state = (
             self.command, self._wg_last, self._wg_t, self._gg_last, self._gg_t,
-            self.wrist_filter._x, self.wrist_filter._dx, self.wrist_filter.meta,
-            self.glove_filter._x, self.glove_filter._dx, self.glove_filter.meta,
+            *self.wrist_filter.state, *self.glove_filter.state,
             self._anchors, self._anchored, self._pinch_state,
         )  # fmt: skip
 

@@ -29,6 +29,7 @@ import pinocchio as pin
 from retarget.box_qp import solve_box_qp
 from retarget.chain import KinematicChain, chain_fk, chain_jacobian
 from retarget.rotation_kernels import rotation_log_into
+from robots.errors import ConfigError
 from robots.layout import ARM_SLICES, JOINT_NAMES
 from robots.rig_description import RigDescription, home_configuration
 from robots.sharpa_wave import Side, root_link
@@ -50,15 +51,15 @@ class WristIKConfig:
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
-            raise ValueError(f"dt must be > 0, got {self.dt}")
+            raise ConfigError(f"dt must be > 0, got {self.dt}")
         if not 0 < self.velocity_scale <= 1:
-            raise ValueError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
+            raise ConfigError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
         if self.solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+            raise ConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         if self.iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+            raise ConfigError(f"iterations must be >= 1, got {self.iterations}")
         if not self.damping > 0:
-            raise ValueError(f"damping must be > 0, got {self.damping}")
+            raise ConfigError(f"damping must be > 0, got {self.damping}")
 
 
 class WristIK:

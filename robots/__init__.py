@@ -1,4 +1,5 @@
-"""Robot descriptions, the 56-vector layout, the bimanual rig (MuJoCo ``SimRig``) and simulated tasks.
+"""Robot descriptions, the 56-vector layout, the bimanual rig (MuJoCo ``SimRig``, hardware ``RealRig``)
+behind the ``Rig`` interface, and simulated tasks. Also the toolkit's exception root, ``LimaError``.
 
 This package is the leaf of the toolkit: it knows no operator, no recorder and no screen.
 """
@@ -9,3 +10,41 @@ import os as _os
 # MUJOCO_GL (e.g. "glfw" on a desktop, "osmesa") wins.
 if not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
+
+_PUBLIC = {
+    "LimaError": "robots.errors",
+    "ConfigError": "robots.errors",
+    "CommandError": "robots.errors",
+    "DeviceError": "robots.errors",
+    "SafetyStopError": "robots.errors",
+    "DIM": "robots.layout",
+    "JointLimits": "robots.layout",
+    "joint_limits": "robots.layout",
+    "as_vector": "robots.layout",
+    "Rig": "robots.rig",
+    "Observation": "robots.rig",
+    "CommandReport": "robots.rig",
+    "TaskOutcome": "robots.rig",
+    "SimRig": "robots.sim_rig",
+    "SimRigConfig": "robots.sim_rig",
+    "RealRig": "robots.real_rig",
+    "open_rig": "robots.real_rig",
+    "RigDescription": "robots.rig_description",
+    "home_configuration": "robots.rig_description",
+    "make_task": "robots.tasks",
+    "task_names": "robots.tasks",
+}
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    """The public names, imported on first use (so importing one module does not load them all)."""
+    import importlib
+
+    if name not in _PUBLIC:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_PUBLIC[name]), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.can_mit import MitMotor, MitMotorBus
+from robots.errors import ConfigError, DeviceError
 from robots.hand_driver import N_HAND, HandDriver, HandFault, check_hand_vector
-from robots.hardware_errors import DeviceError
 from robots.sharpa_wave import HAND_JOINTS
 
 
@@ -24,7 +24,7 @@ class JointMotor:
 
     def __post_init__(self) -> None:
         if self.sign not in (1.0, -1.0):
-            raise ValueError(f"JointMotor.sign must be +1 or -1, got {self.sign}")
+            raise ConfigError(f"JointMotor.sign must be +1 or -1, got {self.sign}")
 
 
 class CanHand(HandDriver):
@@ -34,7 +34,7 @@ class CanHand(HandDriver):
         self, side: str, bus, joints: list[JointMotor], reply_timeout_s: float = 0.005, reply_id: int = 0
     ):
         if len(joints) != N_HAND:
-            raise ValueError(f"a CAN hand needs {N_HAND} joint motors, got {len(joints)}")
+            raise ConfigError(f"a CAN hand needs {N_HAND} joint motors, got {len(joints)}")
         self.side = side
         self.joints = dict(zip(HAND_JOINTS, joints, strict=True))
         self.bus = MitMotorBus(

@@ -5,7 +5,7 @@ frame per motor and collects the replies (identified by the motor id in byte 0) 
 or the reply timeout has passed; a motor that misses ``max_missed`` replies in a row is faulted.
 Error frames are counted by class (Linux ``can/error.h`` bits); a bus-off error frame, or the interface
 reporting ``BusState.ERROR``, latches the bus as stopped: every later command raises
-:class:`~robots.hardware_errors.SafetyStopError` until :meth:`MitMotorBus.recover` clears it.
+:class:`~robots.errors.SafetyStopError` until :meth:`MitMotorBus.recover` clears it.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from robots.hardware_errors import DeviceError, DeviceTimeoutError, SafetyStopError
+from robots.errors import ConfigError, DeviceError, DeviceTimeoutError, SafetyStopError
 from robots.mit_protocol import (
     ENTER_MOTOR_MODE,
     EXIT_MOTOR_MODE,
@@ -48,11 +48,11 @@ class MitMotor:
 
     def __post_init__(self) -> None:
         if not 0 < self.can_id <= 0xFF:
-            raise ValueError(
+            raise ConfigError(
                 f"MitMotor.can_id must be in 1..255 (a reply names its motor in one byte), got {self.can_id}"
             )
         if not (0 <= self.kp <= self.ranges.kp_max and 0 <= self.kd <= self.ranges.kd_max):
-            raise ValueError(f"MitMotor gains kp={self.kp}, kd={self.kd} outside the firmware ranges")
+            raise ConfigError(f"MitMotor gains kp={self.kp}, kd={self.kd} outside the firmware ranges")
 
 
 @dataclass
@@ -84,12 +84,12 @@ class MitMotorBus:
         tx_retry_s: float = 0.0005,
     ):
         if not motors:
-            raise ValueError("MitMotorBus needs at least one motor")
+            raise ConfigError("MitMotorBus needs at least one motor")
         ids = [m.can_id for m in motors.values()]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"motor CAN ids must be unique, got {sorted(ids)}")
+            raise ConfigError(f"motor CAN ids must be unique, got {sorted(ids)}")
         if not reply_timeout_s > 0:
-            raise ValueError(f"reply_timeout_s must be > 0, got {reply_timeout_s}")
+            raise ConfigError(f"reply_timeout_s must be > 0, got {reply_timeout_s}")
         self.bus = bus
         self.motors = dict(motors)
         self._by_id = {m.can_id: name for name, m in motors.items()}
@@ -161,7 +161,7 @@ class MitMotorBus:
         try:
             return self.motors[name]
         except KeyError:
-            raise ValueError(f"unknown CAN motor {name!r}; this bus has {sorted(self.motors)}") from None
+            raise ConfigError(f"unknown CAN motor {name!r}; this bus has {sorted(self.motors)}") from None
 
     def _check_running(self) -> None:
         self._poll_bus_state()

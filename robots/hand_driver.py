@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.errors import ConfigError
+
 N_HAND = 22
 
 
@@ -50,5 +52,5 @@ class HandDriver(abc.ABC):
 def check_hand_vector(q, what: str) -> np.ndarray:
     arr = np.asarray(q, dtype=float)
     if arr.shape != (N_HAND,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be {N_HAND} finite values, got shape {arr.shape}")
+        raise ConfigError(f"{what} must be {N_HAND} finite values, got shape {arr.shape}")
     return arr

@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from robots.hardware_errors import HardwareMissingError
+from robots.errors import HardwareMissingError
 
 HARDWARE_EXTRA = "pip install 'lima-toolkit[hardware]'"
 

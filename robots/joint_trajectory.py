@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.layout import as_vector
 
 
@@ -19,9 +20,9 @@ class JointTrajectory:
     def __post_init__(self) -> None:
         t = np.asarray(self.times, float)
         if t.ndim != 1 or len(t) < 1 or t[0] != 0 or np.any(np.diff(t) <= 0):
-            raise ValueError(f"times must start at 0 and increase strictly, got {t}")
+            raise ConfigError(f"times must start at 0 and increase strictly, got {t}")
         if np.shape(self.keyframes) != (len(t), 56):
-            raise ValueError(f"keyframes must have shape ({len(t)}, 56), got {np.shape(self.keyframes)}")
+            raise ConfigError(f"keyframes must have shape ({len(t)}, 56), got {np.shape(self.keyframes)}")
         for k in self.keyframes:
             as_vector(k, "keyframe")
 

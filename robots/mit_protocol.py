@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from robots.errors import ConfigError, MitFrameError
+
 ENTER_MOTOR_MODE = bytes([0xFF] * 7 + [0xFC])
 EXIT_MOTOR_MODE = bytes([0xFF] * 7 + [0xFD])
 SET_ZERO = bytes([0xFF] * 7 + [0xFE])
@@ -35,7 +37,7 @@ class MitRanges:
         for name in ("p_max", "v_max", "kp_max", "kd_max", "t_max"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MitRanges.{name} must be a positive number, got {value}")
+                raise ConfigError(f"MitRanges.{name} must be a positive number, got {value}")
 
 
 @dataclass(frozen=True)
@@ -59,10 +61,6 @@ class MitState:
     t: float  # torque (from the phase current), N m
     temperature_c: float | None = None  # 8-byte replies only
     error_code: int | None = None  # 8-byte replies only; 0 = no fault
-
-
-class MitFrameError(ValueError):
-    """A frame that is not a valid MIT-mode command or reply."""
 
 
 def _to_uint(x: float, lo: float, hi: float, bits: int) -> int:

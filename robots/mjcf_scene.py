@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.kinematic_tree import KinematicTree, Shape
 from robots.layout import JOINT_NAMES
 from robots.rig_description import RigDescription
@@ -205,6 +206,6 @@ def build_rig_spec(desc: RigDescription | None = None, options: SceneOptions | N
     for cam in desc.cameras:
         body = world if cam.body == "world" else spec.body(cam.body)
         if body is None:
-            raise ValueError(f"camera {cam.name!r} is fixed to unknown body {cam.body!r}")
+            raise ConfigError(f"camera {cam.name!r} is fixed to unknown body {cam.body!r}")
         body.add_camera(name=cam.name, pos=list(cam.pos), quat=list(cam.quat()), fovy=cam.fovy_deg)
     return spec

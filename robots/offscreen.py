@@ -14,6 +14,8 @@ import os
 import mujoco
 import numpy as np
 
+from robots.errors import ClosedError, ConfigError, RenderError
+
 
 def _gl_context_class():
     backend = os.environ.get("MUJOCO_GL", "").lower().strip() or (
@@ -27,9 +29,9 @@ def _gl_context_class():
         elif backend in ("glfw", "glx", "on", "1", "true", "enable", "enabled"):
             from mujoco.glfw import GLContext
         else:
-            raise RuntimeError(f"MUJOCO_GL={backend!r} is not a rendering backend this renderer supports")
+            raise RenderError(f"MUJOCO_GL={backend!r} is not a rendering backend this renderer supports")
     except ImportError as exc:
-        raise RuntimeError(
+        raise RenderError(
             f"cannot load the {backend!r} OpenGL backend ({exc}); headless machines need EGL: "
             "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 (scripts/setup_env.sh does this)"
         ) from exc
@@ -43,7 +45,7 @@ class CameraRenderer:
         self, model: mujoco.MjModel, height: int, width: int, *, shadows: bool = False, samples: int = 0
     ):
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
-            raise ValueError(
+            raise ConfigError(
                 f"image {width}x{height} exceeds the model's offscreen buffer "
                 f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}"
             )
@@ -91,14 +93,14 @@ class CameraRenderer:
 
     def _draw(self, data: mujoco.MjData, camera: str | int) -> None:
         if self._ctx is None:
-            raise RuntimeError("renderer is closed")
+            raise ClosedError("renderer is closed")
         cam_id = (
             camera
             if isinstance(camera, int)
             else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         )
         if cam_id < 0:
-            raise ValueError(f"unknown camera {camera!r}")
+            raise ConfigError(f"unknown camera {camera!r}")
         self._cam.fixedcamid = cam_id
         self._gl.make_current()
         mujoco.mjv_updateScene(

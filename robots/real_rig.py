@@ -25,8 +25,8 @@ import numpy as np
 
 from robots.can_hand import CanHand, JointMotor
 from robots.can_mit import MitMotor
+from robots.errors import ClosedError, ConfigError, DeviceError, SafetyStopError
 from robots.hand_driver import HandDriver
-from robots.hardware_errors import DeviceError, SafetyStopError
 from robots.hardware_import import import_hardware
 from robots.layout import ARM_SLICES, DIM, HAND_SLICES, JOINT_NAMES, joint_limits
 from robots.realsense_cameras import RealSenseCameras, find_device
@@ -89,7 +89,7 @@ class RealRig(Rig):
         self, rig_file: RigFile, backends: RigBackends | None = None, hand_command_hz: float = 100.0
     ):
         if not hand_command_hz > 0:
-            raise ValueError(f"hand_command_hz must be > 0, got {hand_command_hz}")
+            raise ConfigError(f"hand_command_hz must be > 0, got {hand_command_hz}")
         self.rig_file = rig_file
         # hand targets go out at most this often: a CAN hand carries each as 22 frames plus 22 replies,
         # so 100 Hz uses about half of a 1 Mbit/s bus (the arms' servo threads take any rate)
@@ -354,7 +354,7 @@ class RealRig(Rig):
 
     def _check_open(self) -> None:
         if self._closed:
-            raise RuntimeError("RealRig is closed")
+            raise ClosedError("RealRig is closed")
 
 
 def open_rig(rig_file_path: str | Path, backends: RigBackends | None = None) -> RealRig:

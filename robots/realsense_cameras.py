@@ -7,7 +7,7 @@ copies the pixels, stamps host receipt time (``time.monotonic_ns()``) and keeps 
 stamp (ms, with its domain: hardware clock, global time or system time) beside it. Gaps in the frame
 counter are counted as dropped frames. A camera that stops delivering (its newest frame older than
 ``stale_after_s``) is counted and reported as stale: :meth:`RealSenseCameras.frames` then raises
-:class:`~robots.hardware_errors.DeviceTimeoutError` naming it, instead of handing out its last image
+:class:`~robots.errors.DeviceTimeoutError` naming it, instead of handing out its last image
 again and again.
 """
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robots.hardware_errors import DeviceError, DeviceTimeoutError
+from robots.errors import ConfigError, DeviceError, DeviceTimeoutError
 from robots.hardware_import import import_hardware
 
 
@@ -153,9 +153,9 @@ class RealSenseCameras:
         stale_after_s: float = 0.5,
     ):
         if len(set(serials.values())) != len(serials):
-            raise ValueError(f"each camera needs its own serial number, got {serials}")
+            raise ConfigError(f"each camera needs its own serial number, got {serials}")
         if not stale_after_s > 0:
-            raise ValueError(f"stale_after_s must be > 0, got {stale_after_s}")
+            raise ConfigError(f"stale_after_s must be > 0, got {stale_after_s}")
         self.cameras = {n: RealSenseCamera(n, s, width, height, fps) for n, s in serials.items()}
         self._find = find
         self.stale_after_s = stale_after_s

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from robots.errors import CommandError
+from robots.errors import CommandError, ConfigError
 from robots.layout import DIM, JOINT_NAMES, JointLimits, as_vector
 from robots.rig_description import RigDescription
 
@@ -65,9 +65,9 @@ class CommandFilter:
 
     def __post_init__(self) -> None:
         if not self.period > 0:
-            raise ValueError(f"period must be > 0, got {self.period}")
+            raise ConfigError(f"period must be > 0, got {self.period}")
         if not 0 < self.velocity_scale <= 1:
-            raise ValueError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
+            raise ConfigError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
 
     def apply(self, requested: np.ndarray, previous: np.ndarray) -> CommandReport:
         try:

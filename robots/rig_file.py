@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from robots.errors import ConfigError
 from robots.mit_protocol import MitRanges
 from robots.sharpa_wave import SIDES
 from robots.ur_rtde_arm import UrServoConfig
@@ -43,26 +44,26 @@ class HandEntry:
 
     def __post_init__(self) -> None:
         if self.driver not in ("sharpa_sdk", "can"):
-            raise ValueError(f"hand driver must be 'sharpa_sdk' or 'can', got {self.driver!r}")
+            raise ConfigError(f"hand driver must be 'sharpa_sdk' or 'can', got {self.driver!r}")
         if self.driver == "sharpa_sdk" and not self.serial:
-            raise ValueError("a sharpa_sdk hand needs its serial")
+            raise ConfigError("a sharpa_sdk hand needs its serial")
         if self.driver == "can":
             if not self.channel:
-                raise ValueError("a can hand needs its channel")
+                raise ConfigError("a can hand needs its channel")
             if len(self.motor_ids) != 22 or len(set(self.motor_ids)) != 22:
-                raise ValueError(f"a can hand needs 22 distinct motor_ids, got {list(self.motor_ids)}")
+                raise ConfigError(f"a can hand needs 22 distinct motor_ids, got {list(self.motor_ids)}")
             bad = [i for i in self.motor_ids if not 1 <= int(i) <= 255]
             if bad:
-                raise ValueError(
+                raise ConfigError(
                     f"can hand motor_ids {bad} are outside 1..255: an MIT reply names its motor in one byte"
                 )
             if not 0 <= self.reply_id < 0x800 or self.reply_id in self.motor_ids:
-                raise ValueError(
+                raise ConfigError(
                     f"can hand reply_id {self.reply_id} must be an 11-bit id no motor has (the master id)"
                 )
             for name in ("signs", "offsets"):
                 if len(getattr(self, name)) not in (0, 22):
-                    raise ValueError(
+                    raise ConfigError(
                         f"hand {name} must list 22 values (or none), got {len(getattr(self, name))}"
                     )
 
@@ -77,11 +78,11 @@ class CameraEntry:
     def __post_init__(self) -> None:
         unknown = set(self.serials) - set(CAMERA_NAMES)
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown camera names {sorted(unknown)}; the rig's cameras are {list(CAMERA_NAMES)}"
             )
         if len(set(self.serials.values())) != len(self.serials):
-            raise ValueError(f"cameras must have distinct serials, got {self.serials}")
+            raise ConfigError(f"cameras must have distinct serials, got {self.serials}")
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,9 @@ class LinkEntry:
 
     def __post_init__(self) -> None:
         if not 0 < self.port < 65536:
-            raise ValueError(f"link port must be in 1..65535, got {self.port}")
+            raise ConfigError(f"link port must be in 1..65535, got {self.port}")
         if not 0 < self.hold_after_s < self.stop_after_s:
-            raise ValueError(
+            raise ConfigError(
                 f"link needs 0 < hold_after_s < stop_after_s, got {self.hold_after_s}, {self.stop_after_s}"
             )
 
@@ -118,10 +119,10 @@ class RigFile:
 
 def _take(d: dict, allowed: set[str], where: str) -> dict:
     if not isinstance(d, dict):
-        raise ValueError(f"{where} must be a mapping, got {type(d).__name__}")
+        raise ConfigError(f"{where} must be a mapping, got {type(d).__name__}")
     unknown = set(d) - allowed
     if unknown:
-        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
     return d
 
 
@@ -133,7 +134,7 @@ def _build(cls, d: dict, where: str, **conv):
     try:
         return cls(**{k: conv[k](v) if k in conv else v for k, v in d.items()})
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from exc
+        raise ConfigError(f"{where}: {exc}") from exc
 
 
 def load_rig_file(path: str | Path) -> RigFile:
@@ -142,24 +143,24 @@ def load_rig_file(path: str | Path) -> RigFile:
 
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"rig file {str(path)!r} does not exist")
+        raise ConfigError(f"rig file {str(path)!r} does not exist")
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ValueError(f"rig file {path}: not valid YAML: {exc}") from exc
+        raise ConfigError(f"rig file {path}: not valid YAML: {exc}") from exc
     top = _take(raw or {}, {"fps", "velocity_scale", "arms", "hands", "cameras", "link"}, str(path))
     fps = float(top.get("fps", 30.0))
     if not 1 <= fps <= 200:
-        raise ValueError(f"{path}: fps must be in [1, 200] Hz, got {fps}")
+        raise ConfigError(f"{path}: fps must be in [1, 200] Hz, got {fps}")
     vscale = float(top.get("velocity_scale", 1.0))
     if not 0 < vscale <= 1:
-        raise ValueError(f"{path}: velocity_scale must be in (0, 1], got {vscale}")
+        raise ConfigError(f"{path}: velocity_scale must be in (0, 1], got {vscale}")
 
     arms = {}
     for side, a in _take(top.get("arms") or {}, set(SIDES), "arms").items():
         a = _take(a, {"ip"} | _fields(UrServoConfig), f"arms.{side}")
         if not a.get("ip"):
-            raise ValueError(f"arms.{side}: needs ip")
+            raise ConfigError(f"arms.{side}: needs ip")
         servo = {k: v for k, v in a.items() if k != "ip"}
         tup = {"workspace_min": tuple, "workspace_max": tuple}
         arms[side] = ArmEntry(str(a["ip"]), _build(UrServoConfig, servo, f"arms.{side}", **tup))
@@ -188,5 +189,5 @@ def load_rig_file(path: str | Path) -> RigFile:
     if top.get("link") is not None:
         link = _build(LinkEntry, _take(top["link"], _fields(LinkEntry), "link"), "link")
     if not arms and not hands and cameras is None:
-        raise ValueError(f"{path}: the rig file names no arms, hands or cameras")
+        raise ConfigError(f"{path}: the rig file names no arms, hands or cameras")
     return RigFile(path, fps, vscale, arms, hands, cameras, link)

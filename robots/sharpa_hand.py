@@ -21,21 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from robots.errors import DeviceError, HandFaultError
 from robots.hand_driver import HandDriver, HandFault, check_hand_vector
-from robots.hardware_errors import DeviceError
 from robots.hardware_import import import_hardware
 
 DEFAULT_SDK_MODULE = "sharpa_wave_sdk"
 SDK_INSTALL = "the SharpaWave Python SDK from the vendor (or an adapter module named in the rig file)"
-
-
-class HandFaultError(DeviceError):
-    """The hand reports faults; they are listed, with the SDK's descriptions."""
-
-    def __init__(self, side: str, faults: list[HandFault]):
-        self.side, self.faults = side, faults
-        listed = "; ".join(f"{f.code}: {f.message}" for f in faults)
-        super().__init__(f"{side} SharpaWave hand reports faults: {listed}")
 
 
 class SharpaSdkHand(HandDriver):

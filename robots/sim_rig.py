@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from robots.errors import CommandError
+from robots.errors import ClosedError, CommandError, ConfigError, DescriptionError
 from robots.layout import JOINT_NAMES, as_vector, joint_limits
 from robots.mjcf_scene import SceneOptions, build_rig_spec, fingertip_site, wrist_site
 from robots.offscreen import CameraRenderer
@@ -42,12 +42,12 @@ class SimRigConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fps) and self.fps > 0):
-            raise ValueError(f"fps must be a positive number, got {self.fps}")
+            raise ConfigError(f"fps must be a positive number, got {self.fps}")
         if not 0 < self.max_physics_dt <= 0.01:
-            raise ValueError(f"max_physics_dt must be in (0, 0.01] s, got {self.max_physics_dt}")
+            raise ConfigError(f"max_physics_dt must be in (0, 0.01] s, got {self.max_physics_dt}")
         h, w = self.image_size
         if not (isinstance(h, int) and isinstance(w, int) and 16 <= h <= 2160 and 16 <= w <= 3840):
-            raise ValueError(
+            raise ConfigError(
                 f"image_size must be (height, width) ints in [16, 2160] x [16, 3840], got {self.image_size}"
             )
 
@@ -83,7 +83,7 @@ class SimRig(Rig):
 
         actuators = [self.model.actuator(i).name for i in range(self.model.nu)]
         if actuators != list(JOINT_NAMES):
-            raise RuntimeError(f"actuator order {actuators[:3]}... does not match the 56-vector layout")
+            raise DescriptionError(f"actuator order {actuators[:3]}... does not match the 56-vector layout")
         jids = [self.model.joint(n).id for n in JOINT_NAMES]
         self._qadr = np.array([self.model.jnt_qposadr[j] for j in jids])
         self._vadr = np.array([self.model.jnt_dofadr[j] for j in jids])
@@ -94,7 +94,7 @@ class SimRig(Rig):
         self.camera_names = config.cameras if config.cameras is not None else all_cams
         unknown = set(self.camera_names) - set(all_cams)
         if unknown:
-            raise ValueError(f"unknown cameras {sorted(unknown)}; the rig has {list(all_cams)}")
+            raise ConfigError(f"unknown cameras {sorted(unknown)}; the rig has {list(all_cams)}")
         self._renderer: CameraRenderer | None = None
 
         self.limits = joint_limits()
@@ -232,9 +232,19 @@ class SimRig(Rig):
     def target(self) -> np.ndarray:
         return self._target.copy()
 
+    @property
+    def joint_qpos_address(self) -> np.ndarray:
+        """MuJoCo ``qpos`` indices of the 56-vector's joints, in layout order (for writing a logged
+        state back into ``data`` to score it, as ``benchmarks/rescore_trials.py`` does)."""
+        return self._qadr.copy()
+
+    def measured_joints(self) -> np.ndarray:
+        """(56,) joint positions now: an observation's ``q``, without rendering or the rest of it."""
+        return self.data.qpos[self._qadr].copy()
+
     def _check_open(self) -> None:
         if self._closed:
-            raise RuntimeError("SimRig is closed")
+            raise ClosedError("SimRig is closed")
 
     def __del__(self) -> None:  # renderers hold GL contexts: release them even if close() was forgotten
         try:

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robots.hardware_errors import DeviceError, SafetyStopError
+from robots.errors import ConfigError, DeviceError, SafetyStopError
 from robots.hardware_import import import_hardware
 from robots.layout import ARM_SLICES, joint_limits
 from robots.rig_description import RigDescription
@@ -74,23 +74,23 @@ class UrServoConfig:
 
     def __post_init__(self) -> None:
         if self.controller not in SERVO_HZ:
-            raise ValueError(f"controller must be one of {sorted(SERVO_HZ)}, got {self.controller!r}")
+            raise ConfigError(f"controller must be one of {sorted(SERVO_HZ)}, got {self.controller!r}")
         if not 0.03 <= self.lookahead_time <= 0.2:
-            raise ValueError(f"lookahead_time must be in [0.03, 0.2] s, got {self.lookahead_time}")
+            raise ConfigError(f"lookahead_time must be in [0.03, 0.2] s, got {self.lookahead_time}")
         if not 100 <= self.gain <= 2000:
-            raise ValueError(f"gain must be in [100, 2000], got {self.gain}")
+            raise ConfigError(f"gain must be in [100, 2000], got {self.gain}")
         if not 0 < self.max_joint_velocity <= math.pi:
-            raise ValueError(f"max_joint_velocity must be in (0, pi] rad/s, got {self.max_joint_velocity}")
+            raise ConfigError(f"max_joint_velocity must be in (0, pi] rad/s, got {self.max_joint_velocity}")
         if not 0 < self.hold_after_s < self.stop_after_s:
-            raise ValueError(
+            raise ConfigError(
                 f"need 0 < hold_after_s < stop_after_s, got {self.hold_after_s} and {self.stop_after_s}"
             )
         if not self.watchdog_min_hz > 0:
-            raise ValueError(f"watchdog_min_hz must be > 0, got {self.watchdog_min_hz}")
+            raise ConfigError(f"watchdog_min_hz must be > 0, got {self.watchdog_min_hz}")
         if not self.servo_stop_deceleration > 0:
-            raise ValueError(f"servo_stop_deceleration must be > 0, got {self.servo_stop_deceleration}")
+            raise ConfigError(f"servo_stop_deceleration must be > 0, got {self.servo_stop_deceleration}")
         if not all(lo < hi for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True)):
-            raise ValueError(
+            raise ConfigError(
                 f"workspace_min {self.workspace_min} must be below workspace_max {self.workspace_max}"
             )
 

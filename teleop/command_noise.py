@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.layout import ARMS, DIM, HANDS
 
 __all__ = ["CommandNoise", "CommandNoiseProcess"]
@@ -32,9 +33,9 @@ class CommandNoise:
 
     def __post_init__(self) -> None:
         if self.arm_rad < 0 or self.hand_rad < 0:
-            raise ValueError(f"CommandNoise stds must be >= 0, got {self.arm_rad}, {self.hand_rad}")
+            raise ConfigError(f"CommandNoise stds must be >= 0, got {self.arm_rad}, {self.hand_rad}")
         if not self.tau_s > 0:
-            raise ValueError(f"CommandNoise.tau_s must be > 0, got {self.tau_s}")
+            raise ConfigError(f"CommandNoise.tau_s must be > 0, got {self.tau_s}")
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -45,7 +46,7 @@ class CommandNoiseProcess:
 
     def __init__(self, config: CommandNoise, fps: float, seed: int):
         if not fps > 0:
-            raise ValueError(f"fps must be > 0, got {fps}")
+            raise ConfigError(f"fps must be > 0, got {fps}")
         self.config = config
         self.std = np.zeros(DIM)
         self.std[ARMS] = config.arm_rad

@@ -9,6 +9,7 @@ from __future__ import annotations
 import threading
 import time
 
+from robots.errors import ConfigError
 from teleop.sources import OperatorSource
 from teleop.station_link import StationLinkSender
 
@@ -19,7 +20,7 @@ def stream(source: OperatorSource, sender: StationLinkSender, rate_hz: float = 1
     """Send the latest frame at ``rate_hz`` and heartbeats at ``heartbeat_hz`` until ``duration_s`` has
     passed or ``stop`` is set (whichever comes first; neither: forever); return frames sent."""
     if rate_hz <= 0 or heartbeat_hz <= 0:
-        raise ValueError(f"rates must be > 0 Hz, got {rate_hz} and {heartbeat_hz}")
+        raise ConfigError(f"rates must be > 0 Hz, got {rate_hz} and {heartbeat_hz}")
     period, hb_period = 1.0 / rate_hz, 1.0 / heartbeat_hz
     t0 = next_frame = next_beat = time.monotonic()
     n = 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from robots.errors import ConfigError
 from robots.rig_file import load_rig_file
 from teleop.station_link import StationLinkReceiver, load_key
 
@@ -13,7 +14,7 @@ def link_receiver_from_rig_file(rig_file: str | Path, rig) -> StationLinkReceive
     """A receiver for the rig file's link, wired to the rig's hold / resume / stop where it has them."""
     rf = load_rig_file(rig_file)
     if rf.link is None:
-        raise ValueError(f"rig file {rig_file} has no 'link' section; --operator link needs one")
+        raise ConfigError(f"rig file {rig_file} has no 'link' section; --operator link needs one")
     key = load_key(rf.resolve(rf.link.key_file))
     return StationLinkReceiver(
         key, rf.link.host, rf.link.port, rf.link.hold_after_s, rf.link.stop_after_s,

@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from retarget.retargeter import Retargeter, RetargetResult
+from robots.errors import ConfigError
 from robots.rig import Observation, Rig
 from teleop.command_noise import CommandNoiseProcess
+from teleop.errors import StationError
 from teleop.sample_driven import SampleDrivenRetargeting
 from teleop.sources import OperatorSource, _Clocked
 
@@ -65,19 +67,19 @@ class TeleopLoop:
         retargeted command plus the process's next sample (``last_noise``), while the result handed to
         ``on_step`` keeps the clean command, the label."""
         if retarget_on not in RETARGET_ON:
-            raise ValueError(f"retarget_on must be one of {RETARGET_ON}, got {retarget_on!r}")
+            raise ConfigError(f"retarget_on must be one of {RETARGET_ON}, got {retarget_on!r}")
         if retarget_on == "sample" and not realtime:
-            raise ValueError(
+            raise ConfigError(
                 "retarget_on='sample' needs realtime=True (a virtual clock has no sample arrivals)"
             )
         self.rig, self.source, self.retargeter, self.realtime = rig, source, retargeter, realtime
         self.retarget_on = retarget_on
         if command_noise is not None and retarget_on == "sample":
-            raise ValueError("command noise is added per tick; it needs retarget_on='tick'")
+            raise ConfigError("command noise is added per tick; it needs retarget_on='tick'")
         self.command_noise = command_noise
         self.last_noise: np.ndarray | None = None  # the noise sent with this tick's command
         self.stats = LoopStats()
-        self._t0_ns = 0
+        self.t0_ns = 0  # host clock (ns) when run() started: tick k is due at t0_ns + k periods
 
     def run(
         self, ticks: int, on_step: StepCallback | None = None, stop: Callable[[], bool] | None = None
@@ -86,7 +88,7 @@ class TeleopLoop:
         period_ns = round(1e9 / self.rig.fps)
         obs = self.rig.observe()  # the retargeter starts from where the rig is
         self.retargeter.reset(obs.target if obs.target is not None else obs.q)
-        self._t0_ns = time.monotonic_ns()
+        self.t0_ns = time.monotonic_ns()
         wall0 = time.perf_counter()
         worker = None
         if self.retarget_on == "sample":
@@ -105,7 +107,7 @@ class TeleopLoop:
         for k in range(ticks):
             if stop is not None and stop():
                 break
-            due = self._t0_ns + k * period_ns
+            due = self.t0_ns + k * period_ns
             if self.realtime:
                 while (wait := due - time.monotonic_ns()) > 0:
                     time.sleep(wait * 1e-9)
@@ -115,7 +117,7 @@ class TeleopLoop:
             else:
                 now = due
                 if isinstance(self.source, _Clocked):
-                    self.source.advance_to(now, self._t0_ns)
+                    self.source.advance_to(now, self.t0_ns)
             # observe, then act (as LeRobot records): the tick's observation is taken before its
             # command, so a recorded frame pairs what was measured with the command issued after it
             obs = self.rig.observe()
@@ -138,7 +140,7 @@ class TeleopLoop:
                 self.stats.retargeted_frames += 1
             else:
                 if worker.error is not None:
-                    raise RuntimeError("sample-driven retargeting failed") from worker.error
+                    raise StationError("sample-driven retargeting failed") from worker.error
                 result = worker.latest()  # the command in force for the coming period
             self.stats.ticks += 1
             self.stats.arm_hold_ticks += int(any(d.arm_hold for d in result.sides.values()))

@@ -25,16 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget.operator_frame import N_GLOVE, SIDES
+from teleop.errors import GloveProtocolError
 
 MAGIC = b"LMG1"
 _HEADER = struct.Struct("<4sIQBBH")
 _ANGLES = struct.Struct(f"<{N_GLOVE}f")
 PACKET_SIZE = _HEADER.size + _ANGLES.size
 DEFAULT_PORT = 9760
-
-
-class GloveProtocolError(ValueError):
-    """A datagram that is not a valid glove sample (wrong size, magic, side or values)."""
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from robots.errors import ConfigError
 from teleop.manus_protocol import DEFAULT_PORT, GlovePacket, encode
 from teleop.operator_stream import StreamFormatError, iter_kind, read_stream
 
@@ -21,7 +22,7 @@ def send_recording(
 ) -> int:
     """Send every glove sample of ``path``; returns how many datagrams were sent."""
     if speed <= 0:
-        raise ValueError(f"speed must be > 0, got {speed}")
+        raise ConfigError(f"speed must be > 0, got {speed}")
     _, samples = read_stream(path)
     gloves = list(iter_kind(samples, "glove"))
     if not gloves:

@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from teleop.errors import StationError
+
 XML = Path(__file__).with_name("mavlink") / "lima_operator.xml"
 
 
@@ -38,7 +40,7 @@ def dialect() -> ModuleType:
         with contextlib.redirect_stdout(io.StringIO()):  # mavgen narrates every step on stdout
             ok = mavgen.mavgen(opts, [str(XML)])
         if not ok:
-            raise RuntimeError(f"mavgen failed on {XML}")
+            raise StationError(f"mavgen failed on {XML}")
         os.replace(tmp, out)  # atomic: a concurrent import never sees half a file
     name = f"lima_operator_{digest}"
     spec = importlib.util.spec_from_file_location(name, out)

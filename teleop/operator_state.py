@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from retarget.operator_frame import SIDES, OperatorFrame
+from robots.errors import ConfigError
 
 SampleListener = Callable[[str, int, "np.ndarray | float | None", bool], None]
 
@@ -121,4 +122,4 @@ class OperatorState:
     @staticmethod
     def _check(side: str) -> None:
         if side not in SIDES:
-            raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+            raise ConfigError(f"side must be 'left' or 'right', got {side!r}")

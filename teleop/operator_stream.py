@@ -22,14 +22,11 @@ from typing import Any
 import numpy as np
 
 from retarget.operator_frame import N_GLOVE, SIDES
+from teleop.errors import StreamFormatError
 
 FORMAT = "lima-operator-stream"
 VERSION = 1
 KINDS = ("wrist", "glove", "clutch", "marker")
-
-
-class StreamFormatError(ValueError):
-    """A malformed operator stream file; the message names the file, line and field."""
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from retarget.retargeter import Retargeter, RetargetResult
+from robots.errors import ConfigError
 from robots.rig import Rig
 from teleop.operator_state import OperatorState
 
@@ -45,9 +46,9 @@ class SampleDrivenRetargeting:
         switch_interval_s: float | None = 5e-4,
     ):
         if not idle_timeout_s > 0:
-            raise ValueError(f"idle_timeout_s must be > 0, got {idle_timeout_s}")
+            raise ConfigError(f"idle_timeout_s must be > 0, got {idle_timeout_s}")
         if switch_interval_s is not None and not switch_interval_s > 0:
-            raise ValueError(f"switch_interval_s must be > 0 or None, got {switch_interval_s}")
+            raise ConfigError(f"switch_interval_s must be > 0 or None, got {switch_interval_s}")
         self.rig, self.state, self.retargeter = rig, state, retargeter
         self.idle_timeout_s = idle_timeout_s  # without samples, retarget anyway this often (stale -> hold)
         self.switch_interval_s = switch_interval_s  # None: leave the interpreter's setting alone

@@ -15,6 +15,9 @@ import sys
 import threading
 from collections.abc import Callable
 
+from robots.errors import ConfigError
+from teleop.errors import StationError
+
 
 class Command(enum.Enum):
     START = "start"
@@ -77,7 +80,7 @@ class KeyboardControl(QueueControl):
     def __init__(self) -> None:
         super().__init__()
         if not sys.stdin.isatty():
-            raise RuntimeError("keyboard control needs a terminal; use --auto when stdin is not a TTY")
+            raise StationError("keyboard control needs a terminal; use --auto when stdin is not a TTY")
         import termios
         import tty
 
@@ -109,7 +112,7 @@ class KeyboardControl(QueueControl):
     def bind(self, key: str, action: Callable[[], None]) -> None:
         """Call ``action`` on the keyboard thread when ``key`` is pressed (a clutch pedal that types it)."""
         if key in KEYS:
-            raise ValueError(f"key {key!r} is a session key ({HELP})")
+            raise ConfigError(f"key {key!r} is a session key ({HELP})")
         self._bindings[key] = action
 
     def close(self) -> None:

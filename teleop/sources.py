@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from retarget.operator_frame import SIDES, OperatorFrame
+from robots.errors import ConfigError
 from teleop.operator_state import OperatorState
 from teleop.operator_stream import StreamSample, read_stream
 
@@ -115,7 +116,7 @@ class ReplayOperator(_Clocked):
     def __init__(self, path: str | Path, state: OperatorState | None = None, speed: float = 1.0):
         super().__init__(state)
         if speed <= 0:
-            raise ValueError(f"speed must be > 0, got {speed}")
+            raise ConfigError(f"speed must be > 0, got {speed}")
         self.header, self.samples = read_stream(path)
         self.speed = speed
         self._i = 0
@@ -165,7 +166,7 @@ class ScriptedOperator(_Clocked):
     ):
         super().__init__(state)
         if tracker_hz <= 0 or glove_hz <= 0:
-            raise ValueError(f"rates must be > 0 Hz, got tracker {tracker_hz}, glove {glove_hz}")
+            raise ConfigError(f"rates must be > 0 Hz, got tracker {tracker_hz}, glove {glove_hz}")
         self.wrist, self.glove = wrist, glove
         self.periods = {"wrist": int(1e9 / tracker_hz), "glove": int(1e9 / glove_hz)}
         self._next = {"wrist": 0, "glove": 0}
@@ -204,54 +205,3 @@ def frames_from_recording(path: str | Path, fps: float = 30.0) -> Iterator[Opera
         if player.done.is_set():
             return
         k += 1
-
-
-class DeviceStation(OperatorSource):
-    """The live operator station: Manus gloves (UDP stream) and VIVE trackers into one OperatorState.
-
-    The clutch starts disengaged (``engaged=None``): live hands and trackers move the robot only after
-    the operator engages it (:meth:`set_engaged`, wired to a pedal or key), and after every hold it
-    must be engaged again. ``engaged=True`` engages at once, for a rig someone is watching.
-    """
-
-    def __init__(
-        self,
-        trackers: str,
-        serials: dict[str, str],
-        glove_host: str = "127.0.0.1",
-        glove_port: int = 9760,
-        state: OperatorState | None = None,
-        engaged: bool | None = None,
-    ):
-        super().__init__(state)
-        self.state.set_engaged(bool(engaged))
-        from teleop.manus_receiver import ManusGloveReceiver
-        from teleop.vive import OpenVRTrackerSource, SurviveTrackerSource
-
-        kinds = {"openvr": OpenVRTrackerSource, "survive": SurviveTrackerSource}
-        if trackers not in kinds:
-            raise ValueError(f"trackers must be one of {sorted(kinds)}, got {trackers!r}")
-        self.trackers = kinds[trackers](serials, self.state)
-        self.gloves = ManusGloveReceiver(self.state, glove_host, glove_port)
-
-    def start(self) -> DeviceStation:
-        self.gloves.start()
-        try:
-            self.trackers.start()
-        except BaseException:
-            self.gloves.stop()
-            raise
-        return self
-
-    def stop(self) -> None:
-        self.trackers.stop()
-        self.gloves.stop()
-
-    def set_engaged(self, engaged: bool) -> None:
-        """The clutch (pedal or key): motion maps to the robot only while engaged."""
-        self.state.set_engaged(engaged)
-
-    def toggle_engaged(self) -> bool:
-        engaged = not self.state.snapshot().engaged
-        self.state.set_engaged(engaged)
-        return engaged

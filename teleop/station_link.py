@@ -41,6 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from retarget.operator_frame import N_GLOVE, SIDES, OperatorFrame
+from robots.errors import ConfigError
+from teleop.errors import LinkKeyError
 from teleop.mavlink_dialect import dialect
 from teleop.operator_state import OperatorState
 from teleop.sources import ThreadedSource
@@ -50,10 +52,6 @@ MAVLINK_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, the signing timestamp's or
 SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + signature (6)
 FLAG_SIGNED = 0x01
 FLAGS = {"wrist_left": 1, "wrist_right": 2, "glove_left": 4, "glove_right": 8, "engaged": 16}
-
-
-class LinkKeyError(ValueError):
-    """A signing key file that is missing, unreadable or not 32 bytes."""
 
 
 def load_key(path: str | Path) -> bytes:
@@ -143,7 +141,7 @@ class LinkWatchdog:
 
     def __init__(self, hold_after_s: float, stop_after_s: float, on_hold=None, on_stop=None, on_resume=None):
         if not 0 < hold_after_s < stop_after_s:
-            raise ValueError(f"need 0 < hold_after_s < stop_after_s, got {hold_after_s}, {stop_after_s}")
+            raise ConfigError(f"need 0 < hold_after_s < stop_after_s, got {hold_after_s}, {stop_after_s}")
         self.hold_after_s, self.stop_after_s = hold_after_s, stop_after_s
         self.on_hold, self.on_stop, self.on_resume = on_hold, on_stop, on_resume
         self.state = "ok"

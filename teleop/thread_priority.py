@@ -14,6 +14,8 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from robots.errors import ConfigError
+
 
 def thread_nice() -> int:
     """The calling thread's niceness."""
@@ -27,7 +29,7 @@ def set_thread_nice(nice: int) -> tuple[bool, str]:
     thread then keeps its priority and the message says why, instead of raising.
     """
     if not -20 <= nice <= 19:
-        raise ValueError(f"nice must be in [-20, 19], got {nice}")
+        raise ConfigError(f"nice must be in [-20, 19], got {nice}")
     before = thread_nice()
     try:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)

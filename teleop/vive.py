@@ -9,15 +9,13 @@ import time
 
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.rotations import matrix_to_quat
+from teleop.errors import TrackerLibraryMissingError
 from teleop.operator_state import OperatorState
 from teleop.sources import ThreadedSource
 
 _EXTRA_HINT = "install the hardware extra: pip install 'lima-toolkit[hardware]'"
-
-
-class TrackerLibraryMissing(ImportError):
-    """The tracking library a source needs is not installed."""
 
 
 class _TrackerSource(ThreadedSource):
@@ -27,9 +25,9 @@ class _TrackerSource(ThreadedSource):
         super().__init__(state)
         bad = {v for v in serials.values()} - {"left", "right"}
         if bad:
-            raise ValueError(f"serial map values must be 'left' or 'right', got {sorted(bad)}")
+            raise ConfigError(f"serial map values must be 'left' or 'right', got {sorted(bad)}")
         if rate_hz <= 0:
-            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+            raise ConfigError(f"rate_hz must be > 0, got {rate_hz}")
         self.serials, self.rate_hz = dict(serials), rate_hz
         self.counts = {"polls": 0, "invalid": 0, "unknown_serial": 0}
 
@@ -51,7 +49,8 @@ class OpenVRTrackerSource(_TrackerSource):
         try:
             import openvr  # type: ignore[import-not-found]
         except ImportError as exc:
-            raise TrackerLibraryMissing(f"OpenVR trackers need the 'openvr' package; {_EXTRA_HINT}") from exc
+            msg = f"OpenVR trackers need the 'openvr' package; {_EXTRA_HINT}"
+            raise TrackerLibraryMissingError(msg) from exc
         self._vr = openvr
         self._system = openvr.init(openvr.VRApplication_Other)
         self._index: dict[int, str] = {}
@@ -102,7 +101,7 @@ class SurviveTrackerSource(_TrackerSource):
         try:
             import pysurvive  # type: ignore[import-not-found]
         except ImportError as exc:
-            raise TrackerLibraryMissing(
+            raise TrackerLibraryMissingError(
                 f"libsurvive trackers need the 'pysurvive' package; {_EXTRA_HINT}"
             ) from exc
         self._lib = pysurvive

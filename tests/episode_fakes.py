@@ -37,7 +37,7 @@ def check_inspect_and_export(out, tmp_path, capsys, rig_kind: str) -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from recorder.episode_file import load_episode
-    from teleop import cli
+    from workflows import teleop_cli as cli
 
     files = sorted(out.glob("episode_*.h5"))
     for f in files:

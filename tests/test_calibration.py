@@ -14,8 +14,8 @@ from retarget.calibration import Calibrator, robust_center
 from retarget.operator_frame import GLOVE_ANGLE_NAMES
 from retarget.profile import CalibrationProfile, ProfileError
 from robots.rotations import rpy_to_matrix
-from teleop.retarget_cli import calibrator_from_recording
 from teleop.synthetic_operator import true_pose_angles, write_calibration_session, write_session
+from workflows.retarget_cli import calibrator_from_recording
 
 BIN = Path(sys.executable).parent
 R_TRUE = rpy_to_matrix([0.1, -0.2, 0.6])
@@ -138,7 +138,7 @@ def test_check_cli_reports_on_a_recording(tmp_path):
 
 def test_check_cli_reads_the_operator_streams_of_an_episode_file(episodes_64, tmp_path):
     """An episode keeps every raw operator sample, so it can be checked like the recording it came from."""
-    from teleop.retarget_cli import main as retarget_main
+    from workflows.retarget_cli import main as retarget_main
 
     episode = sorted(episodes_64.glob("episode_*.h5"))[0]
     out = tmp_path / "report.json"

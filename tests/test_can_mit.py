@@ -7,7 +7,7 @@ import can
 import pytest
 
 from robots.can_mit import CAN_ERR_BUSOFF, MitMotor, MitMotorBus
-from robots.hardware_errors import DeviceTimeoutError, SafetyStopError
+from robots.errors import DeviceTimeoutError, SafetyStopError
 from robots.mit_protocol import MitRanges
 from robots.mit_sim_node import MitActuatorNode
 

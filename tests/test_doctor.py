@@ -1,8 +1,8 @@
 import textwrap
 
-from teleop.cli import main
 from teleop.doctor import run_doctor
 from teleop.station_link import generate_key
+from workflows.teleop_cli import main
 
 
 def test_doctor_reports_what_is_missing(tmp_path):

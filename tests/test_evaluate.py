@@ -1,4 +1,4 @@
-"""lima.evaluate: closed-loop trials, the paper's metrics, reports, videos and per-trial logs."""
+"""workflows.evaluate: closed-loop trials, the paper's metrics, reports, videos and per-trial logs."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from lima.configuration_lima import preset
-from lima.eval_policies import LimaEvalPolicy, ReplayEvalPolicy, ScriptedEvalPolicy, choose_policy
-from lima.evaluate import EvalConfig, EvalReport, TrialResult, evaluate
 from lima.trainer import TrainConfig, train
+from workflows.eval_policies import LimaEvalPolicy, ReplayEvalPolicy, ScriptedEvalPolicy, choose_policy
+from workflows.evaluate import EvalConfig, EvalReport, TrialResult, evaluate
 
 
 def _trial(i: int, stages: tuple[bool, bool], success: bool) -> TrialResult:

@@ -14,7 +14,8 @@ import torch
 
 from lima.configuration_lima import preset
 from lima.configuration_regression import RegressionConfig
-from lima.policy import encode_observation, load_policy
+from lima.observation import encode_observation
+from lima.policy import load_policy
 from lima.trainer import TrainConfig, train
 from recorder import schema
 from recorder.dataset import EpisodeDataset, WindowConfig
@@ -84,8 +85,8 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
 
 def test_lima_eval_rolls_out_a_regression_run(five_frames, tmp_path):
     """``lima eval --policy RUN`` knows a regression run by its config and rolls it out."""
-    from lima.eval_policies import choose_policy
-    from lima.evaluate import EvalConfig, evaluate
+    from workflows.eval_policies import choose_policy
+    from workflows.evaluate import EvalConfig, evaluate
 
     cfg = RegressionConfig(image_size=64, chunk=8, hidden=64)
     tc = TrainConfig(steps=3, batch_size=5, warmup_steps=1, decay_steps=3, tokenizer_steps=2, num_workers=0)

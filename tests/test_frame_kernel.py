@@ -20,9 +20,9 @@ from retarget.wrist_ik import WristIK, WristIKConfig
 from robots.layout import ARM_SLICES, HAND_SLICES, joint_limits
 from robots.rig_description import home_configuration
 from robots.rotations import quat_to_matrix
-from teleop.retarget_cli import calibrator_from_recording
 from teleop.sources import frames_from_recording
 from teleop.synthetic_operator import write_calibration_session, write_session
+from workflows.retarget_cli import calibrator_from_recording
 
 
 class ReferenceRetargeter:
@@ -65,7 +65,7 @@ class ReferenceRetargeter:
             if pose is None:
                 holds[s][0], self.anchor[s] = why, None
                 continue
-            last = self.wf._x
+            last = self.wf.state.x
             if (
                 self.wf.meta[0]
                 and last[7 * i + 3] == last[7 * i + 3]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.latent_probe import ridge_errors
+from workflows.latent_probe import ridge_errors
 
 
 def test_ridge_reads_positions_that_the_latents_hold_and_not_ones_they_do_not():

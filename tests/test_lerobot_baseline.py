@@ -15,14 +15,14 @@ import types
 import numpy as np
 import pytest
 
-from lima.lerobot_baseline import (
+from recorder.episode_file import load_episode
+from workflows.lerobot_baseline import (
     LeRobotEvalPolicy,
     pretrained_model_dir,
     train_baseline_from_episodes,
     train_lerobot_policy,
     trained_image_size,
 )
-from recorder.episode_file import load_episode
 
 TINY_ACT = ("--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
             "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1",
@@ -75,7 +75,7 @@ def test_act_output_is_denormalized_into_the_data_range(act_run, episodes_64):
 
 
 def test_act_on_the_sim_rig_and_through_the_evaluator(act_run, sim_rig, tmp_path):
-    from lima.evaluate import EvalConfig, evaluate
+    from workflows.evaluate import EvalConfig, evaluate
 
     out, _ = act_run
     policy = LeRobotEvalPolicy(out, camera_names=sim_rig.camera_names)

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lima.open_loop import PARTS, open_loop_check
 from lima.trainer import TrainConfig, train
 from recorder.dataset import EpisodeDataset, WindowConfig
+from workflows.open_loop import PARTS, open_loop_check
 
 BIN = Path(sys.executable).parent
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hardware_fakes import FakeSharpaSdk, FakeUrController, rtde_factory
 
-from robots.hardware_errors import SafetyStopError
+from robots.errors import SafetyStopError
 from robots.layout import ARM_SLICES, HAND_SLICES
 from robots.mit_protocol import MitRanges
 from robots.mit_sim_node import MitActuatorNode
@@ -189,9 +189,9 @@ def test_deadman_stops_when_the_caller_goes_silent(rig):
 
 def test_operator_judged_evaluation_on_the_real_rig(rig, tmp_path):
     """lima eval --rig real: the policy's chunks reach the arms, the operator's verdicts latch in order."""
-    from lima.eval_policies import EvalPolicy
-    from lima.evaluate import EvalConfig
-    from lima.evaluate_real import evaluate_on_rig
+    from workflows.eval_policy import EvalPolicy
+    from workflows.evaluate import EvalConfig
+    from workflows.evaluate_real import evaluate_on_rig
 
     r, ctls, *_ = rig
 
@@ -281,9 +281,9 @@ def test_commands_and_holds_from_two_threads_never_overlap_on_a_bus(rig, monkeyp
 def test_a_judge_slower_than_the_deadman_leaves_the_rig_holding_not_stopped(rig, tmp_path):
     """lima eval --rig real: loading the policy, its first call and the operator's answer each take longer
     than the arm's deadman allows; the rig holds through all three and never stops."""
-    from lima.eval_policies import EvalPolicy
-    from lima.evaluate import EvalConfig
-    from lima.evaluate_real import evaluate_on_rig
+    from workflows.eval_policy import EvalPolicy
+    from workflows.evaluate import EvalConfig
+    from workflows.evaluate_real import evaluate_on_rig
 
     r, ctls, *_ = rig
 

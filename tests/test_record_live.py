@@ -16,9 +16,9 @@ from episode_fakes import check_inspect_and_export
 from recorder.episode_file import load_episode
 from robots.layout import ARM_SLICES, HAND_SLICES
 from robots.rig_description import home_configuration
-from teleop import cli
 from teleop.manus_protocol import GlovePacket, encode
 from teleop.synthetic_operator import operator_motion
+from workflows import teleop_cli as cli
 
 SERIALS = {"left": b"LHR-0DFD738C", "right": b"LHR-4A1B2C3D"}
 

@@ -20,11 +20,11 @@ from robots.layout import ARM_SLICES
 from robots.mit_protocol import MitRanges
 from robots.mit_sim_node import MitActuatorNode
 from robots.rig_description import home_configuration
-from teleop import cli
 from teleop.link_sender import stream
 from teleop.sources import ScriptedOperator
 from teleop.station_link import StationLinkSender, generate_key, load_key
 from teleop.synthetic_operator import operator_motion
+from workflows import teleop_cli as cli
 
 HOME = home_configuration()
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from benchmarks.stack_cup_grasps import format_table, grasp_of, summary, trial_grasps
 from robots.layout import RIGHT_HAND
+from workflows.stack_cup_grasps import format_table, grasp_of, summary, trial_grasps
 
 
 def _trial(n=90, lift_at=30, open_at=60):
@@ -76,7 +76,7 @@ def test_reads_eval_trial_logs(tmp_path):
 
 
 def test_target_fit_tells_a_policy_that_follows_the_blue_cup_from_one_that_ignores_it():
-    from benchmarks.stack_cup_grasps import Grasp, target_fit
+    from workflows.stack_cup_grasps import Grasp, target_fit
 
     fit = "placed cup vs the blue cup, slope x 1.00 (red start 0.00), y 1.00 (red start 0.00)"
     rng = np.random.default_rng(0)

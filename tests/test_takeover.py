@@ -8,12 +8,13 @@ import h5py
 import numpy as np
 import pytest
 
-from lima.eval_policies import EvalPolicy, ScriptedEvalPolicy
-from lima.takeover import TakeoverConfig, record_takeovers
 from recorder import schema
 from recorder.dataset import EpisodeDataset
 from recorder.episode_file import inspect_episode, load_episode
 from recorder.errors import EpisodeFormatError
+from workflows.eval_policies import ScriptedEvalPolicy
+from workflows.eval_policy import EvalPolicy
+from workflows.takeover import TakeoverConfig, record_takeovers
 
 
 class HoldStill(EvalPolicy):
@@ -132,9 +133,9 @@ def test_labels_from_frame_outside_the_episode_is_named(held, tmp_path):
 
 
 def test_lima_takeover_records_corrections_after_a_trained_run(episodes_64, tmp_path):
-    from lima.cli import main
     from lima.configuration_lima import preset
     from lima.trainer import TrainConfig, train
+    from workflows.lima_cli import main
 
     cfg = preset("tiny", image_size=64, chunk=16, intent_lag=8)
     tc = TrainConfig(

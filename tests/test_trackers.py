@@ -15,7 +15,7 @@ import pytest
 
 from robots.rotations import quat_to_matrix, rpy_to_matrix
 from teleop.operator_state import OperatorState
-from teleop.vive import OpenVRTrackerSource, SurviveTrackerSource, TrackerLibraryMissing
+from teleop.vive import OpenVRTrackerSource, SurviveTrackerSource, TrackerLibraryMissingError
 
 
 class _Pose:
@@ -122,10 +122,10 @@ def test_survive_source_reads_pose_and_rotation_order(monkeypatch):
 
 def test_missing_libraries_name_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "openvr", None)  # import fails
-    with pytest.raises(TrackerLibraryMissing, match=r"lima-toolkit\[hardware\]"):
+    with pytest.raises(TrackerLibraryMissingError, match=r"lima-toolkit\[hardware\]"):
         OpenVRTrackerSource({"a": "left"}).start()
     monkeypatch.setitem(sys.modules, "pysurvive", None)
-    with pytest.raises(TrackerLibraryMissing, match="pysurvive"):
+    with pytest.raises(TrackerLibraryMissingError, match="pysurvive"):
         SurviveTrackerSource({"a": "left"}).start()
     with pytest.raises(ValueError, match="'left' or 'right'"):
         OpenVRTrackerSource({"a": "middle"})

@@ -27,7 +27,8 @@ def episodes(episodes_128):
 
 
 def test_paper_learning_rate_schedule():
-    tc = TrainConfig(peak_lr=1e-4)
+    tc = TrainConfig(peak_lr=1e-4, steps=50_000)  # a run as long as the paper's: its 2.5K and 40K
+    assert (tc.warmup_steps, tc.decay_steps) == (2500, 40_000)
     assert lr_at(0, tc) == pytest.approx(1e-4 / 2500)
     assert lr_at(2499, tc) == pytest.approx(1e-4)
     assert lr_at(40_000, tc) == pytest.approx(0.06e-4)
@@ -36,6 +37,18 @@ def test_paper_learning_rate_schedule():
         TrainConfig(steps=0)
     with pytest.raises(ValueError, match="peak_lr"):
         lr_at(0, TrainConfig())  # unresolved: train() takes it from the preset
+
+
+def test_the_schedule_follows_the_step_count_unless_given():
+    """A Python caller's default run is the one `lima train` makes from the same numbers: a 2000-step
+    run warms up over 100 steps (5%) and decays over its 2000, not over the paper's 2.5K and 40K."""
+    tc = TrainConfig(steps=2000, peak_lr=1e-3)
+    assert (tc.warmup_steps, tc.decay_steps) == (100, 2000)
+    assert lr_at(99, tc) == pytest.approx(1e-3)
+    assert lr_at(1999, tc) == pytest.approx(0.3e-3, rel=2e-3)  # the decay ends at the last step
+    assert (TrainConfig(steps=10, warmup_steps=4).warmup_steps, TrainConfig(steps=10).decay_steps) == (4, 10)
+    with pytest.raises(ValueError, match="warmup_steps"):
+        TrainConfig(warmup_steps=0)
 
 
 def test_budget_schedule_anneals_over_the_wall_clock():
@@ -139,8 +152,8 @@ def test_torchrun_two_processes_on_cpu(episodes, tmp_path):
     out = tmp_path / "ddp"
     cmd = [
         sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-        "--master_port", str(_free_port()), "-m", "lima", "train", "--data", str(episodes), "--out", str(out),
-        "--steps", "3", "--batch-size", "2", "--workers", "0", "--tokenizer-steps", "2",
+        "--master_port", str(_free_port()), "-m", "workflows.lima_cli", "train", "--data", str(episodes),
+        "--out", str(out), "--steps", "3", "--batch-size", "2", "--workers", "0", "--tokenizer-steps", "2",
     ]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hardware_fakes import FakeRTDEControl, FakeRTDEReceive, FakeUrController, rtde_factory
 
-from robots.hardware_errors import DeviceError, SafetyStopError
+from robots.errors import DeviceError, SafetyStopError
 from robots.rig_description import home_configuration
 from robots.ur_rtde_arm import UrArm, UrServoConfig
 

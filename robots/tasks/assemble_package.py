@@ -26,6 +26,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.tasks.base import Task, TaskStatus
 from robots.tasks.contacts import ContactTags, hand_bodies
 from robots.tasks.objects import CupGeometry, add_cup
@@ -108,7 +109,7 @@ class AssemblePackage(Task):
     def place(self, data: mujoco.MjData, part: str, pos: np.ndarray, quat=None) -> None:
         """Put a part (``BLACK`` or ``CLEAR``) at a pose, at rest (hand-made states, scripted resets)."""
         if part not in (BLACK, CLEAR):
-            raise ValueError(f"unknown part {part!r}; the parts are {BLACK!r} and {CLEAR!r}")
+            raise ConfigError(f"unknown part {part!r}; the parts are {BLACK!r} and {CLEAR!r}")
         adr, vadr = self._ids[f"{part}_qadr"], self._ids[f"{part}_vadr"]
         data.qpos[adr : adr + 3] = pos
         data.qpos[adr + 3 : adr + 7] = [1, 0, 0, 0] if quat is None else quat

@@ -26,6 +26,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.tasks.base import Task, TaskStatus
 from robots.tasks.contacts import ContactTags, hand_bodies
 from robots.tasks.objects import CupGeometry, add_cup
@@ -110,7 +111,7 @@ class MakeCoffee(Task):
     def place(self, data: mujoco.MjData, name: str, pos: np.ndarray, quat=None) -> None:
         """Put an object (``BAG``, ``KETTLE`` or ``CUP``) at a pose, at rest."""
         if name not in (BAG, KETTLE, CUP):
-            raise ValueError(f"unknown object {name!r}; the objects are {BAG!r}, {KETTLE!r}, {CUP!r}")
+            raise ConfigError(f"unknown object {name!r}; the objects are {BAG!r}, {KETTLE!r}, {CUP!r}")
         adr, vadr = self._ids[f"{name}_qadr"], self._ids[f"{name}_vadr"]
         data.qpos[adr : adr + 3] = pos
         data.qpos[adr + 3 : adr + 7] = [1, 0, 0, 0] if quat is None else quat
@@ -150,9 +151,13 @@ class MakeCoffee(Task):
         above = rim_z <= lip[2] <= rim_z + self.max_pour_height
         return bool(cup_ok and tilted and over and above and touch(name, hand))
 
-    def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
+    def touching(self, data: mujoco.MjData) -> set[tuple[str, str]]:
+        """The tagged bodies in contact now, as sorted name pairs (what a hand holds, what rests where)."""
         assert self._tags is not None, "bind() the task to its compiled model first"
-        contacts = self._tags.pairs(data)
+        return self._tags.pairs(data)
+
+    def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
+        contacts = self.touching(data)
 
         def touch(a: str, b: str) -> bool:
             return (min(a, b), max(a, b)) in contacts

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.mjcf_scene import WORLD_CONAFFINITY, WORLD_CONTYPE
 from robots.rotations import matrix_to_quat
 
@@ -24,11 +25,11 @@ class CupGeometry:
 
     def __post_init__(self) -> None:
         if not 0 < self.bottom_radius <= self.top_radius:
-            raise ValueError(
+            raise ConfigError(
                 f"cup radii must satisfy 0 < bottom <= top, got {self.bottom_radius}, {self.top_radius}"
             )
         if self.segments < 6:
-            raise ValueError(f"cup segments must be >= 6, got {self.segments}")
+            raise ConfigError(f"cup segments must be >= 6, got {self.segments}")
 
     def inner_radius_at(self, z: float) -> float:
         """Inner wall radius at height ``z`` above the bottom."""

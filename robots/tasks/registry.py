@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from robots.errors import UnknownTaskError
+from robots.errors import ConfigError, UnknownTaskError
 from robots.tasks.base import Task
 
 _REGISTRY: dict[str, Callable[[], Task]] = {}
@@ -15,7 +15,7 @@ def register_task(name: str) -> Callable[[type[Task]], type[Task]]:
 
     def deco(cls: type[Task]) -> type[Task]:
         if name in _REGISTRY:
-            raise ValueError(f"task {name!r} is already registered")
+            raise ConfigError(f"task {name!r} is already registered")
         cls.name = name
         _REGISTRY[name] = cls
         return cls

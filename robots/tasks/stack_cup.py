@@ -12,6 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from robots.errors import TaskSetupError
 from robots.tasks.base import Task, TaskStatus
 from robots.tasks.objects import CupGeometry, add_cup
 from robots.tasks.registry import register_task
@@ -62,7 +63,7 @@ class StackCup(Task):
             b = rng.uniform([bx[0], by[0]], [bx[1], by[1]])
             if np.linalg.norm(a - b) >= self.min_separation:
                 return a, b
-        raise RuntimeError("could not place the cups apart; the region is too small")
+        raise TaskSetupError("could not place the cups apart; the region is too small")
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         red, blue = self.sample_positions(rng)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from robots.errors import TaskSetupError
 from robots.joint_trajectory import JointTrajectory
 from robots.keyframe_ik import solve_wrist_pose
 from robots.layout import HAND_SLICES
@@ -57,7 +58,7 @@ class StackCupScript:
     def _solve(self, p_wrist: np.ndarray, q_from: np.ndarray, hand: float) -> np.ndarray:
         res = solve_wrist_pose(self.model, q_from, "right", p_wrist, R_GRASP)
         if not res.converged:
-            raise RuntimeError(
+            raise TaskSetupError(
                 f"keyframe at {np.round(p_wrist, 3)} unreachable (error {res.position_error:.3f} m)"
             )
         out = res.q.copy()

@@ -63,15 +63,21 @@ class AssemblePackageExpert(TaskExpert):
         return pick(self, side, part, grasp, lambda: self._held(stage), regrasp, PICK_TIMING)
 
     def plan(self) -> Iterator[None]:
-        L, R = self.script["left"], self.script["right"]
         grasps = self._grasps()
-        seat = self.rig.task.seat_height()  # type: ignore[union-attr]
         self.holding: dict[Side, bool] = {"left": False, "right": False}
+        placed = self.takeover and self._black_placed()
+        yield from parallel(*self._picks(grasps, placed))
+        if not all(self.holding.values()):
+            return
+        yield from self._set_down_and_wait(grasps, placed)
+        yield from self._insert(grasps)
+
+    def _picks(self, grasps: dict[Side, SideGrasp], placed: bool) -> list[Iterator[None]]:
+        """Each hand's pick, or, taking over from a policy, what is left of it."""
         regrasp_side = (
             self.rng.choice(["left", "right"]) if self.rng.random() < self.disturbances.regrasp_prob else None
         )
         picks = []
-        placed = self.takeover and self._black_placed()
         if placed:  # a policy set the black part down where the expert would: leave it there
             self.notes.append("takeover: the package_black stands at the assembly point")
             self.holding["right"] = True
@@ -95,11 +101,12 @@ class AssemblePackageExpert(TaskExpert):
                 picks.append(pick(self, side, part, grasps[side], held, False, timing))
             else:  # not yet picked, or dropped: picked where it stands now
                 picks.append(self.pick(side, part, stage, grasps[side], regrasp_side == side))
-        yield from parallel(*picks)
-        if not all(self.holding.values()):
-            return
-        # The right hand sets the black part down, upright, at the assembly point and lets go of it; the
-        # left hand meanwhile straightens the transparent part in the air and waits above that point.
+        return picks
+
+    def _set_down_and_wait(self, grasps: dict[Side, SideGrasp], placed: bool) -> Iterator[None]:
+        """The right hand sets the black part down, upright, at the assembly point and lets go of it; the
+        left hand meanwhile straightens the transparent part in the air and waits above that point."""
+        L, R = self.script["left"], self.script["right"]
         T_w_clear = np.linalg.inv(self.T_base_wrist("left")) @ self._pose(CLEAR)
         if not placed:
             T_w_black = np.linalg.inv(self.T_base_wrist("right")) @ self._pose(BLACK)
@@ -116,6 +123,12 @@ class AssemblePackageExpert(TaskExpert):
         waiting = ASSEMBLY_POINT + [0.0, 0.0, self.rig.task.black.height + 0.12]  # type: ignore[union-attr]
         L.add(1.8, wrist_for_object(pose(waiting, align_z(self.body_R(CLEAR))), T_w_clear))
         yield
+
+    def _insert(self, grasps: dict[Side, SideGrasp]) -> Iterator[None]:
+        """The left hand aligns the transparent part over the black one (correcting as it measures),
+        sets it on, lets go and backs away."""
+        L = self.script["left"]
+        seat = self.rig.task.seat_height()  # type: ignore[union-attr]
 
         def clear_wrist(extra: float) -> np.ndarray:
             """Left wrist that puts the transparent part on the black one's axis, ``extra`` above its seat."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from retarget.operator_frame import SIDES
 from retarget.profile import CalibrationProfile
+from robots.errors import ConfigError
 from robots.layout import HAND_SLICES
 from robots.mjcf_scene import wrist_site
 from robots.sharpa_wave import Side
@@ -57,9 +58,9 @@ class TaskExpert(abc.ABC):
         already done (a cup already in the hand)."""
         if rig.task is None or rig.task.name != self.task:
             have = None if rig.task is None else rig.task.name
-            raise ValueError(f"{type(self).__name__} solves {self.task!r}, but the rig runs task {have!r}")
+            raise ConfigError(f"{type(self).__name__} solves {self.task!r}, but the rig runs task {have!r}")
         if takeover and not self.supports_takeover:
-            raise ValueError(f"{type(self).__name__} cannot take over mid-task (task {self.task!r})")
+            raise ConfigError(f"{type(self).__name__} cannot take over mid-task (task {self.task!r})")
         self.takeover = takeover
         self.rig = rig
         self.profile = profile or CalibrationProfile.default("scripted")

@@ -60,7 +60,7 @@ class MakeCoffeeExpert(TaskExpert):
 
     def _holds(self, name: str, hand: str) -> bool:
         task = self.rig.task
-        pairs = task._tags.pairs(self.rig.data)  # type: ignore[union-attr]
+        pairs = task.touching(self.rig.data)  # type: ignore[union-attr]
         return (min(name, hand), max(name, hand)) in pairs and self.body_pos(name)[2] > 0.02
 
     def _pour_poses(self, side: Side, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -129,6 +129,14 @@ class MakeCoffeeExpert(TaskExpert):
         if water_done:
             self.notes.append("takeover: the water is poured")
         needs = {"left": None if coffee_done else BAG, "right": None if water_done else KETTLE}
+        yield from parallel(*self._picks(needs, grasps, regrasp_side, coffee_done, bag_xy))
+        if not all(self.holding[s] for s, name in needs.items() if name is not None):
+            return
+        yield from self._pours(grasps, coffee_done, water_done, bag_xy)
+        yield from self._take_cup(grasps["left"])
+
+    def _picks(self, needs, grasps, regrasp_side, coffee_done: bool, bag_xy) -> list[Iterator[None]]:
+        """Each container the task still needs picked (or, held after a takeover, lifted clear)."""
         picks = []
         for side, name in needs.items():
             if name is None:
@@ -141,9 +149,11 @@ class MakeCoffeeExpert(TaskExpert):
                 picks.append(self.pick(side, name, grasps[side], regrasp_side == side))
         if coffee_done and self._holds(BAG, "left_hand"):  # poured, still held: put it down first
             picks.append(self.put_back("left", BAG, grasps["left"], bag_xy))
-        yield from parallel(*picks)
-        if not all(self.holding[s] for s, name in needs.items() if name is not None):
-            return
+        return picks
+
+    def _pours(self, grasps, coffee_done: bool, water_done: bool, bag_xy) -> Iterator[None]:
+        """The bag pours while the kettle waits beside the cup; then the kettle pours while the bag goes
+        back and the left hand comes to behind the cup."""
         L, R = self.script["left"], self.script["right"]
         if not water_done:
             kettle_pre, kettle_tip, kettle_lip, _ = self._pour_poses("right", KETTLE)
@@ -158,9 +168,7 @@ class MakeCoffeeExpert(TaskExpert):
         elif not water_done:
             R.add(1.2, kettle_pre)
             yield
-        # the kettle pours while the bag goes back and the left hand comes to behind the cup
-        cup_grasp = grasps["left"]
-        behind = cup_grasp.T_base_wrist(self.body_pos(CUP), back=0.10, up=0.10)
+        behind = grasps["left"].T_base_wrist(self.body_pos(CUP), back=0.10, up=0.10)
         behind[1, 3] += 0.04  # well clear of the kettle's hand
         after = []
         if not coffee_done:
@@ -171,7 +179,11 @@ class MakeCoffeeExpert(TaskExpert):
         if not self._holds(CUP, "left_hand"):
             L.add(0.8, behind)
         yield
-        # the left hand takes the cup; the right hand takes the kettle out of the way
+
+    def _take_cup(self, cup_grasp: SideGrasp) -> Iterator[None]:
+        """The left hand takes the cup (re-grasping once if it missed) to the target zone; the right
+        hand takes the kettle out of the way."""
+        L, R = self.script["left"], self.script["right"]
         T, _ = R.last
         T[:3, 3] += [0.0, -0.06, 0.0]
         R.add(1.0, T)

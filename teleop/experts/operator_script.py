@@ -24,6 +24,7 @@ import numpy as np
 from retarget.hand_map import SPREAD_INDICES, build_map
 from retarget.operator_frame import N_GLOVE
 from retarget.profile import CalibrationProfile
+from robots.errors import ConfigError
 from robots.rotations import matrix_to_quat, quat_slerp, quat_to_matrix
 from robots.sharpa_wave import Side
 
@@ -50,19 +51,19 @@ class Disturbances:
 
     def __post_init__(self) -> None:
         if not 0 <= self.tremor_m <= 0.01:
-            raise ValueError(f"tremor_m must be in [0, 0.01] m, got {self.tremor_m}")
+            raise ConfigError(f"tremor_m must be in [0, 0.01] m, got {self.tremor_m}")
         if not self.tremor_hz > 0:
-            raise ValueError(f"tremor_hz must be > 0, got {self.tremor_hz}")
+            raise ConfigError(f"tremor_hz must be > 0, got {self.tremor_hz}")
         if not 0 <= self.delay_s <= 1:
-            raise ValueError(f"delay_s must be in [0, 1] s, got {self.delay_s}")
+            raise ConfigError(f"delay_s must be in [0, 1] s, got {self.delay_s}")
         if not 0 <= self.glove_noise_deg <= 10:
-            raise ValueError(f"glove_noise_deg must be in [0, 10], got {self.glove_noise_deg}")
+            raise ConfigError(f"glove_noise_deg must be in [0, 10], got {self.glove_noise_deg}")
         if not 0 <= self.regrasp_prob <= 1:
-            raise ValueError(f"regrasp_prob must be in [0, 1], got {self.regrasp_prob}")
+            raise ConfigError(f"regrasp_prob must be in [0, 1], got {self.regrasp_prob}")
         if not 0 <= self.aim_m <= 0.03:
-            raise ValueError(f"aim_m must be in [0, 0.03] m, got {self.aim_m}")
+            raise ConfigError(f"aim_m must be in [0, 0.03] m, got {self.aim_m}")
         if not 0 <= self.pace <= 0.5:
-            raise ValueError(f"pace must be in [0, 0.5], got {self.pace}")
+            raise ConfigError(f"pace must be in [0, 0.5], got {self.pace}")
 
     @classmethod
     def human(cls) -> Disturbances:
@@ -132,7 +133,7 @@ class SideScript:
     def __init__(self, T_base_wrist: np.ndarray, hand: np.ndarray, t0: float = 0.0, time_scale: float = 1.0):
         """``time_scale`` multiplies every duration given to :meth:`add` (an operator's pace)."""
         if not time_scale > 0:
-            raise ValueError(f"time_scale must be > 0, got {time_scale}")
+            raise ConfigError(f"time_scale must be > 0, got {time_scale}")
         self.time_scale = time_scale
         self._knots: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = [
             (t0, np.asarray(T_base_wrist[:3, 3], float), matrix_to_quat(T_base_wrist[:3, :3]), hand.copy())
@@ -154,7 +155,7 @@ class SideScript:
         """Move to ``T_base_wrist`` (None: stay) with ``hand`` (None: keep) over ``duration`` seconds
         (times ``time_scale``)."""
         if not duration > 0:
-            raise ValueError(f"waypoint duration must be > 0 s, got {duration}")
+            raise ConfigError(f"waypoint duration must be > 0 s, got {duration}")
         duration *= self.time_scale
         t, p, q, h = self._knots[-1]
         if T_base_wrist is not None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.sharpa_wave import Side
 from robots.tasks.stack_cup_script import closed_hand
 from teleop.experts.expert import OPEN_HAND, TaskExpert
@@ -44,9 +45,9 @@ class PickTiming:
 
     def __post_init__(self) -> None:
         if self.max_grasps < 1:
-            raise ValueError(f"max_grasps must be >= 1, got {self.max_grasps}")
+            raise ConfigError(f"max_grasps must be >= 1, got {self.max_grasps}")
         if not self.lift_height > 0:
-            raise ValueError(f"lift_height must be > 0 m, got {self.lift_height}")
+            raise ConfigError(f"lift_height must be > 0 m, got {self.lift_height}")
 
 
 def pick(

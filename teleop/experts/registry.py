@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from robots.errors import ConfigError
+
 if TYPE_CHECKING:
     from teleop.experts.expert import TaskExpert
 
@@ -16,7 +18,7 @@ def register_expert(task: str) -> Callable[[type], type]:
 
     def deco(cls: type) -> type:
         if task in _EXPERTS:
-            raise ValueError(f"an expert for task {task!r} is already registered")
+            raise ConfigError(f"an expert for task {task!r} is already registered")
         _EXPERTS[task] = cls
         return cls
 
@@ -37,5 +39,5 @@ def make_expert(task: str, rig, **kwargs) -> TaskExpert:
     try:
         cls = _EXPERTS[task]
     except KeyError:
-        raise ValueError(f"no scripted expert for task {task!r}; have one: {expert_tasks()}") from None
+        raise ConfigError(f"no scripted expert for task {task!r}; have one: {expert_tasks()}") from None
     return cls(rig, **kwargs)

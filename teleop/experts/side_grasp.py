@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.errors import ConfigError
 from robots.sharpa_wave import Side
 
 # Wrist orientation of the yaw-0 grasp: palm normal (+x_hand) along +x, thumb up. The right thumb sits
@@ -43,9 +44,9 @@ class SideGrasp:
 
     def __post_init__(self) -> None:
         if self.side not in R_SIDE:
-            raise ValueError(f"side must be 'left' or 'right', got {self.side!r}")
+            raise ConfigError(f"side must be 'left' or 'right', got {self.side!r}")
         if not 0.015 <= self.radius <= 0.06:
-            raise ValueError(f"radius must be in [0.015, 0.06] m for this hand, got {self.radius}")
+            raise ConfigError(f"radius must be in [0.015, 0.06] m for this hand, got {self.radius}")
 
     @property
     def R_base_wrist(self) -> np.ndarray:
@@ -87,7 +88,7 @@ def align_z(R_base_obj: np.ndarray, z_wanted=(0.0, 0.0, 1.0)) -> np.ndarray:
     if s < 1e-9:
         if c > 0:
             return R_base_obj.copy()
-        raise ValueError("the object's axis points opposite to the wanted one: no unique turn")
+        raise ConfigError("the object's axis points opposite to the wanted one: no unique turn")
     k = axis / s
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return (np.eye(3) + s * K + (1 - c) * K @ K) @ R_base_obj

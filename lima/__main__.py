@@ -1,5 +1,0 @@
-import sys
-
-from lima.cli import main
-
-sys.exit(main())

@@ -1,0 +1,47 @@
+"""A rig observation as a trained run's model takes it: its views encoded by the run's frozen tokenizer,
+its state normalized by the run's statistics. Shared by :class:`~lima.policy.Policy` and
+:class:`~lima.policy_regression.RegressionPolicy`."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+
+from robots.errors import ConfigError
+
+__all__ = ["encode_observation", "observation_time"]
+
+
+def encode_observation(policy, observation) -> dict:
+    """A rig observation (or a dict with ``images``, ``q``) as a policy's model takes it: each of
+    ``policy.cameras`` resized to the model's views and encoded by its frozen tokenizer, the state
+    normalized, the raw q and the observation's time (seconds, or None)."""
+    images = observation.images if hasattr(observation, "images") else observation["images"]
+    q = observation.q if hasattr(observation, "q") else observation["q"]
+    missing = [c for c in policy.cameras if c not in images]
+    if missing:
+        raise ConfigError(f"observation lacks camera images {missing}")
+    size = policy.config.image_size
+    tensors = {}
+    for cam in policy.cameras:
+        img = images[cam]
+        if img.shape[:2] != (size, size):
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
+    views = policy.model.encode(tensors)
+    q = np.asarray(q, np.float32)
+    if q.shape != (policy.config.action_dim,):
+        raise ConfigError(f"observation q must be ({policy.config.action_dim},), got {q.shape}")
+    state = torch.from_numpy(((q - policy.state_mean) / policy.state_std)[None])
+    return {"views": views, "state": state, "q": torch.from_numpy(q), "time": observation_time(observation)}
+
+
+def observation_time(observation) -> float | None:
+    """Seconds of an observation: simulated time on the sim rig, the host clock on hardware, None for
+    a bare dict (then each intent counts as fresh)."""
+    sim = getattr(observation, "sim_time", None)
+    if sim is not None:
+        return float(sim)
+    t_ns = getattr(observation, "t_ns", None)
+    return None if t_ns is None else t_ns * 1e-9
