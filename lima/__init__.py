@@ -2,6 +2,8 @@
 asynchronous runtime and ``Policy``; the regression baseline beside it. Uses ``robots`` and ``recorder``.
 """
 
+from robots.lazy_exports import lazy_exports
+
 _PUBLIC = {
     "LimaConfig": "lima.configuration_lima",
     "preset": "lima.configuration_lima",
@@ -17,15 +19,4 @@ _PUBLIC = {
 }
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    """The public names, imported on first use (so importing one module does not load them all)."""
-    import importlib
-
-    if name not in _PUBLIC:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_PUBLIC[name]), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC)

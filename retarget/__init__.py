@@ -2,6 +2,8 @@
 filtering, input guards and per-operator calibration. Knows no device.
 """
 
+from robots.lazy_exports import lazy_exports
+
 _PUBLIC = {
     "OperatorFrame": "retarget.operator_frame",
     "Retargeter": "retarget.retargeter",
@@ -17,15 +19,4 @@ _PUBLIC = {
 }
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    """The public names, imported on first use (so importing one module does not load them all)."""
-    import importlib
-
-    if name not in _PUBLIC:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_PUBLIC[name]), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC)
