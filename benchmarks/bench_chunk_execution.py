@@ -50,9 +50,10 @@ def main() -> None:
         help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
     )  # fmt: skip
     ap.add_argument(
-        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT[:OBJECT_AUX]",
+        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT[:OBJECT_AUX[:STATE]]",
         help="the runs to make, e.g. paper:-1 budget:-1 budget:0:1 (instead of every schedule x shift); "
-        "the optional third field is the weight of the head's object read-out (object_aux)",
+        "the optional third field is the weight of the head's object read-out (object_aux), the fourth "
+        "'nostate' for a head without the proprioceptive input",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -75,11 +76,11 @@ def main() -> None:
     cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     kept = _kept_rows(args) if args.keep_rows else []
     rows: list[dict] = []
-    combos = [(sc, sh, 0.0) for sh in args.latent_shifts for sc in args.schedules]
+    combos = [(sc, sh, 0.0, True) for sh in args.latent_shifts for sc in args.schedules]
     if args.runs:
         combos = [_run_spec(r) for r in args.runs]
-    for schedule, shift, aux in combos:
-        name, base = _trained_run(args, schedule, shift, aux)
+    for schedule, shift, aux, state in combos:
+        name, base = _trained_run(args, schedule, shift, aux, state)
         for e in args.execute_steps:
             summary = _evaluated(args, name, Path(base["run"]), e)
             rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": summary,
@@ -89,7 +90,7 @@ def main() -> None:
             _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
 
 
-def _trained_run(args, schedule: str, shift: int, aux: float) -> tuple[str, dict]:
+def _trained_run(args, schedule: str, shift: int, aux: float, state: bool = True) -> tuple[str, dict]:
     """The run of one (schedule, latent shift, object read-out) point, trained unless ``--reuse`` finds
     it, with its training facts and open-loop fit: (its name, its row's common fields)."""
     from lima.trainer import TrainConfig, resolve_preset, train
@@ -100,7 +101,10 @@ def _trained_run(args, schedule: str, shift: int, aux: float) -> tuple[str, dict
         preset = preset.replace(latent_shift=shift)
     if aux:
         preset = preset.replace(object_aux=aux)
+    if not state:
+        preset = preset.replace(state_input=False)
     name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
+    name += "" if state else "_nostate"
     run = args.out / "runs" / name
     timing = run / "bench_train_minutes.json"
     if not (args.reuse and (run / "history.json").is_file()):
@@ -115,6 +119,7 @@ def _trained_run(args, schedule: str, shift: int, aux: float) -> tuple[str, dict
     hist = json.loads((run / "history.json").read_text())
     base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
             "object_aux": getattr(preset, "object_aux", 0.0),
+            "state_input": getattr(preset, "state_input", True),
             "train_steps": int(hist[-1]["step"]),
             "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
     rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
@@ -143,17 +148,23 @@ def _evaluated(args, name: str, run: Path, execute_steps: int) -> dict:
     return evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()["summary"]
 
 
-def _run_spec(text: str) -> tuple[str, int, float]:
-    """``SCHEDULE:SHIFT[:OBJECT_AUX]`` as (schedule, shift, object_aux)."""
+def _run_spec(text: str) -> tuple[str, int, float, bool]:
+    """``SCHEDULE:SHIFT[:OBJECT_AUX[:nostate]]`` as (schedule, shift, object_aux, state input)."""
     parts = text.split(":")
-    if len(parts) not in (2, 3) or parts[0] not in ("paper", "budget"):
-        raise SystemExit(f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX], SCHEDULE paper or budget")
-    return parts[0], int(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
+    ok = (
+        2 <= len(parts) <= 4 and parts[0] in ("paper", "budget") and (len(parts) < 4 or parts[3] == "nostate")
+    )
+    if not ok:
+        raise SystemExit(
+            f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX[:nostate]], SCHEDULE paper or budget"
+        )
+    aux = float(parts[2]) if len(parts) >= 3 else 0.0
+    return parts[0], int(parts[1]), aux, len(parts) < 4
 
 
 def _key(row: dict) -> tuple:
-    return (row["schedule"], row.get("latent_shift"), row.get("object_aux", 0.0), row["execute_steps"],
-            row.get("eval_seed", 20000))  # fmt: skip
+    return (row["schedule"], row.get("latent_shift"), row.get("object_aux", 0.0),
+            row.get("state_input", True), row["execute_steps"], row.get("eval_seed", 20000))  # fmt: skip
 
 
 def _kept_rows(args) -> list[dict]:
@@ -190,11 +201,11 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | schedule | latent shift | object aux | E | seeds S | SR | PSR | "
+        "| command | schedule | latent shift | object aux | state input | E | seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -203,7 +214,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         lr = row.get("final_lr")
         lines.append(
             f"| {commands.index(row['command']) + 1} | {row['schedule']} | {row.get('latent_shift', '-')} | "
-            f"{row.get('object_aux', 0.0):g} | "
+            f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())

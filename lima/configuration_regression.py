@@ -31,6 +31,10 @@ class RegressionConfig:
     hidden: int = 512  # MLP width
     state_width: int = 128
     relative_actions: bool = True  # deltas to the state at the chunk's start
+    # the proprioceptive state as an input. Off: the head sees only the views (with relative actions it
+    # needs no pose to rebuild), so it cannot copy the demonstrator's next move off the current pose
+    # (the "copycat" shortcut of behaviour cloning with proprioception) and must place from what it sees
+    state_input: bool = True
     optimizer_lr: float = 1e-3
     train_batch: int = 64
     # random-shift augmentation of the cached latents, grid cells. Off: a shift of one cell moves each view

@@ -2,7 +2,7 @@
 
 views (3 cameras, each (B, 16, h, w) frozen-tokenizer latents) --stack--> (B, 48, h, w)
   --conv 3x3, conv 3x3 /2, conv 3x3 /2--> (B, 4 W, h/4, w/4) --flatten, linear--> (B, hidden)
-state (B, 56) normalized --MLP--> (B, state_width)
+state (B, 56) normalized --MLP--> (B, state_width) (zeros with ``state_input`` off)
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
 the recorded ones, --linear--> (B, state_width) into the MLP beside the others
 [all] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
@@ -89,7 +89,7 @@ class LatentRegressionModel(nn.Module):
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, hidden)
-        parts, objects = [f, self.state(state)], None
+        parts, objects = [f, self.state(state if self.config.state_input else torch.zeros_like(state))], None
         if self.config.object_dims:
             objects = self.object_readout(f)  # (B, 3 n) normalized
             parts.append(self.object_embed(objects))

@@ -99,3 +99,20 @@ def test_lima_eval_rolls_out_a_regression_run(five_frames, tmp_path):
                                                                   video_trials=0))  # fmt: skip
     assert report.policy.startswith("regression:") and report.trials[0].steps == 18
     assert report.inference_time_s() > 0
+
+
+def test_a_head_without_the_state_input_reads_only_the_views():
+    """``state_input = False``: the chunk depends on the views alone (the copycat shortcut through the
+    current pose is closed), and still on the views."""
+    from lima.modeling_regression import LatentRegressionModel
+
+    torch.manual_seed(0)
+    cfg = RegressionConfig(image_size=64, chunk=4, hidden=32, conv_width=8, state_width=8, state_input=False)
+    std = np.full(56, 0.1)
+    model = LatentRegressionModel(cfg, np.zeros(56), std).eval()
+    views = {c: torch.randn(2, 16, 8, 8) for c in ("head", "left_wrist", "right_wrist")}
+    a = model.predict(views, torch.randn(2, 56))
+    b = model.predict(views, torch.randn(2, 56))
+    torch.testing.assert_close(a, b)
+    other = {c: v + 1.0 for c, v in views.items()}
+    assert not torch.allclose(model.predict(other, torch.randn(2, 56)), a)
