@@ -118,6 +118,7 @@ def _trained_run(args, schedule: str, shift: int, aux: float, state: bool = True
         timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
     hist = json.loads((run / "history.json").read_text())
     base = {"schedule": schedule, "latent_shift": preset.latent_shift, "run": str(run),
+            "data": str(args.data),
             "object_aux": getattr(preset, "object_aux", 0.0),
             "state_input": getattr(preset, "state_input", True),
             "train_steps": int(hist[-1]["step"]),
@@ -163,8 +164,9 @@ def _run_spec(text: str) -> tuple[str, int, float, bool]:
 
 
 def _key(row: dict) -> tuple:
-    return (row["schedule"], row.get("latent_shift"), row.get("object_aux", 0.0),
-            row.get("state_input", True), row["execute_steps"], row.get("eval_seed", 20000))  # fmt: skip
+    return (row.get("data", "runs/sc/train"), row["schedule"], row.get("latent_shift"),
+            row.get("object_aux", 0.0), row.get("state_input", True), row["execute_steps"],
+            row.get("eval_seed", 20000))  # fmt: skip
 
 
 def _kept_rows(args) -> list[dict]:
@@ -189,23 +191,24 @@ def _write(args, rows: list[dict], machine: dict) -> None:
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
     stages = list(rows[0]["summary"]["stage_rates"]) if rows else []
-    n_demos = len(list(args.data.glob("episode_*.h5")))
+    folders = sorted({r.get("data", "runs/sc/train") for r in rows} | {str(args.data)})
+    counts = ", ".join(f"{len(list(Path(f).glob('episode_*.h5')))} in `{f}`" for f in folders)
     lines = [
         f"# Chunk execution and learning-rate annealing, {args.preset} head on `{args.task}` (simulation)",
         "",
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
         f"torch {machine.get('torch')}.",
         *(f"Command {i + 1}: `{c}`" for i, c in enumerate(commands)),
-        f"Data: the {n_demos} demonstrations of `{args.data}`; the frozen tokenizer of "
+        f"Data (each row's folder): {counts} demonstrations; the frozen tokenizer of "
         f"`{args.tokenizer_from}`. Each run: {args.budget_minutes:g} min of optimizer steps. "
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | schedule | latent shift | object aux | state input | E | seeds S | SR | PSR | "
+        "| command | data | schedule | latent shift | object aux | state input | E | seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -213,7 +216,8 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         off, lift = m.get("cup_offset_m_min"), m.get("red_lift_m_max")
         lr = row.get("final_lr")
         lines.append(
-            f"| {commands.index(row['command']) + 1} | {row['schedule']} | {row.get('latent_shift', '-')} | "
+            f"| {commands.index(row['command']) + 1} | `{row.get('data', 'runs/sc/train')}` | "
+            f"{row['schedule']} | {row.get('latent_shift', '-')} | "
             f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
