@@ -260,7 +260,7 @@ class _Session:
                 self.log(
                     f"[record] episode {n + 1}/{self.episodes}  {k / rig.fps:5.1f}/{self.seconds:.0f} s  "
                     f"{fps:5.1f} fps  dropped {writer.counts['dropped_frames']}  "
-                    f"holds {loop.stats.arm_hold_ticks}"
+                    f"holds {loop.stats.arm_hold_ticks}  backlog {writer.backlog}"
                 )
 
         return on_step

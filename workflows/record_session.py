@@ -51,6 +51,7 @@ class RecordConfig:
     flush_interval: float = 1.0
     seed: int = 0
     auto: bool = False  # no keyboard even with a terminal
+    realtime: bool = False  # pace a scripted operator or a replay with the host clock
     dashboard: bool = False
     host: str = "127.0.0.1"
     port: int = 8080
@@ -78,8 +79,8 @@ class RecordConfig:
 
     @property
     def realtime_operator(self) -> bool:
-        """Live devices, the link and the real rig run on the host clock."""
-        return self.operator in ("live", "link") or self.rig == "real"
+        """Live devices, the link and the real rig run on the host clock; anything else when asked."""
+        return self.realtime or self.operator in ("live", "link") or self.rig == "real"
 
 
 def tracker_serials(left: str, right: str) -> dict[str, str]:

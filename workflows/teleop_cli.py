@@ -233,6 +233,11 @@ def _add_record(sub) -> None:
         help="no keyboard: start each episode at once, record --seconds, keep (default without a terminal)",
     )  # fmt: skip
     r.add_argument(
+        "--realtime", action="store_true",
+        help="pace a scripted operator or a replay with the host clock, as a lab session runs (a soak); "
+        "live devices, the link and the real rig always run in real time",
+    )  # fmt: skip
+    r.add_argument(
         "--dashboard", action="store_true",
         help="drive and watch the session from the browser dashboard (its buttons replace the keyboard)",
     )  # fmt: skip
