@@ -27,13 +27,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/lima_tiny.md"))
     ap.add_argument("--train-steps", type=int, default=30)
-    ap.add_argument("--act-steps", type=int, default=24)
+    ap.add_argument("--act-steps", type=int, default=48)
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every thread placement")
     args = ap.parse_args()
     torch.set_num_threads(2)
     from lima.configuration_lima import preset
-    from lima.policy import Policy
     from lima.trainer import TrainConfig, train
-    from robots.sim_rig import SimRig
     from workflows.machine import describe
 
     tmp = Path(tempfile.mkdtemp(prefix="lima_bench_"))
@@ -55,33 +54,11 @@ def main() -> None:
                   "wall_s_including_setup": wall},
     }  # fmt: skip
     cfg = preset("tiny")
-    with SimRig(image_size=(128, 128)) as rig:
-        obs = rig.reset(0)
-        lat = {}
-        for mode in ("sync", "async"):
-            # async on 2 cores: one intra-op thread each for the Dreamer worker and the Refiner, so the
-            # two systems do not oversubscribe the cores
-            torch.set_num_threads(2 if mode == "sync" else 1)
-            policy = Policy.load(run, instruction="stack")
-            policy.runtime.set_asynchronous(mode == "async")
-            policy.act(obs)  # warm-up
-            policy.reset()
-            times = []
-            for _ in range(args.act_steps):
-                t = time.perf_counter()
-                policy.act(obs)
-                times.append(time.perf_counter() - t)
-            st = policy.runtime.stats
-            lat[mode] = {
-                "wall_per_step_s": statistics.mean(times),
-                "dreamer_s": statistics.median(st.dreamer_s),
-                "refiner_s": statistics.median(st.refiner_s),
-                "amortized_s": st.amortized_latency_s(cfg.delta_t),
-                "dreamer_calls": len(st.dreamer_started_at),
-            }
-            policy.close()
+    lat = _inference(run, args.act_steps, args.rounds)
     results["chunk_smoothing"] = _smoothing_options(tmp / "eps")
-    sync, asy = lat["sync"], lat["async"]
+    sync = lat["sync"]
+    best = min((k for k in lat if k != "sync"), key=lambda k: lat[k]["wall_per_step_s"])
+    asy = lat[best]
     sync_latency = sync["dreamer_s"] + sync["refiner_s"]
     # the paper's amortized latency from the uncontended T_D and T_R (measured in the synchronous run)
     amortized = (sync["dreamer_s"] + cfg.delta_t * sync["refiner_s"]) / cfg.delta_t
@@ -90,6 +67,7 @@ def main() -> None:
         "amortized_s": amortized,
         "ratio_amortized_over_sync": amortized / sync_latency,
         "ratio_wall_async_over_sync": asy["wall_per_step_s"] / sync["wall_per_step_s"],
+        "fastest_async": best,
         "delta_t": cfg.delta_t,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -110,11 +88,25 @@ def main() -> None:
         f"- Synchronous (Dreamer every step): {sync_latency * 1e3:.1f} ms per chunk; asynchronous amortized "
         f"(T_D + {cfg.delta_t} T_R) / {cfg.delta_t} = {inf['amortized_s'] * 1e3:.1f} ms: ratio "
         f"**{inf['ratio_amortized_over_sync']:.2f}** (paper 0.72, goal <= 0.6).",
-        f"- Measured wall time per runtime step, Dreamer on its worker thread (1 intra-op thread each): "
-        f"asynchronous {asy['wall_per_step_s'] * 1e3:.1f} ms against synchronous "
-        f"{sync['wall_per_step_s'] * 1e3:.1f} ms (ratio {inf['ratio_wall_async_over_sync']:.2f}): on 2 CPU "
-        "cores the worker and the Refiner share the machine, so the measured gain is smaller than the "
-        "formula's.",
+        f"- Measured wall time per runtime step, fastest placement ({best}): asynchronous "
+        f"{asy['wall_per_step_s'] * 1e3:.1f} ms against synchronous {sync['wall_per_step_s'] * 1e3:.1f} ms: "
+        f"ratio **{inf['ratio_wall_async_over_sync']:.2f}** (goal <= 0.6).",
+        "",
+        "## Thread placement of the asynchronous runtime (2 cores)",
+        "",
+        f"Wall time per runtime step over {args.act_steps} steps, median of {args.rounds} interleaved "
+        "rounds; "
+        "threads = intra-op threads (`lima.runtime.RuntimeThreads`): the Refiner's run on the calling "
+        "thread, the Dreamer's on its worker. The synchronous run uses 2 threads for both.",
+        "",
+        "| placement | wall per step, ms | / synchronous | Dreamer T_D, ms | Refiner T_R, ms |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {k} | {v['wall_per_step_s'] * 1e3:.1f} | "
+            f"{v['wall_per_step_s'] / sync['wall_per_step_s']:.2f} | "
+            f"{v['dreamer_s'] * 1e3:.1f} | {v['refiner_s'] * 1e3:.1f} |"
+            for k, v in lat.items()
+        ],
         "",
     ]
     lines += [
@@ -134,6 +126,53 @@ def main() -> None:
     ]
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+def _placements() -> dict:
+    from lima.runtime import RuntimeThreads
+
+    return {
+        "sync": (False, RuntimeThreads(refiner=2)),
+        "PyTorch's defaults": (True, RuntimeThreads()),
+        "Refiner 1, Dreamer 1": (True, RuntimeThreads(dreamer=1, refiner=1)),
+        "Refiner 2, Dreamer 1": (True, RuntimeThreads(dreamer=1, refiner=2)),
+        "Refiner 1, Dreamer 1 at nice +10": (True, RuntimeThreads(dreamer=1, refiner=1, dreamer_nice=10)),
+        "Refiner 2, Dreamer 1 at nice +10": (True, RuntimeThreads(dreamer=1, refiner=2, dreamer_nice=10)),
+    }
+
+
+def _inference(run: Path, act_steps: int, rounds: int) -> dict:
+    """Each thread placement's wall time per step (and its T_D, T_R), interleaved over ``rounds``."""
+    from lima.policy import Policy
+    from robots.sim_rig import SimRig
+
+    per: dict[str, list[dict]] = {}
+    with SimRig(image_size=(128, 128)) as rig:
+        obs = rig.reset(0)
+        for _ in range(rounds):
+            for name, (asynchronous, threads) in _placements().items():
+                torch.set_num_threads(2)  # each placement starts from a fresh process's setting
+                policy = Policy.load(run, instruction="stack", asynchronous=asynchronous, threads=threads)
+                policy.act(obs)  # warm-up
+                policy.reset()
+                times = []
+                for _ in range(act_steps):
+                    t = time.perf_counter()
+                    policy.act(obs)
+                    times.append(time.perf_counter() - t)
+                st = policy.runtime.stats
+                per.setdefault(name, []).append({
+                    "wall_per_step_s": statistics.mean(times),
+                    "dreamer_s": statistics.median(st.dreamer_s),
+                    "refiner_s": statistics.median(st.refiner_s),
+                    "amortized_s": st.amortized_latency_s(policy.config.delta_t),
+                    "dreamer_calls": len(st.dreamer_started_at),
+                })  # fmt: skip
+                policy.close()
+    return {
+        name: {key: statistics.median(r[key] for r in runs) for key in runs[0]} | {"rounds": runs}
+        for name, runs in per.items()
+    }
 
 
 def _smoothing_options(episodes: Path) -> dict:

@@ -1,10 +1,12 @@
 """SimRig performance on one core: physics real-time factor, render time per camera, and the full rig
 (physics + three cameras) at 30 fps — side by side with MuJoCo's stock ``mujoco.Renderer`` as the peer,
-at its default 4x multisampling, on the same scene without and with shadows.
+at its default 4x multisampling, on the same scene without and with shadows. Then the full rig on
+both cores, cameras rendered in the caller against in two worker processes.
 
     .venv/bin/python -m benchmarks.bench_sim_rig [--out benchmarks/results/sim_rig.md] [--cpu 0]
 
-Pins the process (and Mesa llvmpipe's rasterizer threads) to one core before any GL context exists.
+Pins the process (and Mesa llvmpipe's rasterizer threads) to one core before any GL context exists, and
+unpins it for the two-core part.
 """
 
 from __future__ import annotations
@@ -52,6 +54,8 @@ def main() -> None:
         results["full_rig_224_3cams_30fps"] = _full_rig(args.steps)
     finally:
         rig.close()
+    os.sched_setaffinity(0, range(os.cpu_count() or 1))  # the render workers need the second core
+    results["two_cores_224_3cams"] = _two_cores(args.steps)
     _write(args.out, results)
 
 
@@ -146,6 +150,59 @@ def _full_rig(steps: int) -> dict:
     }
 
 
+def _two_cores(steps: int) -> dict:
+    """4. The full rig on every core: rendering in the caller against ``render_workers = 2``, for a
+    caller that reads each frame's images at once (a policy) and one that hands them on and reads them
+    after the next step (the recorder's encoder). A hash of every image checks the modes agree."""
+    import hashlib
+
+    from robots.sim_rig import SimRig, SimRigConfig
+    from robots.tasks.stack_cup_script import StackCupScript
+
+    out: dict = {}
+    for workers in (0, 2):
+        for reader in ("at_once", "handed_on"):
+            rig = SimRig(SimRigConfig(image_size=(224, 224), render_workers=workers))
+            try:
+                rig.reset(1)
+                traj = StackCupScript(rig).grasp_phase()
+                n = min(steps, round(traj.duration * rig.fps))
+                digest = hashlib.sha256()
+
+                def take(images, d=digest, cams=rig.camera_names):
+                    for c in cams:
+                        d.update(images[c].tobytes())
+
+                obs = rig.observe()
+                take(obs.images)
+                held = None
+                t0 = time.perf_counter()
+                for k in range(n):
+                    rig.command(traj.at((k + 1) / rig.fps))
+                    rig.step()
+                    if held is not None:
+                        take(held)
+                        held = None
+                    obs = rig.observe()
+                    if reader == "at_once":
+                        take(obs.images)
+                    else:
+                        held = obs.images
+                if held is not None:
+                    take(held)
+                wall = time.perf_counter() - t0
+            finally:
+                rig.close()
+            out[f"workers{workers}_{reader}"] = {
+                "control_steps": n,
+                "ms_per_control_step": 1000 * wall / n,
+                "real_time_factor": (n / rig.fps) / wall,
+                "images_sha256": digest.hexdigest(),
+            }
+    out["images_identical"] = len({v["images_sha256"] for v in out.values() if isinstance(v, dict)}) == 1
+    return out
+
+
 def _write(path: Path, r: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.with_suffix(".json").write_text(json.dumps(r, indent=2) + "\n")
@@ -186,6 +243,32 @@ def _write(path: Path, r: dict) -> None:
         "",
         f"- {f['ms_per_control_step']:.1f} ms per control step against a {f['budget_ms']:.1f} ms budget "
         f"at 30 fps: real-time factor **{f['real_time_factor']:.2f}x** (target: > 1)",
+        "",
+    ]
+    t = r["two_cores_224_3cams"]
+    lines += [
+        "## Full rig on both cores: the cameras rendered in worker processes (`render_workers = 2`)",
+        "",
+        "Physics + three 224x224 cameras every control step, unpinned. `robots/render_pool.py` renders",
+        "in two processes (MuJoCo's bindings hold the GIL while rendering, so threads cannot overlap);",
+        "a caller that reads the images at once gets its cameras side by side, one that hands them on",
+        "(the recorder's encoder reads them after the next step) also overlaps them with the physics.",
+        "",
+        "| images | rendered in the caller, ms (RTF) | `render_workers = 2`, ms (RTF) | speed-up |",
+        "|---|---|---|---|",
+    ]
+    for reader, label in (("at_once", "read at once (a policy)"), ("handed_on", "handed on (recording)")):
+        a, b = t[f"workers0_{reader}"], t[f"workers2_{reader}"]
+        lines.append(
+            f"| {label} | {a['ms_per_control_step']:.1f} ({a['real_time_factor']:.2f}x) | "
+            f"{b['ms_per_control_step']:.1f} (**{b['real_time_factor']:.2f}x**) | "
+            f"{a['ms_per_control_step'] / b['ms_per_control_step']:.2f}x |"
+        )
+    same = "identical, byte for byte" if t["images_identical"] else "DIFFERENT"
+    lines += [
+        "",
+        f"Every image of the four runs hashed: {same}"
+        " (`tests/test_render_pool.py` checks it frame by frame).",
         "",
     ]
     path.write_text("\n".join(lines))

@@ -20,7 +20,7 @@ from lima.checkpoint import load_model
 from lima.chunk_blend import ChunkBlender
 from lima.intent_lag import lag_steps
 from lima.observation import encode_observation
-from lima.runtime import AsyncRuntime
+from lima.runtime import CPU_THREADS, AsyncRuntime, RuntimeThreads
 from robots.errors import ConfigError
 
 
@@ -33,9 +33,11 @@ class Policy:
         blend_steps: int = 4,
         sampling_noise: float | None = None,
         asynchronous: bool | None = None,
+        threads: RuntimeThreads | None = None,
     ):
         """``sampling_noise`` (the bridge sampler's noise scale, 0 = deterministic) and ``asynchronous``
-        (False: the Dreamer on every call) override the run's inference settings; None keeps them."""
+        (False: the Dreamer on every call) override the run's inference settings; None keeps them.
+        ``threads``: where the runtime's compute runs on a CPU (default :data:`CPU_THREADS`)."""
         import dataclasses
 
         self.model, self.state_info = model, state
@@ -47,7 +49,8 @@ class Policy:
         self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
         self.instruction = instruction or ""
-        self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.asynchronous)
+        self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.asynchronous,
+                                    threads if threads is not None else CPU_THREADS)  # fmt: skip
         self.generator = torch.Generator().manual_seed(0)
         # the data's control rate, which turns the intent's age into steps; every run trained with an
         # intent lag has it saved (runs without one never need it)

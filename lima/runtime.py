@@ -6,15 +6,22 @@ while it runs, the Refiner keeps using the previous intent, and the new one repl
 The very first step waits for the first intent. ``asynchronous=False`` (the ablation) runs the Dreamer
 inline every step. Counters say exactly when each system ran, and ``intent_obs`` which observation
 the intent in use came from (its age shifts the Refiner's prior, :mod:`lima.intent_lag`).
+
+On a CPU the two systems share the cores, so where their threads go decides how much the overlap buys
+(:class:`RuntimeThreads`). PyTorch's OpenMP thread count is per calling thread, and a thread it did not
+start (the Dreamer's worker) begins with one OpenMP thread per core: left alone, the Dreamer and the
+Refiner together run more compute threads than there are cores.
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 
@@ -38,6 +45,18 @@ class RuntimeStats:
         return (td + delta_t * tr) / delta_t
 
 
+class RuntimeThreads(NamedTuple):
+    """Where the runtime's compute runs (CPU). None leaves a setting as PyTorch has it."""
+
+    dreamer: int | None = None  # intra-op threads of the Dreamer's worker thread
+    refiner: int | None = None  # intra-op threads of the thread that calls :meth:`AsyncRuntime.step`
+    dreamer_nice: int = 0  # added niceness of the Dreamer's worker thread (Linux: per thread)
+
+
+# what a Policy uses unless told otherwise: chosen by measurement (benchmarks/results/lima_tiny.md)
+CPU_THREADS = RuntimeThreads()
+
+
 class AsyncRuntime:
     """``dream(obs) -> z_int`` slow, ``refine(obs, z_int) -> chunk`` fast."""
 
@@ -47,18 +66,45 @@ class AsyncRuntime:
         refine: Callable[[dict, torch.Tensor], torch.Tensor],
         delta_t: int = 4,
         asynchronous: bool = True,
+        threads: RuntimeThreads | None = None,
     ):
         if delta_t < 1:
             raise ConfigError(f"delta_t must be >= 1, got {delta_t}")
+        threads = threads or RuntimeThreads()
+        for name in ("dreamer", "refiner"):
+            n = getattr(threads, name)
+            if n is not None and not (isinstance(n, int) and n >= 1):
+                raise ConfigError(f"RuntimeThreads.{name} must be an int >= 1 or None, got {n!r}")
+        if not (isinstance(threads.dreamer_nice, int) and 0 <= threads.dreamer_nice <= 19):
+            raise ConfigError(
+                f"RuntimeThreads.dreamer_nice must be an int in [0, 19], got {threads.dreamer_nice!r}"
+            )
         self.dream_fn, self.refine_fn, self.delta_t, self.asynchronous = dream, refine, delta_t, asynchronous
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="dreamer") if asynchronous else None
+        self.threads = threads
+        self._pool = self._worker() if asynchronous else None
+        self._caller_threads_set = False
         self._lock = threading.Lock()
         self.reset()
+
+    def _worker(self) -> ThreadPoolExecutor:
+        return ThreadPoolExecutor(1, thread_name_prefix="dreamer", initializer=self._init_worker)
+
+    def _init_worker(self) -> None:
+        if self.threads.dreamer is not None:
+            torch.set_num_threads(self.threads.dreamer)
+        if self.threads.dreamer_nice and hasattr(os, "setpriority"):
+            try:  # on Linux a thread's id names it to setpriority, so this nices the worker alone
+                tid = threading.get_native_id()
+                os.setpriority(
+                    os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.threads.dreamer_nice
+                )
+            except OSError:
+                pass  # not permitted here: the worker keeps the caller's priority
 
     def set_asynchronous(self, asynchronous: bool) -> None:
         """Switch between the asynchronous runtime and the ablation (the Dreamer on every call)."""
         if asynchronous and self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="dreamer")
+            self._pool = self._worker()
         self.asynchronous = asynchronous
         self.reset()
 
@@ -83,6 +129,10 @@ class AsyncRuntime:
         return z
 
     def step(self, obs: dict) -> torch.Tensor:
+        if not self._caller_threads_set:
+            self._caller_threads_set = True
+            if self.threads.refiner is not None:
+                torch.set_num_threads(self.threads.refiner)
         k = self.stats.steps
         if not self.asynchronous:
             self.stats.dreamer_started_at.append(k)

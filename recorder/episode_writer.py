@@ -150,7 +150,7 @@ class EpisodeWriter:
                 [np.asarray(object_poses[n], float).reshape(7) for n in self.meta.object_names]
             )  # type: ignore[index]
         jpegs: list[Future] = [
-            self._pool.submit(encode_jpeg, obs.images[c], self.config.jpeg_quality)
+            self._pool.submit(_encode_camera, obs.images, c, self.config.jpeg_quality)
             for c in self.meta.camera_names
         ]
         sides = ("left", "right")
@@ -412,6 +412,12 @@ class EpisodeWriter:
 
 
 _STOP = object()
+
+
+def _encode_camera(images, camera: str, quality: int) -> bytes:
+    """One camera's JPEG, read from the frame's images on the encoder's thread: images still being
+    rendered (:class:`robots.render_pool.FrameImages`) are waited for there, never on the control loop."""
+    return encode_jpeg(images[camera], quality)
 
 
 def _fsync(path: Path) -> None:

@@ -12,6 +12,7 @@ was clamped is reported, never silently dropped. Malformed targets (wrong shape,
 from __future__ import annotations
 
 import abc
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -29,7 +30,9 @@ class Observation:
     t_ns: int  # when the joint state was read
     q: np.ndarray  # (56,) joint positions, rad, in the 56-vector layout
     qd: np.ndarray  # (56,) joint velocities, rad/s
-    images: dict[str, np.ndarray]  # camera name -> (H, W, 3) uint8 RGB
+    # camera name -> (H, W, 3) uint8 RGB; a mapping that may still be rendering (SimRig's render pool:
+    # reading an image waits for it)
+    images: Mapping[str, np.ndarray]
     image_t_ns: dict[str, int]  # camera name -> capture time stamp
     pose_base_wrist: dict[str, np.ndarray]  # side -> (7,) wrist pose in the rig base frame (xyz, wxyz)
     p_wrist_fingertips: dict[str, np.ndarray]  # side -> (5, 3) fingertips (thumb..pinky) in the wrist frame

@@ -19,6 +19,7 @@ from robots.errors import ClosedError, CommandError, ConfigError, DescriptionErr
 from robots.layout import JOINT_NAMES, as_vector, joint_limits
 from robots.mjcf_scene import SceneOptions, build_rig_spec, fingertip_site, wrist_site
 from robots.offscreen import CameraRenderer
+from robots.render_pool import RenderPool
 from robots.rig import CommandFilter, CommandReport, Observation, Rig, TaskOutcome
 from robots.rig_description import RigDescription, home_configuration
 from robots.rotations import matrix_to_quat
@@ -36,6 +37,9 @@ class SimRigConfig:
     cameras: tuple[str, ...] | None = None  # cameras to render; None = all three
     render: bool = True  # render camera images in observe()
     shadows: bool = False  # many times slower in software rendering (benchmarks/results/sim_rig.md)
+    # camera rendering in this many worker processes (robots/render_pool.py), beside the physics;
+    # 0: in the calling thread. Same images byte for byte either way.
+    render_workers: int = 0
     task: str | None = "stack_cup"  # registered task whose objects are added; None = empty table
     velocity_scale: float = 1.0  # per-step rate limit as a fraction of the rated joint velocities
     description: RigDescription = field(default_factory=RigDescription)  # rig geometry and hand model
@@ -45,6 +49,8 @@ class SimRigConfig:
             raise ConfigError(f"fps must be a positive number, got {self.fps}")
         if not 0 < self.max_physics_dt <= 0.01:
             raise ConfigError(f"max_physics_dt must be in (0, 0.01] s, got {self.max_physics_dt}")
+        if not (isinstance(self.render_workers, int) and 0 <= self.render_workers <= 8):
+            raise ConfigError(f"render_workers must be an int in [0, 8], got {self.render_workers!r}")
         h, w = self.image_size
         if not (isinstance(h, int) and isinstance(w, int) and 16 <= h <= 2160 and 16 <= w <= 3840):
             raise ConfigError(
@@ -96,6 +102,7 @@ class SimRig(Rig):
         if unknown:
             raise ConfigError(f"unknown cameras {sorted(unknown)}; the rig has {list(all_cams)}")
         self._renderer: CameraRenderer | None = None
+        self._render_pool: RenderPool | None = None
 
         self.limits = joint_limits()
         self.filter = CommandFilter(self.limits, self.period, config.velocity_scale)
@@ -168,7 +175,10 @@ class SimRig(Rig):
             tips[side] = (d.site_xpos[self._tip_sites[side]] - p_w) @ R_w  # R_w^T (p - p_w), row-wise
         want_images = self.config.render if images is None else images
         images, image_t = {}, {}
-        if want_images:
+        if want_images and self.config.render_workers and self.camera_names:
+            images = self._pool().submit(d)  # rendered beside the next physics step, read when needed
+            image_t = dict.fromkeys(self.camera_names, t_ns)
+        elif want_images:
             for cam in self.camera_names:
                 images[cam] = self.render(cam)
                 image_t[cam] = time.monotonic_ns()
@@ -188,6 +198,9 @@ class SimRig(Rig):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self._render_pool is not None:
+            self._render_pool.close()
+            self._render_pool = None
         self._closed = True
 
     # --- simulation extras ---------------------------------------------------------------------
@@ -197,6 +210,13 @@ class SimRig(Rig):
             h, w = self.config.image_size
             self._renderer = CameraRenderer(self.model, h, w, shadows=self.config.shadows)
         return self._renderer.render(self.data, camera)
+
+    def _pool(self) -> RenderPool:
+        if self._render_pool is None:
+            h, w = self.config.image_size
+            workers, shadows = self.config.render_workers, self.config.shadows
+            self._render_pool = RenderPool(self.model, self.camera_names, h, w, workers, shadows=shadows)
+        return self._render_pool
 
     def task_status(self) -> TaskStatus:
         """The task's instantaneous stages and success (latched progress: ``self.tracker``)."""

@@ -131,3 +131,27 @@ def test_a_tiny_checkpoint_evaluates_to_a_well_formed_report(episodes_64, tmp_pa
     )
     with pytest.raises(ValueError, match="LiMA runs only"):
         choose_policy("scripted", "stack_cup", sampling_noise=0.0)
+
+
+def test_the_evaluators_rig_replays_a_recording_into_the_same_observations(episodes_64):
+    """The seam between recording and closed-loop evaluation: on the episode's seed, the rig the
+    evaluator builds, sent the recorded commands, observes the recorded states exactly and images that
+    JPEG-encode to the recorded ones, frame by frame: a policy sees in evaluation what it trained on."""
+    from recorder.episode_file import load_episode
+    from recorder.image_codec import decode_jpeg, encode_jpeg
+    from robots.sim_rig import SimRig, SimRigConfig
+
+    path = sorted(episodes_64.glob("episode_*.h5"))[0]
+    ep = load_episode(path)
+    config = EvalConfig(image_size=64)
+    size = (config.image_size, config.image_size)
+    with SimRig(SimRigConfig(fps=config.fps, task=config.task, image_size=size, render=False)) as rig:
+        rig.reset(int(ep["attrs"]["seed"]))
+        for t in range(len(ep["action"])):
+            obs = rig.observe(images=True)
+            assert np.array_equal(obs.q, ep["state"][t]), t
+            for cam, frames in ep["images"].items():
+                live = decode_jpeg(encode_jpeg(obs.images[cam], int(ep["attrs"]["jpeg_quality"])))
+                assert np.array_equal(live, frames[t]), (t, cam)
+            rig.command(ep["action"][t])
+            rig.step()
