@@ -70,7 +70,8 @@ def _markdown(d: dict) -> str:
             "",
             f"Command: `{d['bench_command']}` (nothing else running). It runs "
             f"`{' '.join(['lima-teleop', *d['command'][3:]])}` and samples the process every "
-            f"{c['sample_s']:g} s; windows: {c['window_s']:g} s, the first after a {c['warmup_s']:g} s warm-up.",
+            f"{c['sample_s']:g} s; windows: {c['window_s']:g} s, the first after a {c['warmup_s']:g} s "
+            "warm-up.",
             "",
             "| what | measured |",
             "|---|---|",

@@ -41,7 +41,10 @@ def test_worker_images_are_the_callers_images_byte_for_byte_while_physics_runs_o
                     for cam in rig.camera_names:
                         assert np.array_equal(images[cam], expected[0][cam]), cam
                     expected.pop(0)
-            differs = [not np.array_equal(a, b) for a, b in zip(expected[0].values(), pending[0].values())]
+            differs = [
+                not np.array_equal(a, b)
+                for a, b in zip(expected[0].values(), pending[0].values(), strict=True)
+            ]
             assert not any(differs)
         finally:
             reference.close()
@@ -54,7 +57,7 @@ def test_a_rig_with_render_workers_observes_what_one_without_does():
     ):
         for seed in (3, 4):
             a, b = pooled.reset(seed), plain.reset(seed)
-            for t_a, t_b in zip(_moves(pooled, 6, seed), _moves(plain, 6, seed)):
+            for t_a, t_b in zip(_moves(pooled, 6, seed), _moves(plain, 6, seed), strict=True):
                 pooled.command(t_a), plain.command(t_b)
                 pooled.step(), plain.step()
             a, b = pooled.observe(), plain.observe()
