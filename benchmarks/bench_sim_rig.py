@@ -150,57 +150,62 @@ def _full_rig(steps: int) -> dict:
     }
 
 
-def _two_cores(steps: int) -> dict:
+def _two_cores(steps: int, rounds: int = 3) -> dict:
     """4. The full rig on every core: rendering in the caller against ``render_workers = 2``, for a
-    caller that reads each frame's images at once (a policy) and one that hands them on and reads them
-    after the next step (the recorder's encoder). A hash of every image checks the modes agree."""
+    caller that reads each frame's images at once (a policy) and one that hands them on, reading frame
+    k's after frame k + 1 is observed (the recorder's encoder threads). Median of ``rounds``
+    interleaved runs (this machine's speed drifts); a hash of every image checks the modes agree."""
+    runs: dict[str, list[dict]] = {}
+    for _ in range(rounds):
+        for workers in (0, 2):
+            for reader in ("at_once", "handed_on"):
+                run = _two_core_run(steps, workers, reader)
+                runs.setdefault(f"workers{workers}_{reader}", []).append(run)
+    out: dict = {}
+    for key, rs in runs.items():
+        best = sorted(rs, key=lambda r: r["ms_per_control_step"])[len(rs) // 2]
+        out[key] = best | {"rounds_ms": [r["ms_per_control_step"] for r in rs]}
+    out["images_identical"] = len({r["images_sha256"] for rs in runs.values() for r in rs}) == 1
+    return out
+
+
+def _two_core_run(steps: int, workers: int, reader: str) -> dict:
     import hashlib
 
     from robots.sim_rig import SimRig, SimRigConfig
     from robots.tasks.stack_cup_script import StackCupScript
 
-    out: dict = {}
-    for workers in (0, 2):
-        for reader in ("at_once", "handed_on"):
-            rig = SimRig(SimRigConfig(image_size=(224, 224), render_workers=workers))
-            try:
-                rig.reset(1)
-                traj = StackCupScript(rig).grasp_phase()
-                n = min(steps, round(traj.duration * rig.fps))
-                digest = hashlib.sha256()
+    rig = SimRig(SimRigConfig(image_size=(224, 224), render_workers=workers))
+    try:
+        rig.reset(1)
+        traj = StackCupScript(rig).grasp_phase()
+        n = min(steps, round(traj.duration * rig.fps))
+        digest = hashlib.sha256()
 
-                def take(images, d=digest, cams=rig.camera_names):
-                    for c in cams:
-                        d.update(images[c].tobytes())
+        def take(images, d=digest, cams=rig.camera_names):
+            for c in cams:
+                d.update(images[c].tobytes())
 
-                obs = rig.observe()
-                take(obs.images)
-                held = None
-                t0 = time.perf_counter()
-                for k in range(n):
-                    rig.command(traj.at((k + 1) / rig.fps))
-                    rig.step()
-                    if held is not None:
-                        take(held)
-                        held = None
-                    obs = rig.observe()
-                    if reader == "at_once":
-                        take(obs.images)
-                    else:
-                        held = obs.images
-                if held is not None:
-                    take(held)
-                wall = time.perf_counter() - t0
-            finally:
-                rig.close()
-            out[f"workers{workers}_{reader}"] = {
-                "control_steps": n,
-                "ms_per_control_step": 1000 * wall / n,
-                "real_time_factor": (n / rig.fps) / wall,
-                "images_sha256": digest.hexdigest(),
-            }
-    out["images_identical"] = len({v["images_sha256"] for v in out.values() if isinstance(v, dict)}) == 1
-    return out
+        lag = 0 if reader == "at_once" else 1  # handed on: frame k is read once frame k + 1 is observed
+        held = [rig.observe().images]
+        t0 = time.perf_counter()
+        for k in range(n):
+            rig.command(traj.at((k + 1) / rig.fps))
+            rig.step()
+            held.append(rig.observe().images)
+            while len(held) > lag:
+                take(held.pop(0))
+        while held:
+            take(held.pop(0))
+        wall = time.perf_counter() - t0
+    finally:
+        rig.close()
+    return {
+        "control_steps": n,
+        "ms_per_control_step": 1000 * wall / n,
+        "real_time_factor": (n / rig.fps) / wall,
+        "images_sha256": digest.hexdigest(),
+    }
 
 
 def _write(path: Path, r: dict) -> None:
@@ -252,7 +257,8 @@ def _write(path: Path, r: dict) -> None:
         "Physics + three 224x224 cameras every control step, unpinned. `robots/render_pool.py` renders",
         "in two processes (MuJoCo's bindings hold the GIL while rendering, so threads cannot overlap);",
         "a caller that reads the images at once gets its cameras side by side, one that hands them on",
-        "(the recorder's encoder reads them after the next step) also overlaps them with the physics.",
+        "(the recorder's encoder threads: frame k read after frame k + 1 is observed) also overlaps",
+        "them with the physics and with the next frame. Median of 3 interleaved runs per row.",
         "",
         "| images | rendered in the caller, ms (RTF) | `render_workers = 2`, ms (RTF) | speed-up |",
         "|---|---|---|---|",

@@ -21,11 +21,16 @@ visual fields afterwards (a recoloured geom) reaches only the caller's own rende
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import mmap
+import os
 import pickle
+import socket
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator, Mapping
 from multiprocessing import shared_memory
+from multiprocessing.connection import Connection
 
 import mujoco
 import numpy as np
@@ -60,39 +65,49 @@ def _state_size(model: mujoco.MjModel) -> int:
     return _layout(mujoco.MjData(model))[-1][2]
 
 
-def _worker(model_bytes, height, width, shadows, state_name, image_name, slots, cameras, conn) -> None:
-    """A render process: for each (slot, camera indices) it is sent, render those cameras of that slot."""
+def _attach(name: str, size: int) -> mmap.mmap:
+    """A shared-memory block made by the rig's process, mapped here without registering it with this
+    process's resource tracker (which would unlink it when this process exits)."""
+    fd = os.open(f"/dev/shm/{name}", os.O_RDWR)
+    try:
+        return mmap.mmap(fd, size)
+    finally:
+        os.close(fd)
+
+
+def _serve(conn: Connection) -> None:
+    """A render process: for each (frame, slot, camera indices) it is sent, render those cameras of that
+    slot's state into that slot's images, and answer the frame."""
     from robots.offscreen import CameraRenderer
 
-    model = pickle.loads(model_bytes)
+    setup = conn.recv()
+    model_map = _attach(setup["model"], setup["model_bytes"])
+    model = pickle.loads(model_map[: setup["model_bytes"]])
+    model_map.close()
     data = mujoco.MjData(model)
-    state_shm = shared_memory.SharedMemory(state_name)
-    image_shm = shared_memory.SharedMemory(image_name)
-    try:
-        states = np.ndarray((slots, _state_size(model)), np.float64, state_shm.buf)
-        images = np.ndarray((slots, len(cameras), height, width, 3), np.uint8, image_shm.buf)
-        renderer = CameraRenderer(model, height, width, shadows=shadows)
-        conn.send("ready")
-        layout = _layout(data)
-        while True:
-            try:
-                msg = conn.recv()
-            except EOFError:  # the rig's process is gone
-                break
-            if msg is None:
-                break
-            frame, slot, cams = msg
-            s = states[slot]
-            for name, a, b in layout:
-                getattr(data, name).flat[:] = s[a:b]
-            for i in cams:
-                images[slot, i] = renderer.render(data, cameras[i])
-            conn.send(frame)
-        renderer.close()
-    finally:
-        del states, images
-        state_shm.close()
-        image_shm.close()
+    slots, h, w, cameras = setup["slots"], setup["height"], setup["width"], tuple(setup["cameras"])
+    layout = _layout(data)
+    state_map = _attach(setup["state"], 8 * slots * layout[-1][2])
+    image_map = _attach(setup["images"], slots * len(cameras) * h * w * 3)
+    states = np.ndarray((slots, layout[-1][2]), np.float64, state_map)
+    images = np.ndarray((slots, len(cameras), h, w, 3), np.uint8, image_map)
+    renderer = CameraRenderer(model, h, w, shadows=setup["shadows"])
+    conn.send("ready")
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:  # the rig's process is gone
+            break
+        if msg is None:
+            break
+        frame, slot, cams = msg
+        s = states[slot]
+        for name, a, b in layout:
+            getattr(data, name).flat[:] = s[a:b]
+        for i in cams:
+            images[slot, i] = renderer.render(data, cameras[i])
+        conn.send(frame)
+    renderer.close()
 
 
 class FrameImages(Mapping):
@@ -162,27 +177,44 @@ class RenderPool:
         # so waiting for one worker never blocks a submit or a wait on another
         self._answered = [-1] * workers
         self._reply_locks = [threading.Lock() for _ in range(workers)]
-        ctx = mp.get_context("spawn")  # a forked GL context is unusable; spawn starts clean
         model_bytes = pickle.dumps(model)
-        self._procs, self._conns = [], []
+        self._model_shm = shared_memory.SharedMemory(create=True, size=len(model_bytes))
+        self._model_shm.buf[: len(model_bytes)] = model_bytes
+        setup = {
+            "model": self._model_shm.name, "model_bytes": len(model_bytes), "state": self._state_shm.name,
+            "images": self._image_shm.name, "slots": slots, "height": height, "width": width,
+            "cameras": list(self.cameras), "shadows": bool(shadows),
+        }  # fmt: skip
+        self._procs: list[subprocess.Popen] = []
+        self._conns: list[Connection] | None = []
         try:
             for _ in range(workers):
-                mine, theirs = ctx.Pipe()
-                p = ctx.Process(
-                    target=_worker,
-                    args=(model_bytes, height, width, shadows, self._state_shm.name, self._image_shm.name,
-                          slots, self.cameras, theirs),
-                    daemon=True, name="render-worker",
-                )  # fmt: skip
-                p.start()
-                theirs.close()
-                self._procs.append(p)
-                self._conns.append(mine)
+                self._start_worker(setup)
             for i in range(workers):
                 self._reply(i, "ready")
         except BaseException:
             self.close()
             raise
+        finally:
+            self._free(self._model_shm)  # every worker has its copy of the model (or failed)
+            self._model_shm = None
+
+    def _start_worker(self, setup: dict) -> None:
+        """A fresh interpreter running this module (not a fork: a forked GL context is unusable; not
+        multiprocessing's spawn, which re-runs the caller's main script in the child)."""
+        mine, theirs = socket.socketpair()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "robots.render_pool", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            )  # fmt: skip
+        finally:
+            theirs.close()
+        conn = Connection(mine.detach())
+        self._procs.append(proc)
+        self._conns.append(conn)
+        conn.send(setup)  # small: it fits the socket's buffer, so a child that died cannot block this
 
     def submit(self, data: mujoco.MjData) -> FrameImages:
         """Start rendering every camera of ``data``'s current state; returns without waiting."""
@@ -205,7 +237,7 @@ class RenderPool:
                 try:
                     self._conns[w].send((frame, slot, cams))
                 except OSError as exc:  # its end of the pipe is gone
-                    code = self._procs[w].exitcode
+                    code = self._procs[w].poll()
                     raise RenderError(f"render worker {w} died (exit code {code}): {exc}") from exc
             images = FrameImages(self, slot, frame, sorted(jobs))
             self._pending[slot] = images
@@ -241,14 +273,14 @@ class RenderPool:
         waited = 0.0
         while not conn.poll(1.0):
             waited += 1.0
-            if not proc.is_alive():
-                raise RenderError(f"render worker {w} died (exit code {proc.exitcode})")
+            if proc.poll() is not None:
+                raise RenderError(f"render worker {w} died (exit code {proc.returncode})")
             if waited >= _REPLY_TIMEOUT_S:
                 raise RenderError(f"render worker {w} sent nothing for {waited:.0f} s")
         try:
             got = conn.recv()
         except EOFError as exc:
-            raise RenderError(f"render worker {w} closed its pipe (exit code {proc.exitcode})") from exc
+            raise RenderError(f"render worker {w} closed its pipe (exit code {proc.poll()})") from exc
         if expected is not None and got != expected:
             raise RenderError(f"render worker {w} answered {got!r}, expected {expected!r}")
         return got
@@ -265,25 +297,36 @@ class RenderPool:
             except (OSError, ValueError):
                 pass
         for p in getattr(self, "_procs", ()):
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-                p.join(timeout=5)
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
         for c in conns or ():
             c.close()
         self._procs = []
         for name in ("_states", "_images"):
             if hasattr(self, name):
                 delattr(self, name)
-        for name in ("_state_shm", "_image_shm"):
-            shm = getattr(self, name, None)
-            if shm is not None:
-                shm.close()
+        for name in ("_model_shm", "_state_shm", "_image_shm"):
+            self._free(getattr(self, name, None))
+            setattr(self, name, None)
+
+    @staticmethod
+    def _free(shm: shared_memory.SharedMemory | None) -> None:
+        if shm is not None:
+            shm.close()
+            try:
                 shm.unlink()
-                setattr(self, name, None)
+            except FileNotFoundError:
+                pass
 
     def __del__(self) -> None:
         try:
             self.close()
         except Exception:
             pass
+
+
+if __name__ == "__main__":  # a render worker, started by RenderPool with its end of a socket pair
+    _serve(Connection(int(sys.argv[1])))

@@ -3,6 +3,8 @@ worker is an error, never a hang."""
 
 import os
 import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -71,7 +73,7 @@ def test_a_dead_worker_is_an_error_not_a_hang():
         rig.observe().images.resolve()
         pool = rig._render_pool
         os.kill(pool._procs[0].pid, signal.SIGKILL)
-        pool._procs[0].join(timeout=10)
+        pool._procs[0].wait(timeout=10)
         with pytest.raises(RenderError, match="render worker 0"):
             images = rig.observe().images
             images.resolve()
@@ -97,3 +99,17 @@ def test_bad_pool_settings_are_named():
             RenderPool(rig.model, rig.camera_names, *SIZE, workers=0)
     with pytest.raises(ConfigError, match="render_workers"):
         SimRigConfig(render_workers=-1)
+
+
+def test_a_script_without_a_main_guard_can_use_render_workers(tmp_path):
+    """Workers are fresh interpreters running robots.render_pool, so nothing re-runs the caller's script
+    (multiprocessing's spawn would, and a script with no main guard would hang or fail)."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from robots.sim_rig import SimRig, SimRigConfig\n"
+        "with SimRig(SimRigConfig(image_size=(32, 32), render_workers=1)) as rig:\n"
+        "    print(sorted(k for k, v in rig.observe().images.items() if v.shape == (32, 32, 3)))\n"
+    )
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "['head', 'left_wrist', 'right_wrist']"
