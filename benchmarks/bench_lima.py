@@ -11,6 +11,7 @@ paper reports 0.325 s against 0.45 s (ratio 0.72) on its GPU setup; the goal her
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import subprocess
@@ -54,22 +55,18 @@ def main() -> None:
                   "wall_s_including_setup": wall},
     }  # fmt: skip
     cfg = preset("tiny")
-    lat = _inference(run, args.act_steps, args.rounds)
+    # the same runtime over a Dreamer as costly as the Refiner (the tiny recipe before issue 22: wider,
+    # deeper, four denoising steps), where overlapping the two systems can save the most
+    heavy_cfg = preset("tiny", dreamer_width=192, dreamer_depth=4, dreamer_steps=4)
+    heavy_tc = dataclasses.replace(tc, steps=5, warmup_steps=1, decay_steps=5)
+    heavy = train(tmp / "eps", tmp / "heavy", heavy_cfg, heavy_tc, progress=False)
     results["chunk_smoothing"] = _smoothing_options(tmp / "eps")
-    sync = lat["sync"]
-    best = min((k for k in lat if k != "sync"), key=lambda k: lat[k]["wall_per_step_s"])
-    asy = lat[best]
-    sync_latency = sync["dreamer_s"] + sync["refiner_s"]
-    # the paper's amortized latency from the uncontended T_D and T_R (measured in the synchronous run)
-    amortized = (sync["dreamer_s"] + cfg.delta_t * sync["refiner_s"]) / cfg.delta_t
-    results["inference"] = lat | {
-        "sync_latency_s": sync_latency,
-        "amortized_s": amortized,
-        "ratio_amortized_over_sync": amortized / sync_latency,
-        "ratio_wall_async_over_sync": asy["wall_per_step_s"] / sync["wall_per_step_s"],
-        "fastest_async": best,
-        "delta_t": cfg.delta_t,
-    }
+    results["inference"] = _summarize(_inference(run, args.act_steps, args.rounds), cfg.delta_t)
+    results["inference_heavy_dreamer"] = _summarize(_inference(heavy, args.act_steps, args.rounds),
+                                                    heavy_cfg.delta_t)  # fmt: skip
+    sync, inf = results["inference"]["sync"], results["inference"]
+    asy, best = inf[inf["fastest_async"]], inf["fastest_async"]
+    sync_latency = inf["sync_latency_s"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
     m, inf = results["machine"], results["inference"]
@@ -95,18 +92,17 @@ def main() -> None:
         "## Thread placement of the asynchronous runtime (2 cores)",
         "",
         f"Wall time per runtime step over {args.act_steps} steps, median of {args.rounds} interleaved "
-        "rounds; "
-        "threads = intra-op threads (`lima.runtime.RuntimeThreads`): the Refiner's run on the calling "
-        "thread, the Dreamer's on its worker. The synchronous run uses 2 threads for both.",
+        "rounds; threads = intra-op threads (`lima.runtime.RuntimeThreads`): the Refiner's run on the "
+        "calling thread, the Dreamer's on its worker. The synchronous run uses 2 threads for both.",
         "",
-        "| placement | wall per step, ms | / synchronous | Dreamer T_D, ms | Refiner T_R, ms |",
-        "|---|---|---|---|---|",
-        *[
-            f"| {k} | {v['wall_per_step_s'] * 1e3:.1f} | "
-            f"{v['wall_per_step_s'] / sync['wall_per_step_s']:.2f} | "
-            f"{v['dreamer_s'] * 1e3:.1f} | {v['refiner_s'] * 1e3:.1f} |"
-            for k, v in lat.items()
-        ],
+        "The tiny preset (its Dreamer is a small part of a step, so overlapping it saves little):",
+        "",
+        *_placement_table(inf),
+        "",
+        "The same runtime over a Dreamer about as costly as the Refiner (the tiny recipe before issue 22: "
+        "`dreamer_width=192, dreamer_depth=4, dreamer_steps=4`):",
+        "",
+        *_placement_table(results["inference_heavy_dreamer"]),
         "",
     ]
     lines += [
@@ -126,6 +122,44 @@ def main() -> None:
     ]
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+def _summarize(lat: dict, delta_t: int) -> dict:
+    """The placements' figures with the paper's amortized ratio (from the synchronous run's T_D, T_R)
+    and the fastest asynchronous placement's measured ratio."""
+    sync = lat["sync"]
+    best = min((k for k in lat if k != "sync"), key=lambda k: lat[k]["wall_per_step_s"])
+    sync_latency = sync["dreamer_s"] + sync["refiner_s"]
+    amortized = (sync["dreamer_s"] + delta_t * sync["refiner_s"]) / delta_t
+    return lat | {
+        "sync_latency_s": sync_latency,
+        "amortized_s": amortized,
+        "ratio_amortized_over_sync": amortized / sync_latency,
+        "ratio_wall_async_over_sync": lat[best]["wall_per_step_s"] / sync["wall_per_step_s"],
+        "fastest_async": best,
+        "delta_t": delta_t,
+    }
+
+
+def _placement_table(inf: dict) -> list[str]:
+    sync = inf["sync"]
+    rows = [
+        "| placement | wall per step, ms | / synchronous | Dreamer T_D, ms | Refiner T_R, ms |",
+        "|---|---|---|---|---|",
+    ]
+    for k in _placements():
+        v = inf[k]
+        rows.append(
+            f"| {k} | {v['wall_per_step_s'] * 1e3:.1f} | "
+            f"{v['wall_per_step_s'] / sync['wall_per_step_s']:.2f} "
+            f"| {v['dreamer_s'] * 1e3:.1f} | {v['refiner_s'] * 1e3:.1f} |"
+        )
+    rows.append(
+        f"\nFormula (T_D + {inf['delta_t']} T_R) / {inf['delta_t']} over T_D + T_R: "
+        f"{inf['ratio_amortized_over_sync']:.2f}; measured, fastest placement ({inf['fastest_async']}): "
+        f"**{inf['ratio_wall_async_over_sync']:.2f}**."
+    )
+    return rows
 
 
 def _placements() -> dict:

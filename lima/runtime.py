@@ -53,8 +53,11 @@ class RuntimeThreads(NamedTuple):
     dreamer_nice: int = 0  # added niceness of the Dreamer's worker thread (Linux: per thread)
 
 
-# what a Policy uses unless told otherwise: chosen by measurement (benchmarks/results/lima_tiny.md)
-CPU_THREADS = RuntimeThreads()
+# what a Policy uses unless told otherwise, chosen by measurement on 2 cores
+# (benchmarks/results/lima_tiny.md): the Refiner on both cores, the Dreamer's worker on one. Step wall time
+# against synchronous 0.81 (tiny) and 0.75 (a Dreamer as costly as the Refiner), where PyTorch's
+# defaults gave 0.94 and 0.71 and one thread each 1.04 and 0.78.
+CPU_THREADS = RuntimeThreads(dreamer=1, refiner=2)
 
 
 class AsyncRuntime:

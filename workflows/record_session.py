@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,6 +53,7 @@ class RecordConfig:
     seed: int = 0
     auto: bool = False  # no keyboard even with a terminal
     realtime: bool = False  # pace a scripted operator or a replay with the host clock
+    render_workers: int | None = None  # sim: camera render processes; None: 2 with 2+ cores, else 0
     dashboard: bool = False
     host: str = "127.0.0.1"
     port: int = 8080
@@ -121,7 +123,12 @@ class _Session:
             from robots.sim_rig import SimRig, SimRigConfig
 
             size = (c.image_size, c.image_size)
-            self.opened["rig"] = SimRig(SimRigConfig(fps=c.fps, task=c.task, image_size=size))
+            workers = c.render_workers
+            if workers is None:  # off the loop's core: late ticks 193 -> 1 a 13 s episode at 224 px
+                workers = 2 if len(os.sched_getaffinity(0)) >= 2 else 0
+            self.opened["rig"] = SimRig(
+                SimRigConfig(fps=c.fps, task=c.task, image_size=size, render_workers=workers)
+            )
         return self.opened["rig"]
 
     @contextlib.contextmanager

@@ -226,6 +226,11 @@ def _add_record(sub) -> None:
     r.add_argument("--fps", type=float, default=30.0)
     r.add_argument("--profile", type=Path, help="operator calibration profile")
     r.add_argument("--image-size", type=int, default=224)
+    r.add_argument(
+        "--render-workers", type=int, default=None, metavar="N",
+        help="sim: render the cameras in N worker processes, beside the control loop (default: 2 on a "
+        "machine with 2 or more cores, else 0 = in the loop); the images are the same either way",
+    )  # fmt: skip
     r.add_argument("--flush-interval", type=float, default=1.0, help="seconds between flushes to disk")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument(
