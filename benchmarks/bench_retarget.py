@@ -59,6 +59,8 @@ def main() -> None:
     _pinch(rt, profile, side, frames, results)
     _wrist_filter(rt, results)
     _live_latency(profile, tmp, results)
+    os.sched_setaffinity(0, range(os.cpu_count() or 1))  # the recording loop and its render workers
+    results["in_recording_loop"] = {str(w): _in_recording_loop(w, tmp) for w in (0, 2)}
     _write(args.out, results)
 
 
@@ -96,6 +98,30 @@ def _full_retarget(rt, frames, results: dict) -> tuple[dict[str, list[np.ndarray
     )
     results["ours_full_56dof_pinch_frames"] = _stats([t for t, p in zip(times, pinching, strict=True) if p])
     return targets, commands
+
+
+def _in_recording_loop(render_workers: int, tmp: Path) -> dict:
+    """The retarget as the 30 fps recording loop calls it, cold: once a tick, after the tick's
+    observation, with the second core busy (JPEG encoding, writing and, with render workers, the
+    cameras). Two Stack Cup episodes of the scripted expert, three 224x224 cameras, real time."""
+    from retarget.profile import CalibrationProfile
+    from robots.sim_rig import SimRig, SimRigConfig
+    from teleop.experts import ExpertOperator, make_expert
+    from teleop.recording import record_episodes
+
+    profile = CalibrationProfile.default("scripted")
+    times: list[float] = []
+    out = tmp / f"loop_{render_workers}"
+    with SimRig(SimRigConfig(image_size=(224, 224), render_workers=render_workers)) as rig:
+        kept = record_episodes(
+            rig, lambda i: ExpertOperator(make_expert("stack_cup", rig, profile=profile, seed=i)), out, 2, 60,
+            profile=profile, realtime=True, on_tick=lambda t: times.append(t.result.compute_s),
+            log=lambda _: None,
+        )  # fmt: skip
+    from recorder.episode_file import inspect_episode
+
+    late = sum(int(inspect_episode(k.path).counts.get("late_ticks", 0)) for k in kept)
+    return _stats(times[30:]) | {"ticks": sum(k.frames for k in kept), "late_ticks": late}
 
 
 def _arms(side: str, targets: list[np.ndarray], results: dict) -> None:
@@ -388,6 +414,24 @@ def _write(path: Path, r: dict) -> None:
         "| commands / ticks | fps |",
         "|---|---|---|---|---|---|---|",
     ]
+    loop = r["in_recording_loop"]
+    lines_loop = [
+        "",
+        "## In the recording loop (cold, the second core busy)",
+        "",
+        "`lima-teleop record`'s loop on the simulated rig (three 224x224 cameras, the Stack Cup expert, real",
+        "time, 2 episodes, unpinned): the retarget's own time, once a tick right after the tick's",
+        "observation, while JPEG encoding, the writer and (with render workers) the cameras keep the other",
+        "core busy. The hot figure above is the same retarget called back to back.",
+        "",
+        "| cameras rendered | retarget median, ms | p99, ms | late ticks / ticks |",
+        "|---|---|---|---|",
+        *[
+            f"| {'in the loop' if w == '0' else f'in {w} worker processes'} | {v['median_ms']:.3f} | "
+            f"{v['p99_ms']:.3f} | {v['late_ticks']} / {v['ticks']} |"
+            for w, v in loop.items()
+        ],
+    ]
     for mode in ("tick", "sample"):
         lv = live[mode]
         lat, pr = lv["sample_in_to_command_out"], lv["processing_ms"]
@@ -395,6 +439,7 @@ def _write(path: Path, r: dict) -> None:
             f"| {mode}-driven | {lat['median_ms']:.3f} | {lat['p99_ms']:.3f} | {pr['median_ms']:.3f} "
             f"| {pr['p99_ms']:.3f} | {lv['retargeted_frames']} / {lv['ticks']} | {lv['achieved_fps']:.1f} |"
         )
+    lines += lines_loop
     lines.append("")
     path.write_text("\n".join(lines))
     print("\n".join(lines))
