@@ -68,7 +68,7 @@ def _markdown(d: dict) -> str:
             "",
             f"Machine: {d['machine']}",
             "",
-            f"Command: `{d['bench_command']}` (nothing else running). It runs "
+            f"Command: `{d['bench_command']}`, meant to run alone on the machine. It runs "
             f"`{' '.join(['lima-teleop', *d['command'][3:]])}` and samples the process every "
             f"{c['sample_s']:g} s; windows: {c['window_s']:g} s, the first after a {c['warmup_s']:g} s "
             "warm-up.",
