@@ -24,6 +24,7 @@ from __future__ import annotations
 import mmap
 import os
 import pickle
+import signal
 import socket
 import subprocess
 import sys
@@ -80,6 +81,8 @@ def _serve(conn: Connection) -> None:
     slot's state into that slot's images, and answer the frame."""
     from robots.offscreen import CameraRenderer
 
+    # Ctrl-C at a terminal reaches the whole process group: the rig's process decides, and closes us
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     setup = conn.recv()
     model_map = _attach(setup["model"], setup["model_bytes"])
     model = pickle.loads(model_map[: setup["model_bytes"]])
@@ -96,7 +99,7 @@ def _serve(conn: Connection) -> None:
     while True:
         try:
             msg = conn.recv()
-        except EOFError:  # the rig's process is gone
+        except (EOFError, OSError):  # the rig's process is gone (closed, or reset by its death)
             break
         if msg is None:
             break
@@ -106,7 +109,10 @@ def _serve(conn: Connection) -> None:
             getattr(data, name).flat[:] = s[a:b]
         for i in cams:
             images[slot, i] = renderer.render(data, cameras[i])
-        conn.send(frame)
+        try:
+            conn.send(frame)
+        except OSError:  # the rig's process is gone
+            break
     renderer.close()
 
 

@@ -126,6 +126,12 @@ class SoakReport:
         }
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C's default, so the recorder's own handler is installed even when
+    this process was started with SIGINT ignored (any background job of a non-interactive shell)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _proc_sample(pid: int) -> tuple[int, int, int]:
     """(VmRSS kB, open file descriptors, threads) of a live process."""
     rss = threads = 0
@@ -176,7 +182,8 @@ def run_soak(config: SoakConfig, log=print) -> SoakReport:
     cmd = record_command(config)
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONUNBUFFERED="1")
     t0 = time.monotonic()
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                             preexec_fn=_default_sigint)  # fmt: skip
     reader = _LogReader(child.stdout, config.out / "record.log")
     reader.start()
     samples: list[SoakSample] = []
