@@ -50,10 +50,11 @@ def main() -> None:
         help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
     )  # fmt: skip
     ap.add_argument(
-        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT[:OBJECT_AUX[:STATE]]",
+        "--runs", nargs="+", default=None, metavar="SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]]",
         help="the runs to make, e.g. paper:-1 budget:-1 budget:0:1 (instead of every schedule x shift); "
         "the optional third field is the weight of the head's object read-out (object_aux), the fourth "
-        "'nostate' for a head without the proprioceptive input",
+        "'+'-joined flags: 'nostate' for a head without the proprioceptive input, 'keypoints' for "
+        "spatial soft-argmax view features (view_features='keypoints', conv_width 32)",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -62,6 +63,10 @@ def main() -> None:
     ap.add_argument("--max-seconds", type=float, default=25.0)
     ap.add_argument("--open-loop-samples", type=int, default=64)
     ap.add_argument("--results", type=Path, default=None, help="results stem")
+    ap.add_argument(
+        "--title", default="Chunk execution and learning-rate annealing",
+        help="the results file's heading (before ', <preset> head on <task>')",
+    )  # fmt: skip
     ap.add_argument("--reuse", action="store_true", help="keep runs and reports that already exist")
     ap.add_argument(
         "--keep-rows", action="store_true",
@@ -76,11 +81,11 @@ def main() -> None:
     cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     kept = _kept_rows(args) if args.keep_rows else []
     rows: list[dict] = []
-    combos = [(sc, sh, 0.0, True) for sh in args.latent_shifts for sc in args.schedules]
+    combos = [(sc, sh, 0.0, True, False) for sh in args.latent_shifts for sc in args.schedules]
     if args.runs:
         combos = [_run_spec(r) for r in args.runs]
-    for schedule, shift, aux, state in combos:
-        name, base = _trained_run(args, schedule, shift, aux, state)
+    for schedule, shift, aux, state, keypoints in combos:
+        name, base = _trained_run(args, schedule, shift, aux, state, keypoints)
         for e in args.execute_steps:
             summary = _evaluated(args, name, Path(base["run"]), e)
             rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": summary,
@@ -90,7 +95,9 @@ def main() -> None:
             _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
 
 
-def _trained_run(args, schedule: str, shift: int, aux: float, state: bool = True) -> tuple[str, dict]:
+def _trained_run(
+    args, schedule: str, shift: int, aux: float, state: bool = True, keypoints: bool = False
+) -> tuple[str, dict]:
     """The run of one (schedule, latent shift, object read-out) point, trained unless ``--reuse`` finds
     it, with its training facts and open-loop fit: (its name, its row's common fields)."""
     from lima.trainer import TrainConfig, resolve_preset, train
@@ -104,7 +111,9 @@ def _trained_run(args, schedule: str, shift: int, aux: float, state: bool = True
     if not state:
         preset = preset.replace(state_input=False)
     name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
-    name += "" if state else "_nostate"
+    if keypoints:
+        preset = preset.replace(view_features="keypoints", conv_width=32)
+    name += ("" if state else "_nostate") + ("_keypoints" if keypoints else "")
     run = args.out / "runs" / name
     timing = run / "bench_train_minutes.json"
     if not (args.reuse and (run / "history.json").is_file()):
@@ -121,6 +130,7 @@ def _trained_run(args, schedule: str, shift: int, aux: float, state: bool = True
             "data": str(args.data),
             "object_aux": getattr(preset, "object_aux", 0.0),
             "state_input": getattr(preset, "state_input", True),
+            "view_features": getattr(preset, "view_features", "flatten"),
             "train_steps": int(hist[-1]["step"]),
             "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
     rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
@@ -149,23 +159,24 @@ def _evaluated(args, name: str, run: Path, execute_steps: int) -> dict:
     return evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()["summary"]
 
 
-def _run_spec(text: str) -> tuple[str, int, float, bool]:
-    """``SCHEDULE:SHIFT[:OBJECT_AUX[:nostate]]`` as (schedule, shift, object_aux, state input)."""
+def _run_spec(text: str) -> tuple[str, int, float, bool, bool]:
+    """``SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]]`` as (schedule, shift, object_aux, state input, keypoints)."""
     parts = text.split(":")
-    ok = (
-        2 <= len(parts) <= 4 and parts[0] in ("paper", "budget") and (len(parts) < 4 or parts[3] == "nostate")
-    )
+    flags = set(parts[3].split("+")) if len(parts) == 4 else set()
+    ok = 2 <= len(parts) <= 4 and parts[0] in ("paper", "budget") and flags <= {"nostate", "keypoints"}
     if not ok:
         raise SystemExit(
-            f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX[:nostate]], SCHEDULE paper or budget"
+            f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]], SCHEDULE paper or budget, "
+            "FLAGS nostate and/or keypoints joined by '+'"
         )
     aux = float(parts[2]) if len(parts) >= 3 else 0.0
-    return parts[0], int(parts[1]), aux, len(parts) < 4
+    return parts[0], int(parts[1]), aux, "nostate" not in flags, "keypoints" in flags
 
 
 def _key(row: dict) -> tuple:
     return (row.get("data", "runs/sc/train"), row["schedule"], row.get("latent_shift"),
-            row.get("object_aux", 0.0), row.get("state_input", True), row["execute_steps"],
+            row.get("object_aux", 0.0), row.get("state_input", True), row.get("view_features", "flatten"),
+            row["execute_steps"],
             row.get("eval_seed", 20000))  # fmt: skip
 
 
@@ -194,7 +205,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
     folders = sorted({r.get("data", "runs/sc/train") for r in rows} | {str(args.data)})
     counts = ", ".join(f"{len(list(Path(f).glob('episode_*.h5')))} in `{f}`" for f in folders)
     lines = [
-        f"# Chunk execution and learning-rate annealing, {args.preset} head on `{args.task}` (simulation)",
+        f"# {args.title}, {args.preset} head on `{args.task}` (simulation)",
         "",
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, no GPU; "
         f"torch {machine.get('torch')}.",
@@ -204,11 +215,12 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | data | schedule | latent shift | object aux | state input | E | seeds S | SR | PSR | "
+        "| command | data | schedule | latent shift | object aux | state input | views | E | seeds S | SR | "
+        "PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -219,6 +231,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
             f"| {commands.index(row['command']) + 1} | `{row.get('data', 'runs/sc/train')}` | "
             f"{row['schedule']} | {row.get('latent_shift', '-')} | "
             f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
+            f"{row.get('view_features', 'flatten')} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())

@@ -28,6 +28,11 @@ class RegressionConfig:
     chunk: int = 32  # K
     action_dim: int = 56
     conv_width: int = 64  # channels of the first convolution (then 2x, 2x at stride 2)
+    # how the views reach the MLP: "flatten" the strided feature map (every cell its own weights), or
+    # "keypoints": per camera, P learned features' soft-argmax coordinates on the full latent grid
+    # (lima/spatial_softmax.py says why that suits placing)
+    view_features: str = "flatten"
+    keypoints: int = 32  # P per camera ("keypoints" only)
     hidden: int = 512  # MLP width
     state_width: int = 128
     relative_actions: bool = True  # deltas to the state at the chunk's start
@@ -62,6 +67,10 @@ class RegressionConfig:
                 bad(name, "must be >= 1")
         if not self.optimizer_lr > 0:
             bad("optimizer_lr", "must be > 0")
+        if self.view_features not in ("flatten", "keypoints"):
+            bad("view_features", "must be 'flatten' or 'keypoints'")
+        if self.keypoints < 1:
+            bad("keypoints", "must be >= 1")
         if self.latent_shift < 0:
             bad("latent_shift", "must be >= 0")
         if self.object_aux < 0:

@@ -1,7 +1,10 @@
 """The latent regression head (:class:`~lima.configuration_regression.RegressionConfig`).
 
 views (3 cameras, each (B, 16, h, w) frozen-tokenizer latents) --stack--> (B, 48, h, w)
-  --conv 3x3, conv 3x3 /2, conv 3x3 /2--> (B, 4 W, h/4, w/4) --flatten, linear--> (B, hidden)
+  view_features "flatten": --conv 3x3, conv 3x3 /2, conv 3x3 /2--> (B, 4 W, h/4, w/4)
+      --flatten, linear--> (B, hidden)
+  view_features "keypoints": per camera --conv 3x3, conv 3x3, conv 1x1--> (B, P, h, w)
+      --spatial soft-argmax--> (B, 2 P) for each camera --concat, linear--> (B, hidden)
 state (B, 56) normalized --MLP--> (B, state_width) (zeros with ``state_input`` off)
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
 the recorded ones, --linear--> (B, state_width) into the MLP beside the others
@@ -18,6 +21,7 @@ from torch import nn
 from lima.augment import random_latent_shift
 from lima.batching import CONSTANT_STD
 from lima.configuration_regression import RegressionConfig
+from lima.spatial_softmax import SpatialSoftmax
 from lima.tokenizers import ConvAutoencoder
 from robots.errors import ConfigError
 
@@ -45,12 +49,22 @@ class LatentRegressionModel(nn.Module):
         self.register_buffer("moving", moving.clone(), persistent=False)
         self.m = int(moving.sum())
         w, hw = c.conv_width, c.latent_hw
-        self.conv = nn.Sequential(
-            nn.Conv2d(cameras * c.latent_channels, w, 3, 1, 1), nn.GELU(),
-            nn.Conv2d(w, 2 * w, 3, 2, 1), nn.GELU(),
-            nn.Conv2d(2 * w, 2 * w, 3, 2, 1), nn.GELU(),
-        )  # fmt: skip
-        self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, c.hidden)
+        if c.view_features == "keypoints":
+            # one stack per camera (grouped convolutions): a keypoint is a place in one camera's image
+            n, p = cameras, c.keypoints
+            self.conv = nn.Sequential(
+                nn.Conv2d(n * c.latent_channels, n * w, 3, 1, 1, groups=n), nn.GELU(),
+                nn.Conv2d(n * w, n * w, 3, 1, 1, groups=n), nn.GELU(),
+                nn.Conv2d(n * w, n * p, 1, groups=n), SpatialSoftmax(hw, hw),
+            )  # fmt: skip
+            self.view_proj = nn.Linear(2 * n * p, c.hidden)
+        else:
+            self.conv = nn.Sequential(
+                nn.Conv2d(cameras * c.latent_channels, w, 3, 1, 1), nn.GELU(),
+                nn.Conv2d(w, 2 * w, 3, 2, 1), nn.GELU(),
+                nn.Conv2d(2 * w, 2 * w, 3, 2, 1), nn.GELU(),
+            )  # fmt: skip
+            self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, c.hidden)
         self.state = nn.Sequential(nn.Linear(c.action_dim, c.state_width), nn.GELU())
         width = c.hidden + c.state_width
         if c.object_dims:
@@ -88,7 +102,7 @@ class LatentRegressionModel(nn.Module):
         if len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
-        f = self.view_proj(self.conv(x).flatten(1))  # (B, hidden)
+        f = self.view_proj(self.conv(x).flatten(1))  # (B, 4 W h w / 16) or (B, 2 P cams) -> (B, hidden)
         parts, objects = [f, self.state(state if self.config.state_input else torch.zeros_like(state))], None
         if self.config.object_dims:
             objects = self.object_readout(f)  # (B, 3 n) normalized

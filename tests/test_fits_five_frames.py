@@ -41,6 +41,9 @@ CONFIGS = {
         "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0
     ),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
+    "regression_keypoints": RegressionConfig(
+        image_size=64, chunk=8, hidden=256, latent_shift=0, view_features="keypoints", conv_width=32
+    ),
     "regression_objects": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0
     ),
