@@ -54,7 +54,9 @@ def main() -> None:
         help="the runs to make, e.g. paper:-1 budget:-1 budget:0:1 (instead of every schedule x shift); "
         "the optional third field is the weight of the head's object read-out (object_aux), the fourth "
         "'+'-joined flags: 'nostate' for a head without the proprioceptive input, 'keypoints' for "
-        "spatial soft-argmax view features (view_features='keypoints', conv_width 32)",
+        "spatial soft-argmax view features (view_features='keypoints', conv_width 32), 'objectsonly' for "
+        "views that reach the MLP only through the object read-out (objects_only; needs OBJECT_AUX > 0), "
+        "'absolute' for chunks of absolute joint targets (relative_actions off)",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -81,11 +83,11 @@ def main() -> None:
     cmd = "python -m benchmarks.bench_chunk_execution " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     kept = _kept_rows(args) if args.keep_rows else []
     rows: list[dict] = []
-    combos = [(sc, sh, 0.0, True, False) for sh in args.latent_shifts for sc in args.schedules]
+    combos = [(sc, sh, 0.0, frozenset()) for sh in args.latent_shifts for sc in args.schedules]
     if args.runs:
         combos = [_run_spec(r) for r in args.runs]
-    for schedule, shift, aux, state, keypoints in combos:
-        name, base = _trained_run(args, schedule, shift, aux, state, keypoints)
+    for schedule, shift, aux, flags in combos:
+        name, base = _trained_run(args, schedule, shift, aux, flags)
         for e in args.execute_steps:
             summary = _evaluated(args, name, Path(base["run"]), e)
             rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": summary,
@@ -96,7 +98,7 @@ def main() -> None:
 
 
 def _trained_run(
-    args, schedule: str, shift: int, aux: float, state: bool = True, keypoints: bool = False
+    args, schedule: str, shift: int, aux: float, flags: frozenset = frozenset()
 ) -> tuple[str, dict]:
     """The run of one (schedule, latent shift, object read-out) point, trained unless ``--reuse`` finds
     it, with its training facts and open-loop fit: (its name, its row's common fields)."""
@@ -108,12 +110,16 @@ def _trained_run(
         preset = preset.replace(latent_shift=shift)
     if aux:
         preset = preset.replace(object_aux=aux)
-    if not state:
+    if "nostate" in flags:
         preset = preset.replace(state_input=False)
     name = (schedule if shift < 0 else f"{schedule}_shift{shift}") + (f"_objects{aux:g}" if aux else "")
-    if keypoints:
+    if "keypoints" in flags:
         preset = preset.replace(view_features="keypoints", conv_width=32)
-    name += ("" if state else "_nostate") + ("_keypoints" if keypoints else "")
+    if "objectsonly" in flags:
+        preset = preset.replace(objects_only=True)
+    if "absolute" in flags:
+        preset = preset.replace(relative_actions=False)
+    name += "".join(f"_{f}" for f in sorted(flags))
     run = args.out / "runs" / name
     timing = run / "bench_train_minutes.json"
     if not (args.reuse and (run / "history.json").is_file()):
@@ -130,7 +136,9 @@ def _trained_run(
             "data": str(args.data),
             "object_aux": getattr(preset, "object_aux", 0.0),
             "state_input": getattr(preset, "state_input", True),
-            "view_features": getattr(preset, "view_features", "flatten"),
+            "relative_actions": preset.relative_actions,
+            "view_features": getattr(preset, "view_features", "flatten")
+            + ("+objects only" if getattr(preset, "objects_only", False) else ""),
             "train_steps": int(hist[-1]["step"]),
             "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
     rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
@@ -159,24 +167,26 @@ def _evaluated(args, name: str, run: Path, execute_steps: int) -> dict:
     return evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()["summary"]
 
 
-def _run_spec(text: str) -> tuple[str, int, float, bool, bool]:
-    """``SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]]`` as (schedule, shift, object_aux, state input, keypoints)."""
+def _run_spec(text: str) -> tuple[str, int, float, frozenset]:
+    """``SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]]`` as (schedule, shift, object_aux, flags)."""
     parts = text.split(":")
-    flags = set(parts[3].split("+")) if len(parts) == 4 else set()
-    ok = 2 <= len(parts) <= 4 and parts[0] in ("paper", "budget") and flags <= {"nostate", "keypoints"}
+    flags = frozenset(parts[3].split("+")) if len(parts) == 4 else frozenset()
+    ok = 2 <= len(parts) <= 4 and parts[0] in ("paper", "budget") and flags <= FLAGS
     if not ok:
         raise SystemExit(
             f"--runs {text!r}: expected SCHEDULE:SHIFT[:OBJECT_AUX[:FLAGS]], SCHEDULE paper or budget, "
-            "FLAGS nostate and/or keypoints joined by '+'"
+            f"FLAGS some of {sorted(FLAGS)} joined by '+'"
         )
-    aux = float(parts[2]) if len(parts) >= 3 else 0.0
-    return parts[0], int(parts[1]), aux, "nostate" not in flags, "keypoints" in flags
+    return parts[0], int(parts[1]), float(parts[2]) if len(parts) >= 3 else 0.0, flags
+
+
+FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute"})
 
 
 def _key(row: dict) -> tuple:
     return (row.get("data", "runs/sc/train"), row["schedule"], row.get("latent_shift"),
             row.get("object_aux", 0.0), row.get("state_input", True), row.get("view_features", "flatten"),
-            row["execute_steps"],
+            row.get("relative_actions", True), row["execute_steps"],
             row.get("eval_seed", 20000))  # fmt: skip
 
 
@@ -215,12 +225,12 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | data | schedule | latent shift | object aux | state input | views | E | seeds S | SR | "
-        "PSR | "
+        "| command | data | schedule | latent shift | object aux | state input | views | actions | E "
+        "| seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|---|",
+        "|" + "---|" * (12 + len(stages) + 6),
     ]
     for row in rows:
         s = row["summary"]
@@ -232,6 +242,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
             f"{row['schedule']} | {row.get('latent_shift', '-')} | "
             f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
             f"{row.get('view_features', 'flatten')} | "
+            f"{'relative' if row.get('relative_actions', True) else 'absolute'} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())

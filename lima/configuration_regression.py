@@ -50,6 +50,10 @@ class RegressionConfig:
     # normalized xyz, recorded in simulation); the read-out also feeds the MLP, so that where the blue
     # cup is reaches the chunk through a low-dimensional, supervised path. 0: off.
     object_aux: float = 0.0
+    # with object_aux: the views reach the MLP only through that read-out (a diagnostic of the perception
+    # bottleneck: the chunk is then a function of the state and a few object coordinates, as the
+    # scripted expert's is). Needs recorded object positions, so simulation only.
+    objects_only: bool = False
     object_dims: int = 0  # coordinates read out (3 per object); the trainer sets it from the data
     intent_lag: int = 0  # no intent: the trainer's lagged windows are not built
     text_dim: int = 128  # unused (one task per run); kept so the trainer's shared fields exist
@@ -75,6 +79,8 @@ class RegressionConfig:
             bad("latent_shift", "must be >= 0")
         if self.object_aux < 0:
             bad("object_aux", "must be >= 0")
+        if self.objects_only and not self.object_aux > 0:
+            bad("objects_only", "needs object_aux > 0 (the read-out it routes the views through)")
         if self.object_dims < 0 or self.object_dims % 3:
             bad("object_dims", "must be a multiple of 3 (xyz per object)")
         if self.intent_lag != 0:

@@ -7,7 +7,8 @@ views (3 cameras, each (B, 16, h, w) frozen-tokenizer latents) --stack--> (B, 48
       --spatial soft-argmax--> (B, 2 P) for each camera --concat, linear--> (B, hidden)
 state (B, 56) normalized --MLP--> (B, state_width) (zeros with ``state_input`` off)
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
-the recorded ones, --linear--> (B, state_width) into the MLP beside the others
+the recorded ones, --linear--> (B, state_width) into the MLP beside the others (``objects_only``: instead
+of the view features)
 [all] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
 current state; joints that never moved are held (their normalized output is 0).
 """
@@ -66,7 +67,7 @@ class LatentRegressionModel(nn.Module):
             )  # fmt: skip
             self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, c.hidden)
         self.state = nn.Sequential(nn.Linear(c.action_dim, c.state_width), nn.GELU())
-        width = c.hidden + c.state_width
+        width = (0 if c.objects_only else c.hidden) + c.state_width
         if c.object_dims:
             self.object_readout = nn.Linear(c.hidden, c.object_dims)
             self.object_embed = nn.Sequential(nn.Linear(c.object_dims, c.state_width), nn.GELU())
@@ -103,7 +104,9 @@ class LatentRegressionModel(nn.Module):
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, 4 W h w / 16) or (B, 2 P cams) -> (B, hidden)
-        parts, objects = [f, self.state(state if self.config.state_input else torch.zeros_like(state))], None
+        parts, objects = [self.state(state if self.config.state_input else torch.zeros_like(state))], None
+        if not self.config.objects_only:
+            parts.insert(0, f)
         if self.config.object_dims:
             objects = self.object_readout(f)  # (B, 3 n) normalized
             parts.append(self.object_embed(objects))

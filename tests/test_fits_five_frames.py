@@ -47,6 +47,9 @@ CONFIGS = {
     "regression_objects": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0
     ),
+    "regression_objects_only": RegressionConfig(
+        image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0, objects_only=True
+    ),
 }
 
 
@@ -119,3 +122,10 @@ def test_a_head_without_the_state_input_reads_only_the_views():
     torch.testing.assert_close(a, b)
     other = {c: v + 1.0 for c, v in views.items()}
     assert not torch.allclose(model.predict(other, torch.randn(2, 56)), a)
+
+
+def test_objects_only_needs_the_read_out_it_routes_the_views_through():
+    from robots.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="objects_only"):
+        RegressionConfig(objects_only=True)

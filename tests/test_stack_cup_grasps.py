@@ -93,3 +93,22 @@ def test_target_fit_tells_a_policy_that_follows_the_blue_cup_from_one_that_ignor
     assert target_fit(grasps(True)).replace("-0.00", "0.00") == fit
     assert "x 0.00 (red start 1.00)" in target_fit(grasps(False)).replace("-0.00", "0.00")
     assert target_fit(grasps(True)[:3]) == ""  # too few trials to fit
+
+
+def test_the_carry_height_tells_a_lift_then_carry_from_a_cut_corner():
+    """Lifted to 12 cm then carried: 3 cm sideways at 12 cm. Carried while still lifting: lower there,
+    and counted below the blue cup's rim."""
+    n = 90
+    t, action, _, blue, _ = _trial(n)
+    high = np.tile([0.40, -0.25, 0.0], (n, 1))
+    high[30:, 2] = np.minimum(0.12, np.arange(n - 30) * 0.01)  # up 1 cm a step to 12 cm
+    high[42:, 0] = 0.40 + np.arange(n - 42) * 0.005  # then sideways, 0.5 cm a step
+    cut = np.tile([0.40, -0.25, 0.0], (n, 1))
+    cut[30:, 2] = np.arange(n - 30) * 0.002  # 0.2 cm a step up ...
+    cut[30:, 0] = 0.40 + np.arange(n - 30) * 0.005  # ... while moving 0.5 cm a step sideways
+    g_high = grasp_of("high", t, action, high, blue, high[:, 2] >= 0.005, 6.0)
+    g_cut = grasp_of("cut", t, action, cut, blue, cut[:, 2] >= 0.001, 6.0)
+    assert g_high.carry_height_cm == pytest.approx(12.0)
+    assert g_cut.carry_height_cm < 2.0  # sideways 3 cm after about 6 steps, 1.2 cm up
+    text = summary([g_high, g_cut])
+    assert "carried 3 cm sideways in 2" in text and "1 below the blue cup's rim (8.5 cm)" in text

@@ -9,6 +9,9 @@ For every trial that grasped (P1), the table gives:
 - the cup's highest lift and its closest offset after the grasp;
 - where the right wrist was relative to the cup when it lifted (forward kinematics of the logged state),
   whose spread over the trials says how varied the grasps were (the steady expert's hardly vary);
+- how high the cup was when it had first been carried ``CARRIED_CM`` sideways from where it was lifted:
+  the expert lifts to about 12.5 cm and then carries, over the blue cup's 8.5 cm rim; a policy that
+  blends the lift into the carry (averaging when to start it) cuts the corner into the blue cup's side;
 - over all trials, whether the cup was taken to where the blue cup is: the cup's position where the
   hand opened (or at the end), fitted on the blue cup's and the red cup's start positions. A slope of 1
   on the blue cup means the policy goes where the blue cup is; 0 means its target ignores it.
@@ -47,6 +50,11 @@ class Grasp:
     placed_xy: tuple[float, float] | None = None  # the cup where the hand opened (else at the end), m
     blue_xy: tuple[float, float] | None = None  # the blue cup at the start, m
     start_xy: tuple[float, float] | None = None  # the red cup at the start, m
+    carry_height_cm: float | None = None  # its height when first CARRIED_CM sideways of the lift; None: never
+
+
+# how far sideways of where it was lifted the cup counts as carried (the carry height is read there)
+CARRIED_CM = 3.0
 
 
 def grasp_of(
@@ -61,6 +69,8 @@ def grasp_of(
     z0 = red_xyz[0, 2]
     opened = np.flatnonzero(action[i:, RIGHT_HAND].sum(axis=1) < open_below)
     j = i + int(opened[0]) if len(opened) else None
+    carried = np.flatnonzero(np.linalg.norm(red_xyz[i:, :2] - red_xyz[i, :2], axis=1) > CARRIED_CM / 100)
+    carry_height = 100 * float(red_xyz[i + carried[0], 2] - z0) if len(carried) else None
     return Grasp(
         name=name,
         t_grasp=float(t[i] - t[0]),
@@ -75,6 +85,7 @@ def grasp_of(
         placed_xy=tuple(red_xyz[-1 if j is None else j, :2]),
         blue_xy=tuple(blue_xyz[0, :2]),
         start_xy=tuple(red_xyz[0, :2]),
+        carry_height_cm=carry_height,
     )
 
 
@@ -170,6 +181,13 @@ def summary(grasps: list[Grasp]) -> str:
     parts = [f"{len(grasps)} grasped"]
     if high:
         parts.append(f"highest lift {min(high):.1f}-{max(high):.1f} cm")
+    carry = np.array([g.carry_height_cm for g in grasps if g.carry_height_cm is not None])
+    if len(carry):
+        rim = 100 * StackCup().cup.height
+        parts.append(
+            f"carried {CARRIED_CM:g} cm sideways in {len(carry)} at a median height of "
+            f"{np.median(carry):.1f} cm, {int((carry < rim).sum())} below the blue cup's rim ({rim:.1f} cm)"
+        )
     if held:
         off = [g.offset_open_cm for g in grasps if g.offset_open_cm is not None]
         parts.append(
