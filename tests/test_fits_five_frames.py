@@ -87,6 +87,12 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
                 obs = encode_observation(policy, {"images": it["images"], "q": it["state"]})
                 got = policy.model.predict_objects(obs["views"], obs["state"])[0].numpy()
                 assert np.abs(got - it["objects"]).max() < 0.01, (got, it["objects"])
+        # and the command that reports it: the two cups, to well under a centimetre on these frames
+        from workflows.object_readout import readout_errors_cm
+
+        errors = readout_errors_cm(run, five_frames, samples=5)
+        assert sorted(errors) == ["cup_blue.x", "cup_blue.y", "cup_red.x", "cup_red.y"]
+        assert max(errors.values()) < 1.0, errors
 
 
 def test_lima_eval_rolls_out_a_regression_run(five_frames, tmp_path):
