@@ -6,7 +6,9 @@ position reaches the chunk only through weights that each saw a few episodes. A 
 feature channel into the expected (x, y) of its activation over the grid (Levine et al. 2016, "End-to-end
 training of deep visuomotor policies"; robomimic's and Diffusion Policy's image encoders use it): a cup
 that moves two centimetres moves its keypoint by a proportional amount, a quantity the MLP can use
-linearly, with sub-cell resolution. That is the inductive bias placing needs.
+linearly, with sub-cell resolution. On Stack Cup at equal wall clock it did not help the regression
+head (0/20, fitting worse at 14 minutes: benchmarks/results/regression_views_stack_cup.md), so it is
+an option (``RegressionConfig.view_features``), not the default.
 """
 
 from __future__ import annotations

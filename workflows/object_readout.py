@@ -67,7 +67,9 @@ def _object_names(data: Path, count: int) -> list[str]:
     first = sorted(Path(data).glob("episode_*.h5"))[0]
     with h5py.File(first, "r") as f:
         names = json.loads(f.attrs.get("object_names", "[]"))
-    return names if len(names) == count else [f"object{i}" for i in range(count)]
+    if len(names) != count:
+        raise ConfigError(f"{first}: object_names {names} do not match {count} recorded objects")
+    return names
 
 
 def main() -> None:
