@@ -56,7 +56,8 @@ def main() -> None:
         "'+'-joined flags: 'nostate' for a head without the proprioceptive input, 'keypoints' for "
         "spatial soft-argmax view features (view_features='keypoints', conv_width 32), 'objectsonly' for "
         "views that reach the MLP only through the object read-out (objects_only; needs OBJECT_AUX > 0), "
-        "'absolute' for chunks of absolute joint targets (relative_actions off)",
+        "'absolute' for chunks of absolute joint targets (relative_actions off), 'flow' for a head that "
+        "samples its chunk by flow matching (objective='flow_matching') instead of regressing it with L1",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -119,6 +120,8 @@ def _trained_run(
         preset = preset.replace(objects_only=True)
     if "absolute" in flags:
         preset = preset.replace(relative_actions=False)
+    if "flow" in flags:
+        preset = preset.replace(objective="flow_matching")
     name += "".join(f"_{f}" for f in sorted(flags))
     run = args.out / "runs" / name
     timing = run / "bench_train_minutes.json"
@@ -137,6 +140,7 @@ def _trained_run(
             "object_aux": getattr(preset, "object_aux", 0.0),
             "state_input": getattr(preset, "state_input", True),
             "relative_actions": preset.relative_actions,
+            "objective": getattr(preset, "objective", "l1"),
             "view_features": getattr(preset, "view_features", "flatten")
             + ("+objects only" if getattr(preset, "objects_only", False) else ""),
             "train_steps": int(hist[-1]["step"]),
@@ -180,13 +184,13 @@ def _run_spec(text: str) -> tuple[str, int, float, frozenset]:
     return parts[0], int(parts[1]), float(parts[2]) if len(parts) >= 3 else 0.0, flags
 
 
-FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute"})
+FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute", "flow"})
 
 
 def _key(row: dict) -> tuple:
     return (row.get("data", "runs/sc/train"), row["schedule"], row.get("latent_shift"),
             row.get("object_aux", 0.0), row.get("state_input", True), row.get("view_features", "flatten"),
-            row.get("relative_actions", True), row["execute_steps"],
+            row.get("relative_actions", True), row.get("objective", "l1"), row["execute_steps"],
             row.get("eval_seed", 20000))  # fmt: skip
 
 
@@ -225,12 +229,13 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
         "E actions executed per chunk.",
         "",
-        "| command | data | schedule | latent shift | object aux | state input | views | actions | E "
+        "| command | data | schedule | latent shift | object aux | state input | views | actions | objective "
+        "| E "
         "| seeds S | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | train steps | final lr | fit train (cm) | fit held-out (cm) | closest offset (cm) | "
         "red cup highest (cm) |",
-        "|" + "---|" * (12 + len(stages) + 6),
+        "|" + "---|" * (13 + len(stages) + 6),
     ]
     for row in rows:
         s = row["summary"]
@@ -243,6 +248,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
             f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
             f"{row.get('view_features', 'flatten')} | "
             f"{'relative' if row.get('relative_actions', True) else 'absolute'} | "
+            f"{row.get('objective', 'l1')} | "
             f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())

@@ -41,6 +41,12 @@ class LimaConfig:
     refiner_depth: int = 3
     refiner_heads: int = 4
     mlp_ratio: float = 4.0
+    # the Refiner's network: "dit" (the paper's) or "chunk_mlp", a convolution over the current and
+    # imagined views and an MLP over the chunk (lima/modeling_chunk_refiner.py says why), same bridge
+    refiner_arch: str = "dit"
+    chunk_conv_width: int = 64  # chunk_mlp: channels of its first convolution (then 2x, 2x at stride 2)
+    chunk_hidden: int = 512  # chunk_mlp: MLP width
+    chunk_state_width: int = 128  # chunk_mlp: width of the state's projection
     text_dim: int = 128  # language embedding width (T5-XXL: 4096)
     # "preliminary" denoising steps of the Dreamer, at inference and for the Refiner's training-time
     # intent alike (so the Refiner trains on the intents it will get); each costs a Dreamer pass per
@@ -82,6 +88,10 @@ class LimaConfig:
     # the same shift for a camera's current, future and intent views (DrQ-style augmentation); 0: none
     latent_shift: int = 0
     train_batch: int = 8  # samples per optimizer step when ``TrainConfig.batch_size`` is None
+    # the Dreamer's loss on only the first this many samples of each batch (0: all of them), while the
+    # Refiner learns on all, with intents the Dreamer computes for each: the Dreamer's two passes were
+    # most of a tiny training step (0.55 of 0.63 s at batch 32 with the chunk_mlp Refiner)
+    dreamer_batch: int = 0
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
     # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;
@@ -140,6 +150,8 @@ class LimaConfig:
             bad("dreamer_steps", "must be >= 1")
         if self.objective not in ("bridge", "flow_matching"):
             bad("objective", "expected 'bridge' or 'flow_matching'")
+        if self.refiner_arch not in ("dit", "chunk_mlp"):
+            bad("refiner_arch", "expected 'dit' or 'chunk_mlp'")
         if self.action_layout not in ("tile", "per_step"):
             bad("action_layout", "expected 'tile' or 'per_step'")
 
@@ -168,6 +180,10 @@ class LimaConfig:
             bad("latent_shift", f"must be in [0, {self.latent_hw})")
         if self.train_batch < 1:
             bad("train_batch", "must be >= 1")
+        if self.dreamer_batch < 0:
+            bad("dreamer_batch", "must be >= 0 (0: the whole batch)")
+        if self.dreamer_batch and self.refiner_intent != "preliminary":
+            bad("dreamer_batch", "needs refiner_intent='preliminary' (an intent for every sample)")
         slot = self.latent_channels * self.latent_hw**2
         if self.chunk * self.action_dim > slot:
             bad(

@@ -55,6 +55,14 @@ class RegressionConfig:
     # scripted expert's is). Needs recorded object positions, so simulation only.
     objects_only: bool = False
     object_dims: int = 0  # coordinates read out (3 per object); the trainer sets it from the data
+    # how the chunk is learned: "l1" regresses it (one chunk per observation: where demonstrations
+    # answer "when" or "where" in more than one way it learns their median), "flow_matching" learns to
+    # denoise it from Gaussian noise on a straight path (x0 prediction, MSE) and samples one chunk per
+    # call in ``sampling_steps`` deterministic steps from a fresh draw, so it can commit to one of them
+    objective: str = "l1"
+    # flow_matching: noise draws per observation per step (the views are encoded once for all of them)
+    noise_draws: int = 4
+    sampling_steps: int = 10  # flow_matching: denoising steps per chunk at inference
     intent_lag: int = 0  # no intent: the trainer's lagged windows are not built
     text_dim: int = 128  # unused (one task per run); kept so the trainer's shared fields exist
 
@@ -66,7 +74,10 @@ class RegressionConfig:
             bad("model", "must be 'regression'")
         if self.image_size % self.downsample or (self.image_size // self.downsample) % 4:
             bad("image_size", f"must give a latent grid divisible by 4 at downsample {self.downsample}")
-        for name in ("chunk", "conv_width", "hidden", "state_width", "train_batch"):
+        if self.objective not in ("l1", "flow_matching"):
+            bad("objective", "must be 'l1' or 'flow_matching'")
+        for name in ("chunk", "conv_width", "hidden", "state_width", "train_batch", "noise_draws",
+                     "sampling_steps"):  # fmt: skip
             if getattr(self, name) < 1:
                 bad(name, "must be >= 1")
         if not self.optimizer_lr > 0:

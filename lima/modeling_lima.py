@@ -27,6 +27,7 @@ from lima.augment import random_latent_shift
 from lima.bridge import LatentBridge
 from lima.configuration_lima import LimaConfig
 from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS
+from lima.modeling_chunk_refiner import ChunkRefiner
 from lima.modeling_dreamer import FutureDreamer
 from lima.modeling_refiner import MotionRefiner
 from lima.processor_lima import LimaProcessor
@@ -47,6 +48,16 @@ def _split(terms: dict[str, torch.Tensor], first: tuple[str, ...]) -> tuple[torc
     return a, b
 
 
+def _first(n: int, *values):
+    """The first ``n`` samples of each value (tensors, dicts of tensors; None stays None)."""
+    def cut(v):
+        if v is None:
+            return None
+        return {k: x[:n] for k, x in v.items()} if isinstance(v, dict) else v[:n]
+
+    return tuple(cut(v) for v in values)
+
+
 def _mask(m: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return m.to(z.device).view(1, 1, -1, 1, 1)
 
@@ -58,7 +69,9 @@ class LimaModel(nn.Module):
         self.tokenizer = ConvAutoencoder(config.latent_channels)
         self.text = LearnedTextEncoder(config.text_dim)
         self.dreamer = FutureDreamer(config)
-        self.refiner = MotionRefiner(config)
+        self.refiner = (
+            MotionRefiner(config) if config.refiner_arch == "dit" else ChunkRefiner(config, processor)
+        )
         self.bridge = LatentBridge(config.bridge)
 
     # --- pieces ----------------------------------------------------------------------------------
@@ -179,9 +192,13 @@ class LimaModel(nn.Module):
         keep = None
         if c.pad_mask and pad is not None:
             keep = (~pad).to(chunk.dtype)[..., None].expand(chunk.shape)  # (B, K, 56)
+        # the Dreamer learns on the batch's first dreamer_batch samples; the Refiner on all of them
+        b, n = chunk.shape[0], c.dreamer_batch or chunk.shape[0]
         z0, z0_hat, dream, dream_action, dream_future = self._dreamer_loss(
-            views, fut, chunk, batch["state"], text, tmask, keep, generator
+            *_first(n, views, fut, chunk, batch["state"], text, tmask, keep), generator
         )
+        if n < b:  # the intent's given slots for the whole batch
+            z0 = self.processor.dreamer_target(views, fut, chunk, batch["state"])
         z_int = self._training_intent(batch, z0, z0_hat, intent_views, text, tmask, generator)
         refine, refine_action, refine_future = self._refiner_loss(
             batch, views, fut, chunk, z_int, keep, generator

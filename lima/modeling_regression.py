@@ -9,11 +9,21 @@ state (B, 56) normalized --MLP--> (B, state_width) (zeros with ``state_input`` o
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
 the recorded ones, --linear--> (B, state_width) into the MLP beside the others (``objects_only``: instead
 of the view features)
+with ``objective = "flow_matching"``: the noisy chunk x_t (B, K x M) --linear--> (B, hidden), plus the
+embedding of its time t, beside the others; the MLP then predicts the clean chunk x0 from it
 [all] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
 current state; joints that never moved are held (their normalized output is 0).
+
+Flow matching (after Lipman et al. 2023, with x0 prediction as LiMA's Dreamer): x_t = (1 - t) x0 + t eps,
+eps ~ N(0, I), t ~ U(0, 1), loss the MSE of the predicted x0. Sampling starts from a fresh eps and steps
+t down a uniform grid, x_s = x0_hat + (s / t)(x_t - x0_hat), which stays on the straight path through
+the current prediction; every call draws a new eps, so two calls may commit to different chunks where
+the demonstrations differ.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import torch
 import torch.nn.functional as F
@@ -22,6 +32,7 @@ from torch import nn
 from lima.augment import random_latent_shift
 from lima.batching import CONSTANT_STD
 from lima.configuration_regression import RegressionConfig
+from lima.dit import TimestepEmbedder
 from lima.spatial_softmax import SpatialSoftmax
 from lima.tokenizers import ConvAutoencoder
 from robots.errors import ConfigError
@@ -75,6 +86,10 @@ class LatentRegressionModel(nn.Module):
             self.register_buffer("object_mean", torch.zeros(c.object_dims))
             self.register_buffer("object_std", torch.ones(c.object_dims))
             width += c.state_width
+        if c.objective == "flow_matching":
+            self.noisy_chunk = nn.Linear(c.chunk * max(self.m, 1), c.hidden)
+            self.time = TimestepEmbedder(c.hidden)
+            width += c.hidden
         self.head = nn.Sequential(
             nn.GELU(), nn.Linear(width, c.hidden), nn.GELU(),
             nn.Linear(c.hidden, c.hidden), nn.GELU(), nn.Linear(c.hidden, c.chunk * max(self.m, 1)),
@@ -89,17 +104,30 @@ class LatentRegressionModel(nn.Module):
         self.object_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
         self.object_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp(min=1e-3))
 
-    def predict(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
-        """(B, K, 56) normalized chunk from the views' latents (camera order as given) and the state."""
-        return self._forward(views, state)[0]
+    def predict(
+        self, views: dict[str, torch.Tensor], state: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """(B, K, 56) normalized chunk from the views' latents (camera order as given) and the state; with
+        flow matching one sample, drawn with ``generator``."""
+        cond, _ = self._condition(views, state)
+        if self.config.objective == "l1":
+            return self._chunk(self.head(cond))
+        b, n = state.shape[0], self.config.chunk * max(self.m, 1)
+        x = torch.randn((b, n), generator=generator, device=state.device)
+        times = torch.linspace(1.0, 0.0, self.config.sampling_steps + 1).tolist()
+        for t, s in itertools.pairwise(times):
+            x0 = self._denoise(cond, x, torch.full((b,), t, device=state.device))
+            x = x0 + (s / t) * (x - x0)  # at s = 0: x0
+        return self._chunk(x)
 
     def predict_objects(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
         """(B, 3 n) the objects' positions read from the views, metres (world frame)."""
         if not self.config.object_dims:
             raise ConfigError("this head has no object read-out (trained with object_aux = 0)")
-        return self._forward(views, state)[1] * self.object_std + self.object_mean
+        return self._condition(views, state)[1] * self.object_std + self.object_mean
 
-    def _forward(self, views, state) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _condition(self, views, state) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(the MLP's input from the views, state and read-out (B, width), the read-out or None)."""
         if len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
@@ -110,11 +138,19 @@ class LatentRegressionModel(nn.Module):
         if self.config.object_dims:
             objects = self.object_readout(f)  # (B, 3 n) normalized
             parts.append(self.object_embed(objects))
-        out = self.head(torch.cat(parts, dim=-1))  # (B, K M)
-        b = state.shape[0]
+        return torch.cat(parts, dim=-1), objects
+
+    def _denoise(self, cond: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The clean chunk (B, K M) predicted from the noisy one at time t (B,)."""
+        noisy = self.noisy_chunk(x_t) + self.time(t)  # (B, hidden)
+        return self.head(torch.cat([cond, noisy], dim=-1))  # (B, K M)
+
+    def _chunk(self, out: torch.Tensor) -> torch.Tensor:
+        """(B, K M) moving joints -> (B, K, 56), the joints that never moved held at 0."""
+        b = out.shape[0]
         chunk = out.new_zeros(b, self.config.chunk, self.config.action_dim)
         chunk[:, :, self.moving] = out.reshape(b, self.config.chunk, -1)[..., : self.m]
-        return chunk, objects  # (B, K, 56), (B, 3 n) or None
+        return chunk
 
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         if "latents" not in batch:
@@ -122,10 +158,23 @@ class LatentRegressionModel(nn.Module):
         views = batch["latents"]
         if self.config.latent_shift and self.training:
             views = random_latent_shift([views], self.config.latent_shift, generator)[0]
-        pred, objects = self._forward(views, batch["state"])
-        err = F.l1_loss(pred[..., self.moving], batch["action"][..., self.moving], reduction="none").mean(-1)
+        cond, objects = self._condition(views, batch["state"])
+        target = batch["action"][..., self.moving]  # (B, K, M)
         pad = batch.get("action_is_pad")
-        keep = torch.ones_like(err) if pad is None else (~pad).to(err.dtype)
+        keep = torch.ones(target.shape[:2], device=target.device) if pad is None else (~pad).to(target.dtype)
+        if self.config.objective == "l1":
+            err = F.l1_loss(self._chunk(self.head(cond))[..., self.moving], target, reduction="none")
+        else:  # noise_draws straight-path samples of each observation's chunk, one encoding for all
+            n = self.config.noise_draws
+            cond, target, keep = (v.repeat_interleave(n, dim=0) for v in (cond, target, keep))
+            b = target.shape[0]
+            t = torch.rand(b, generator=generator, device=target.device)
+            eps = torch.randn(target.shape, generator=generator, device=target.device)
+            tt = t.view(-1, 1, 1)
+            x_t = ((1 - tt) * target + tt * eps).flatten(1)  # (B n, K M)
+            x0 = self._denoise(cond, x_t, t).reshape(target.shape)  # (B n, K, M)
+            err = (x0 - target).pow(2)
+        err = err.mean(-1)  # (B, K)
         action_loss = (err * keep).sum() / keep.sum().clamp(min=1.0)
         zero = torch.zeros((), device=action_loss.device)
         out = {"loss": action_loss, "dream": zero, "refine": action_loss.detach(), "recon": zero}

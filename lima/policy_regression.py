@@ -1,8 +1,9 @@
 """``RegressionPolicy``: a trained regression-baseline run behind the same ``reset / act / close`` as
 :class:`~lima.policy.Policy`, so the evaluator, ``lima check`` and the dashboard run it alike.
 
-``act`` encodes the views with the run's frozen tokenizer, predicts one chunk (a single forward pass,
-no runtime) and returns (K, 56) absolute joint targets: the predicted deltas added to the measured q.
+``act`` encodes the views with the run's frozen tokenizer, predicts one chunk (a single forward pass, or
+with flow matching one sample drawn from the generator ``reset`` seeds; no runtime) and returns (K, 56)
+absolute joint targets: the predicted deltas added to the measured q.
 """
 
 from __future__ import annotations
@@ -26,17 +27,20 @@ class RegressionPolicy:
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
         self.instruction = instruction or ""
         self.inference_s: list[float] = []
+        self.generator = torch.Generator().manual_seed(0)
 
     def reset(self, instruction: str | None = None, seed: int = 0) -> None:
         if instruction is not None:
             self.instruction = instruction
         self.inference_s = []
+        self.generator = torch.Generator().manual_seed(seed)
 
     @torch.no_grad()
     def act(self, observation) -> np.ndarray:
         t0 = time.perf_counter()
         obs = encode_observation(self, observation)
-        chunk = self.model.processor.unnormalize(self.model.predict(obs["views"], obs["state"]))[0]  # (K, 56)
+        chunk = self.model.predict(obs["views"], obs["state"], self.generator)
+        chunk = self.model.processor.unnormalize(chunk)[0]  # (K, 56)
         if self.config.relative_actions:
             chunk = chunk + obs["q"]
         self.inference_s.append(time.perf_counter() - t0)

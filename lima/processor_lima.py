@@ -104,12 +104,13 @@ class LimaProcessor:
         b = chunk_norm.shape[0]
         z = self.refine.empty(b, device=chunk_norm.device)
         self._views(self.refine, z, views)
-        self._write_chunk(z, chunk_norm)
+        self.write_chunk(z, chunk_norm)
         if "head" in futures:
             self.refine.write(z, "primary_future", futures["head"])
         return z
 
-    def _write_chunk(self, z: torch.Tensor, chunk_norm: torch.Tensor) -> None:
+    def write_chunk(self, z: torch.Tensor, chunk_norm: torch.Tensor) -> None:
+        """Put a (B, K, 56) normalized chunk into a Refiner-layout latent's action slots (in place)."""
         if self.config.multi_action_tokens:
             for slot, part in PARTS.items():
                 self._write_steps(self.refine, z, slot, chunk_norm[:, :, part])
@@ -137,7 +138,7 @@ class LimaProcessor:
             replicated = replicated + offset.to(replicated.dtype)[:, None, :]
         x1 = self.refine.empty(b, device=z_int.device, dtype=z_int.dtype)
         self._views(self.refine, x1, views)
-        self._write_chunk(x1, replicated)
+        self.write_chunk(x1, replicated)
         if c.future_visual_intent:
             self.refine.write(x1, "primary_future", self.dream.slot(z_int, "primary_future"))
         return x1
@@ -151,7 +152,7 @@ class LimaProcessor:
     def refiner_action_mask(self, keep: torch.Tensor) -> dict[str, torch.Tensor]:
         """Loss weights of the Refiner's action slots from a (B, K, 56) 0/1 mask of the chunk's steps."""
         z = self.refine.empty(keep.shape[0], device=keep.device, dtype=keep.dtype)
-        self._write_chunk(z, keep)
+        self.write_chunk(z, keep)
         slots = PARTS if self.config.multi_action_tokens else {"arm_action": None}
         return {s: self.refine.slot(z, s) for s in slots}
 

@@ -40,12 +40,21 @@ CONFIGS = {
     "lima_tiny": preset(
         "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0
     ),
+    # LiMA with the convolution + MLP Refiner (refiner_arch="chunk_mlp") in place of the DiT
+    "lima_tiny_chunk_mlp": preset(
+        "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0,
+        refiner_arch="chunk_mlp", chunk_hidden=256,
+    ),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
     "regression_keypoints": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, view_features="keypoints", conv_width=32
     ),
     "regression_objects": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0
+    ),
+    # a sampled chunk: one draw from the learned flow must land on each frame's recorded chunk
+    "regression_flow": RegressionConfig(
+        image_size=64, chunk=8, hidden=256, latent_shift=0, objective="flow_matching"
     ),
     "regression_objects_only": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0, objects_only=True

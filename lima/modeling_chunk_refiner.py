@@ -1,0 +1,78 @@
+"""The chunk Refiner: the Motion Refiner as a convolution over the latents and an MLP over the chunk
+(``LimaConfig.refiner_arch = "chunk_mlp"``), in place of the DiT of :mod:`lima.modeling_refiner`.
+
+Why it exists: on this 2-core CPU the DiT Refiner learned 10-20x less per minute than a plain
+convolution + MLP head on the same frozen latents (issue 22; ``benchmarks/results/policy_quality.md``).
+This keeps LiMA's decoupling (the Dreamer imagines, the Refiner bridges from its intent to the chunk)
+and its interface: the same Refiner-layout input and output, the same bridge and losses, so the
+trainer, the runtime and every ablation switch run it unchanged.
+
+z_t's current views (3 slots) and Z_int's imagined future views (3 ``*_future`` slots, the visual
+intent), stacked (B, 6 C, h, w) --conv 3x3, conv 3x3 /2, conv 3x3 /2, flatten, linear--> (B, hidden)
+state (B, 56) --linear--> (B, state_width)
+the bridge state's chunk, read from z_t's action slots, moving joints (B, K M) --linear-->, plus the
+embedding of the bridge time t, (B, hidden)
+[all] --MLP--> (B, K M) the x0 prediction of the chunk, written into the action slots; the view slots
+are z_t's and ``primary_future`` is Z_int's imagined view (this Refiner does not re-imagine it).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from lima.batching import CONSTANT_STD
+from lima.configuration_lima import LimaConfig
+from lima.dit import TimestepEmbedder
+from lima.latent_layout import DREAMER_SLOTS, REFINER_SLOTS
+
+__all__ = ["ChunkRefiner"]
+
+_CURRENT = tuple(REFINER_SLOTS.index(s) for s in ("left_wrist", "right_wrist", "primary"))
+_IMAGINED = tuple(DREAMER_SLOTS.index(s) for s in ("left_future", "right_future", "primary_future"))
+_PRIMARY_FUTURE = REFINER_SLOTS.index("primary_future")
+
+
+class ChunkRefiner(nn.Module):
+    def __init__(self, config: LimaConfig, processor):
+        """``processor`` (:class:`~lima.processor_lima.LimaProcessor`) reads and writes the chunk in the
+        Refiner layout; its action std says which joints move in the data."""
+        super().__init__()
+        self.config = c = config
+        self.processor = processor
+        moving = processor.action_std > 10 * CONSTANT_STD
+        self.register_buffer("moving", moving.clone(), persistent=False)
+        self.m = max(int(moving.sum()), 1)
+        w, hw, d = c.chunk_conv_width, c.latent_hw, c.chunk_hidden
+        views = 2 * len(_CURRENT) if c.future_visual_intent else len(_CURRENT)
+        self.conv = nn.Sequential(
+            nn.Conv2d(views * c.latent_channels, w, 3, 1, 1), nn.GELU(),
+            nn.Conv2d(w, 2 * w, 3, 2, 1), nn.GELU(),
+            nn.Conv2d(2 * w, 2 * w, 3, 2, 1), nn.GELU(),
+        )  # fmt: skip
+        self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, d)
+        self.state = nn.Linear(c.action_dim, c.chunk_state_width)
+        self.noisy_chunk = nn.Linear(c.chunk * self.m, d)
+        self.time = TimestepEmbedder(d)
+        self.head = nn.Sequential(
+            nn.GELU(), nn.Linear(2 * d + c.chunk_state_width, d), nn.GELU(),
+            nn.Linear(d, d), nn.GELU(), nn.Linear(d, c.chunk * self.m),
+        )  # fmt: skip
+
+    def forward(
+        self, z_t: torch.Tensor, t: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor
+    ) -> torch.Tensor:
+        b, k = z_t.shape[0], self.config.chunk
+        views = [z_t[:, :, i] for i in _CURRENT]  # 3 x (B, C, h, w)
+        if self.config.future_visual_intent:
+            views += [z_int[:, :, i] for i in _IMAGINED]
+        f = self.view_proj(self.conv(torch.cat(views, dim=1)).flatten(1))  # (B, 6 C, h, w) -> (B, hidden)
+        chunk_t = self.processor.read_chunk(z_t)[..., self.moving].reshape(b, -1)  # (B, K M)
+        noisy = self.noisy_chunk(chunk_t) + self.time(t)  # (B, hidden)
+        out = self.head(torch.cat([f, self.state(state), noisy], dim=-1))  # (B, K M)
+        chunk = out.new_zeros(b, k, self.config.action_dim)
+        chunk[:, :, self.moving] = out.reshape(b, k, -1)[..., : int(self.moving.sum())]
+        x0 = z_t.clone()
+        self.processor.write_chunk(x0, chunk)  # (B, C, 8, H, W): the action slots
+        x0[:, :, _PRIMARY_FUTURE] = z_int[:, :, DREAMER_SLOTS.index("primary_future")]
+        return x0
