@@ -50,6 +50,7 @@ def _split(terms: dict[str, torch.Tensor], first: tuple[str, ...]) -> tuple[torc
 
 def _first(n: int, *values):
     """The first ``n`` samples of each value (tensors, dicts of tensors; None stays None)."""
+
     def cut(v):
         if v is None:
             return None

@@ -42,8 +42,15 @@ CONFIGS = {
     ),
     # LiMA with the convolution + MLP Refiner (refiner_arch="chunk_mlp") in place of the DiT
     "lima_tiny_chunk_mlp": preset(
-        "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0,
-        refiner_arch="chunk_mlp", chunk_hidden=256,
+        "tiny",
+        image_size=64,
+        patch=2,
+        chunk=8,
+        coarse_steps=4,
+        intent_lag=0,
+        latent_shift=0,
+        refiner_arch="chunk_mlp",
+        chunk_hidden=256,
     ),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
     "regression_keypoints": RegressionConfig(

@@ -1,0 +1,84 @@
+"""The chunk Refiner keeps the DiT Refiner's contract (layout in, layout out), and ``dreamer_batch``
+trains the Dreamer on the batch's first samples only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lima.configuration_lima import preset
+from lima.latent_layout import DREAMER_SLOTS, REFINER_SLOTS
+from lima.modeling_chunk_refiner import ChunkRefiner
+from lima.modeling_lima import LimaModel
+from lima.processor_lima import LimaProcessor
+from robots.errors import ConfigError
+
+# the joints that move in the data: the right arm and the right hand (as in Stack Cup)
+STD = np.full(56, 1e-6)
+STD[6:12], STD[34:56] = 0.3, 0.5
+
+
+def _model(**kw) -> LimaModel:
+    cfg = preset("tiny", refiner_arch="chunk_mlp", patch=8, chunk_hidden=64, chunk_conv_width=8, **kw)
+    return LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), STD))
+
+
+def test_it_predicts_the_chunk_and_passes_the_rest_through():
+    torch.manual_seed(0)
+    model = _model()
+    refiner = model.refiner
+    assert isinstance(refiner, ChunkRefiner)
+    cfg = model.config
+    shape = (2, cfg.latent_channels, 8, cfg.latent_hw, cfg.latent_hw)
+    z_t, z_int = torch.randn(shape), torch.randn(shape)
+    x0 = refiner(z_t, torch.rand(2), z_int, torch.randn(2, 56))
+    assert x0.shape == z_t.shape
+    views = [REFINER_SLOTS.index(s) for s in ("blank", "left_wrist", "right_wrist", "primary")]
+    assert torch.equal(x0[:, :, views], z_t[:, :, views])  # the given slots are the input's
+    future = REFINER_SLOTS.index("primary_future")
+    assert torch.equal(x0[:, :, future], z_int[:, :, DREAMER_SLOTS.index("primary_future")])
+    chunk = model.processor.read_chunk(x0)  # (B, K, 56)
+    moving = torch.as_tensor(STD > 1e-3)
+    assert torch.count_nonzero(chunk[..., ~moving]) == 0  # joints that never moved are held
+    assert torch.count_nonzero(chunk[..., moving]) > 0
+    x0.square().mean().backward()
+    assert refiner.conv[0].weight.grad.abs().sum() > 0  # the views reach the prediction
+
+
+def _batch(b: int, cfg, generator: torch.Generator) -> dict:
+    def views():
+        return {c: torch.randn(b, 16, cfg.latent_hw, cfg.latent_hw, generator=generator)
+                for c in ("left_wrist", "right_wrist", "head")}  # fmt: skip
+
+    return {
+        "latents": views(), "future_latents": views(), "state": torch.randn(b, 56, generator=generator),
+        "action": torch.randn(b, cfg.chunk, 56, generator=generator),
+        "action_is_pad": torch.zeros(b, cfg.chunk, dtype=torch.bool), "instruction": ["stack"] * b,
+    }  # fmt: skip
+
+
+def test_dreamer_batch_leaves_the_dreamers_loss_to_the_first_samples():
+    torch.manual_seed(0)
+    model = _model(dreamer_batch=2, latent_shift=0, intent_lag=0)
+    cfg = model.config
+    batch = _batch(4, cfg, torch.Generator().manual_seed(1))
+    other = dict(batch, action=batch["action"].clone())
+    other["action"][2:] += 1.0  # only the samples past the Dreamer's two differ
+    a = model.losses(batch, torch.Generator().manual_seed(2))
+    b = model.losses(other, torch.Generator().manual_seed(2))
+    assert torch.equal(a["dream"], b["dream"])
+    assert not torch.equal(a["refine"], b["refine"])  # the Refiner learns on all four
+    whole = _model(latent_shift=0, intent_lag=0)  # without it the Dreamer learns on every sample
+    c = whole.losses(batch, torch.Generator().manual_seed(2))
+    d = whole.losses(other, torch.Generator().manual_seed(2))
+    assert not torch.equal(c["dream"], d["dream"])
+
+
+def test_config_refusals_name_the_field():
+    with pytest.raises(ConfigError, match="refiner_arch"):
+        preset("tiny", refiner_arch="mlp")
+    with pytest.raises(ConfigError, match="dreamer_batch"):
+        preset("tiny", dreamer_batch=-1)
+    with pytest.raises(ConfigError, match="dreamer_batch"):
+        preset("tiny", dreamer_batch=8, refiner_intent="training_sample", intent_lag=0)
