@@ -42,7 +42,8 @@ VARIANTS = {
                     "future_loss_weight": 1.0, "bridge_time_power": 1.0, "latent_shift": 0, "train_batch": 8,
                     "dreamer_width": 192, "dreamer_depth": 4},
     # the Refiner as a convolution + MLP over the chunk (lima/modeling_chunk_refiner.py), the Dreamer at
-    # patch 8 (32 tokens) learning on 16 of each batch of 64: 132 samples/s against 44 (this 2-core CPU)
+    # patch 8 (32 tokens) learning on 16 of each batch of 64: 119 samples/s against 41 for "lima" on Stack
+    # Cup (this 2-core CPU; benchmarks/results/lima_refiner_stack_cup.md)
     "lima_chunk_mlp": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16, "train_batch": 64},
 }  # fmt: skip
 

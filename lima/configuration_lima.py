@@ -89,8 +89,9 @@ class LimaConfig:
     latent_shift: int = 0
     train_batch: int = 8  # samples per optimizer step when ``TrainConfig.batch_size`` is None
     # the Dreamer's loss on only the first this many samples of each batch (0: all of them), while the
-    # Refiner learns on all, with intents the Dreamer computes for each: the Dreamer's two passes were
-    # most of a tiny training step (0.55 of 0.63 s at batch 32 with the chunk_mlp Refiner)
+    # Refiner learns on all, with intents the Dreamer computes for each: with the chunk_mlp Refiner the
+    # Dreamer is most of a tiny step (at batch 64 on this CPU its no-grad intent pass alone took 0.21 s,
+    # the Refiner's forward and backward 0.09 s)
     dreamer_batch: int = 0
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
