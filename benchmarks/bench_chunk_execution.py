@@ -57,7 +57,9 @@ def main() -> None:
         "spatial soft-argmax view features (view_features='keypoints', conv_width 32), 'objectsonly' for "
         "views that reach the MLP only through the object read-out (objects_only; needs OBJECT_AUX > 0), "
         "'absolute' for chunks of absolute joint targets (relative_actions off), 'flow' for a head that "
-        "samples its chunk by flow matching (objective='flow_matching') instead of regressing it with L1",
+        "samples its chunk by flow matching (objective='flow_matching') instead of regressing it with L1, "
+        "'vel' for a head that also takes the measured joint velocities (velocity_input), 'veldrop' for "
+        "one that hides them from half the training samples (velocity_dropout=0.5)",
     )  # fmt: skip
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="optimizer-step minutes per run")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -122,6 +124,10 @@ def _trained_run(
         preset = preset.replace(relative_actions=False)
     if "flow" in flags:
         preset = preset.replace(objective="flow_matching")
+    if "vel" in flags or "veldrop" in flags:
+        preset = preset.replace(velocity_input=True)
+    if "veldrop" in flags:
+        preset = preset.replace(velocity_dropout=0.5)
     name += "".join(f"_{f}" for f in sorted(flags))
     run = args.out / "runs" / name
     timing = run / "bench_train_minutes.json"
@@ -139,6 +145,8 @@ def _trained_run(
             "data": str(args.data),
             "object_aux": getattr(preset, "object_aux", 0.0),
             "state_input": getattr(preset, "state_input", True),
+            "velocity_input": getattr(preset, "velocity_input", False),
+            "velocity_dropout": getattr(preset, "velocity_dropout", 0.0),
             "relative_actions": preset.relative_actions,
             "objective": getattr(preset, "objective", "l1"),
             "view_features": getattr(preset, "view_features", "flatten")
@@ -184,14 +192,15 @@ def _run_spec(text: str) -> tuple[str, int, float, frozenset]:
     return parts[0], int(parts[1]), float(parts[2]) if len(parts) >= 3 else 0.0, flags
 
 
-FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute", "flow"})
+FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute", "flow", "vel", "veldrop"})
 
 
 def _key(row: dict) -> tuple:
     return (row.get("data", "runs/sc/train"), row["schedule"], row.get("latent_shift"),
             row.get("object_aux", 0.0), row.get("state_input", True), row.get("view_features", "flatten"),
             row.get("relative_actions", True), row.get("objective", "l1"), row["execute_steps"],
-            row.get("eval_seed", 20000))  # fmt: skip
+            row.get("eval_seed", 20000), row.get("velocity_input", False),
+            row.get("velocity_dropout", 0.0))  # fmt: skip
 
 
 def _kept_rows(args) -> list[dict]:
@@ -203,6 +212,15 @@ def _kept_rows(args) -> list[dict]:
     words = doc["command"].split()
     seed = int(words[words.index("--eval-seed") + 1]) if "--eval-seed" in words else 20000
     return [{"command": doc["command"], "eval_seed": seed} | r for r in doc["rows"]]
+
+
+def _state_input(row: dict) -> str:
+    if not row.get("state_input", True):
+        return "no"
+    if not row.get("velocity_input", False):
+        return "q"
+    drop = row.get("velocity_dropout", 0.0)
+    return f"q + qd (hidden from {100 * drop:.0f}%)" if drop else "q + qd"
 
 
 def _fit(row: dict, name: str) -> str:
@@ -245,7 +263,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         lines.append(
             f"| {commands.index(row['command']) + 1} | `{row.get('data', 'runs/sc/train')}` | "
             f"{row['schedule']} | {row.get('latent_shift', '-')} | "
-            f"{row.get('object_aux', 0.0):g} | {'yes' if row.get('state_input', True) else 'no'} | "
+            f"{row.get('object_aux', 0.0):g} | {_state_input(row)} | "
             f"{row.get('view_features', 'flatten')} | "
             f"{'relative' if row.get('relative_actions', True) else 'absolute'} | "
             f"{row.get('objective', 'l1')} | "

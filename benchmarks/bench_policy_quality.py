@@ -45,7 +45,12 @@ VARIANTS = {
     # patch 8 (32 tokens) learning on 16 of each batch of 64: 119 samples/s against 41 for "lima" on Stack
     # Cup (this 2-core CPU; benchmarks/results/lima_refiner_stack_cup.md)
     "lima_chunk_mlp": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16, "train_batch": 64},
+    # and the measured joint velocities into the Refiner (LimaConfig.velocity_input)
+    "lima_chunk_mlp_vel": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16, "train_batch": 64,
+                           "velocity_input": True},
 }  # fmt: skip
+# the regression head (the floor LiMA must beat), as preset and with the joint velocities as an input
+REGRESSION_VARIANTS = {"regression": {}, "regression_vel": {"velocity_input": True}}
 
 
 def _args() -> argparse.Namespace:
@@ -105,7 +110,7 @@ def main() -> None:
     tokenizer_run: Path | None = args.tokenizer_from  # else the first LiMA variant's, adopted by the others
     for m in methods:
         run, report_dir = args.out / "runs" / m, args.out / "eval" / m
-        if m in VARIANTS or m == "regression":
+        if m in VARIANTS or m in REGRESSION_VARIANTS:
             make, steps, t_train = _lima_or_regression(args, m, run, tokenizer_run)
             tokenizer_run = tokenizer_run or run
         elif m == "act":
@@ -125,7 +130,7 @@ def main() -> None:
         minutes = json.loads(timing.read_text())["train_minutes"] if timing.is_file() else None
         rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
                    "train_minutes": minutes}  # fmt: skip
-        if m in VARIANTS or m == "regression":
+        if m in VARIANTS or m in REGRESSION_VARIANTS:
             figures = run / "bench_learning.json"  # kept beside the run, so --reuse does not redo them
             if not (args.reuse and figures.is_file()):
                 figures.write_text(json.dumps(_learning_figures(run, args, open_loop_check)))
@@ -156,11 +161,14 @@ def _lima_or_regression(args, m: str, run: Path, tokenizer_run: Path | None):
     t_train = 0.0
     if not (args.reuse and (run / "history.json").is_file()):
         t0 = time.perf_counter()
-        cfg = RegressionConfig() if m == "regression" else preset("tiny", **VARIANTS[m])
+        if m in REGRESSION_VARIANTS:
+            cfg = RegressionConfig(**REGRESSION_VARIANTS[m])
+        else:
+            cfg = preset("tiny", **VARIANTS[m])
         train(args.data, run, cfg, _train_config(args, tokenizer_run))
         t_train = time.perf_counter() - t0
     steps = int(json.loads((run / "history.json").read_text())[-1]["step"])
-    if m == "regression":
+    if m in REGRESSION_VARIANTS:
         return (lambda rig, _run=run: RegressionEvalPolicy(_run)), steps, t_train
     return (lambda rig, _run=run: LimaEvalPolicy(_run)), steps, t_train
 

@@ -60,6 +60,31 @@ def input_stats(dataset: EpisodeDataset) -> NormStats:
     return NormStats(states.mean(0), np.maximum(states.std(0), STD_FLOOR), states.min(0), states.max(0))
 
 
+# a measured velocity is read in units of its recorded std, floored here (rad/s): a joint that never
+# moved must not turn its numerical noise into a large input
+VELOCITY_STD_FLOOR = 0.05
+# normalized units: the most a velocity input may read. Contacts spike the measured velocity of a blocked
+# finger far past its recorded spread for one tick; clipping keeps such a tick from dominating the input
+VELOCITY_LIMIT = 5.0
+
+
+def velocity_stats(dataset: EpisodeDataset) -> NormStats:
+    """Normalization of the measured joint velocities (a policy input): zero mean, the recorded std
+    floored at ``VELOCITY_STD_FLOOR``. Refuses a dataset with an episode recorded without them."""
+    missing = [str(ep["path"]) for ep in dataset.episodes if ep.get("velocity") is None]
+    if missing:
+        raise ConfigError(f"velocity input needs recorded joint velocities; {len(missing)} episode(s) "
+                          f"have none, e.g. {missing[0]}")  # fmt: skip
+    v = np.concatenate([ep["velocity"] for ep in dataset.episodes]).astype(np.float64)
+    zero = np.zeros(v.shape[1])
+    return NormStats(zero, np.maximum(v.std(0), VELOCITY_STD_FLOOR), v.min(0), v.max(0))
+
+
+def normalize_velocity(stats: NormStats, qd: np.ndarray) -> np.ndarray:
+    """Velocities in units of their recorded std, clipped to +-``VELOCITY_LIMIT``."""
+    return np.clip(stats.normalize(np.asarray(qd, np.float64)), -VELOCITY_LIMIT, VELOCITY_LIMIT)
+
+
 # normalized units: the most a re-referencing offset may move a joint's prior (a joint held nearly
 # constant has a tiny std, and state noise on it must not blow its prior up)
 OFFSET_LIMIT = 10.0
@@ -78,12 +103,14 @@ def collate(
     action_stats: NormStats | None = None,
     relative: bool = False,
     state_stats: NormStats | None = None,
+    velocity_stats: NormStats | None = None,
 ) -> dict:
     """Stack dataset items: images in [0, 1] as (B, 3, H, W) per camera (or, for items from
     :class:`lima.latent_cache.LatentWindows`, cached view latents as (B, C, h, w) float32 per camera);
     state and action normalized (with ``relative``, the action relative to the item's state,
     normalized by ``action_stats``). Items from :class:`lima.intent_lag.LaggedIntentWindows` also give
-    ``intent_views`` (as the views), ``intent_state`` (normalized) and ``intent_lag`` (B,) long."""
+    ``intent_views`` (as the views), ``intent_state`` (normalized) and ``intent_lag`` (B,) long. With
+    ``velocity_stats`` the batch also holds the measured joint velocities (normalized, clipped)."""
     st = state_stats or input_stats(dataset)  # the trainer passes it once instead of per batch
     ac = action_stats or dataset.action_stats
     if relative and action_stats is None:
@@ -120,6 +147,12 @@ def collate(
             views["intent_offset"] = torch.from_numpy(
                 np.stack([intent_offset(it["intent_state"], it["state"], ac.std) for it in items])
             ).float()
+    if velocity_stats is not None:
+        if not all("velocity" in it for it in items):
+            raise ConfigError("velocity input needs recorded joint velocities; an item has none")
+        views["velocity"] = torch.from_numpy(
+            np.stack([normalize_velocity(velocity_stats, it["velocity"]) for it in items])
+        ).float()
     if "objects" in items[0] and all("objects" in it for it in items):  # metres, world frame
         views["objects"] = torch.from_numpy(np.stack([it["objects"] for it in items])).float()
     return {

@@ -93,6 +93,10 @@ class LimaConfig:
     # Dreamer is most of a tiny step (at batch 64 on this CPU its no-grad intent pass alone took 0.21 s,
     # the Refiner's forward and backward 0.09 s)
     dreamer_batch: int = 0
+    # the measured joint velocities as a Refiner input beside the state (the fast system acts on the
+    # current proprioception; the Dreamer keeps the state alone). Why: a PD-tracked arm lags its command
+    # while it moves, which a single q does not show (benchmarks/results/privileged_state_stack_cup.md)
+    velocity_input: bool = False
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
     # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;

@@ -40,6 +40,17 @@ class RegressionConfig:
     # needs no pose to rebuild), so it cannot copy the demonstrator's next move off the current pose
     # (the "copycat" shortcut of behaviour cloning with proprioception) and must place from what it sees
     state_input: bool = True
+    # the measured joint velocities as an input beside the state. A PD-tracked arm lags its command by
+    # up to 2 cm while it moves, and a single q cannot tell a moving arm from one at rest there: the
+    # chunk's deltas to q then depend on what the input does not hold, and the closed loop overshoots
+    # the ends of moves (measured with privileged object positions in
+    # benchmarks/results/privileged_state_stack_cup.md)
+    velocity_input: bool = False
+    # with velocity_input: the chance that a training sample's velocities are hidden (zeroed, with a
+    # 0/1 "given" flag beside them that is 1 at run time). A head that can read the arm's motion off qd
+    # may replay it and stop reading the views (the "copycat" problem of behaviour cloning with history,
+    # Wen et al. 2020); hiding qd from some samples keeps the views' path trained. 0: never hidden.
+    velocity_dropout: float = 0.0
     optimizer_lr: float = 1e-3
     train_batch: int = 64
     # random-shift augmentation of the cached latents, grid cells. Off: a shift of one cell moves each view
@@ -90,12 +101,22 @@ class RegressionConfig:
             bad("latent_shift", "must be >= 0")
         if self.object_aux < 0:
             bad("object_aux", "must be >= 0")
-        if self.objects_only and not self.object_aux > 0:
-            bad("objects_only", "needs object_aux > 0 (the read-out it routes the views through)")
         if self.object_dims < 0 or self.object_dims % 3:
             bad("object_dims", "must be a multiple of 3 (xyz per object)")
         if self.intent_lag != 0:
             bad("intent_lag", "the regression head has no intent")
+        self._check_inputs(bad)
+
+    def _check_inputs(self, bad) -> None:
+        """The inputs that need another one."""
+        if self.objects_only and not self.object_aux > 0:
+            bad("objects_only", "needs object_aux > 0 (the read-out it routes the views through)")
+        if self.velocity_input and not self.state_input:
+            bad("velocity_input", "joins the state input; it needs state_input = True")
+        if not 0 <= self.velocity_dropout < 1:
+            bad("velocity_dropout", "must be in [0, 1)")
+        if self.velocity_dropout and not self.velocity_input:
+            bad("velocity_dropout", "needs velocity_input = True")
 
     @property
     def latent_hw(self) -> int:

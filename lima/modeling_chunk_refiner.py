@@ -51,7 +51,7 @@ class ChunkRefiner(nn.Module):
             nn.Conv2d(2 * w, 2 * w, 3, 2, 1), nn.GELU(),
         )  # fmt: skip
         self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, d)
-        self.state = nn.Linear(c.action_dim, c.chunk_state_width)
+        self.state = nn.Linear(c.action_dim * (2 if c.velocity_input else 1), c.chunk_state_width)
         self.noisy_chunk = nn.Linear(c.chunk * self.m, d)
         self.time = TimestepEmbedder(d)
         self.head = nn.Sequential(

@@ -32,6 +32,7 @@ from lima.modeling_dreamer import FutureDreamer
 from lima.modeling_refiner import MotionRefiner
 from lima.processor_lima import LimaProcessor
 from lima.tokenizers import ConvAutoencoder, LearnedTextEncoder
+from robots.errors import ConfigError
 
 _VIEW_SLOTS = set(CAMERA_SLOTS.values())
 _DREAM_TARGETS = tuple(s for s in DREAMER_SLOTS if s not in _VIEW_SLOTS and s != "blank")
@@ -173,7 +174,7 @@ class LimaModel(nn.Module):
             w = tb.view(-1, 1, 1, 1, 1)
             x_t = (1 - w) * x0 + w * src
         x_t = torch.where(r, x_t, x0)  # the current views are given
-        x0_hat = self.refiner(x_t, tb, z_int, batch["state"])
+        x0_hat = self.refiner(x_t, tb, z_int, self.refiner_state(batch["state"], batch.get("velocity")))
         r_masks = None if keep is None else self.processor.refiner_action_mask(keep)
         r_terms = self._slot_terms(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, r_masks)
         refine_action, refine_future = _split(r_terms, _REFINE_ACTIONS)
@@ -214,6 +215,15 @@ class LimaModel(nn.Module):
         """The training losses (so that DDP wraps it)."""
         return self.losses(batch, generator)
 
+    def refiner_state(self, state: torch.Tensor, velocity: torch.Tensor | None) -> torch.Tensor:
+        """The Refiner's proprioceptive input: the normalized state (B, 56), and with
+        ``velocity_input`` the normalized joint velocities beside it (B, 112)."""
+        if not self.config.velocity_input:
+            return state
+        if velocity is None:
+            raise ConfigError("this run's Refiner takes the joint velocities (velocity_input); none given")
+        return torch.cat([state, velocity], dim=-1)
+
     # --- inference -------------------------------------------------------------------------------
     @torch.no_grad()
     def dream(self, views, state, text, tmask, generator=None, steps: int | None = None) -> torch.Tensor:
@@ -245,11 +255,14 @@ class LimaModel(nn.Module):
         steps: int | None = None,
         lag: torch.Tensor | None = None,
         offset: torch.Tensor | None = None,
+        velocity: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler; ``lag``
         (B,) is the intent's age in control steps (None: fresh), ``offset`` (B, 56) re-refers a relative
-        prior to the current state (:meth:`LimaProcessor.bridge_prior`)."""
+        prior to the current state (:meth:`LimaProcessor.bridge_prior`); ``velocity`` (B, 56) normalized,
+        for a Refiner with ``velocity_input``."""
         c = self.config
+        state = self.refiner_state(state, velocity)
         steps = steps or c.bridge.sampling_steps
         x1 = self.processor.bridge_prior(z_int, views, lag, offset)
         r = _mask(REFINE_TARGET, x1)

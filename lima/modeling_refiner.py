@@ -32,7 +32,8 @@ class MotionRefiner(nn.Module):
         d, hw = c.refiner_width, c.latent_hw
         self.embed = SlotPatchEmbed(c.latent_channels, len(REFINER_SLOTS), hw, hw, c.patch, d)
         self.time = TimestepEmbedder(d)
-        self.state = nn.Sequential(nn.Linear(c.action_dim, d), nn.SiLU(), nn.Linear(d, d))
+        state_dim = c.action_dim * (2 if c.velocity_input else 1)  # q, and qd with velocity_input
+        self.state = nn.Sequential(nn.Linear(state_dim, d), nn.SiLU(), nn.Linear(d, d))
         per_slot = self.embed.per_slot
         self._cam_tokens = {
             s: slice(REFINER_SLOTS.index(s) * per_slot, (REFINER_SLOTS.index(s) + 1) * per_slot)

@@ -5,7 +5,8 @@ views (3 cameras, each (B, 16, h, w) frozen-tokenizer latents) --stack--> (B, 48
       --flatten, linear--> (B, hidden)
   view_features "keypoints": per camera --conv 3x3, conv 3x3, conv 1x1--> (B, P, h, w)
       --spatial soft-argmax--> (B, 2 P) for each camera --concat, linear--> (B, hidden)
-state (B, 56) normalized --MLP--> (B, state_width) (zeros with ``state_input`` off)
+state (B, 56) normalized [with ``velocity_input``: and the joint velocities (B, 56), concatenated]
+  --MLP--> (B, state_width) (zeros with ``state_input`` off)
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
 the recorded ones, --linear--> (B, state_width) into the MLP beside the others (``objects_only``: instead
 of the view features)
@@ -77,7 +78,9 @@ class LatentRegressionModel(nn.Module):
                 nn.Conv2d(2 * w, 2 * w, 3, 2, 1), nn.GELU(),
             )  # fmt: skip
             self.view_proj = nn.Linear(2 * w * (hw // 4) ** 2, c.hidden)
-        self.state = nn.Sequential(nn.Linear(c.action_dim, c.state_width), nn.GELU())
+        # q, then qd with velocity_input, then with velocity_dropout the flag that qd is given
+        state_dim = c.action_dim * (2 if c.velocity_input else 1) + (1 if c.velocity_dropout else 0)
+        self.state = nn.Sequential(nn.Linear(state_dim, c.state_width), nn.GELU())
         width = (0 if c.objects_only else c.hidden) + c.state_width
         if c.object_dims:
             self.object_readout = nn.Linear(c.hidden, c.object_dims)
@@ -105,11 +108,16 @@ class LatentRegressionModel(nn.Module):
         self.object_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp(min=1e-3))
 
     def predict(
-        self, views: dict[str, torch.Tensor], state: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        views: dict[str, torch.Tensor],
+        state: torch.Tensor,
+        generator: torch.Generator | None = None,
+        velocity: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """(B, K, 56) normalized chunk from the views' latents (camera order as given) and the state; with
-        flow matching one sample, drawn with ``generator``."""
-        cond, _ = self._condition(views, state)
+        """(B, K, 56) normalized chunk from the views' latents (camera order as given), the state and,
+        with ``velocity_input``, the normalized joint velocities; with flow matching one sample, drawn
+        with ``generator``."""
+        cond, _ = self._condition(views, state, velocity)
         if self.config.objective == "l1":
             return self._chunk(self.head(cond))
         b, n = state.shape[0], self.config.chunk * max(self.m, 1)
@@ -120,16 +128,31 @@ class LatentRegressionModel(nn.Module):
             x = x0 + (s / t) * (x - x0)  # at s = 0: x0
         return self._chunk(x)
 
-    def predict_objects(self, views: dict[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+    def predict_objects(
+        self, views: dict[str, torch.Tensor], state: torch.Tensor, velocity: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, 3 n) the objects' positions read from the views, metres (world frame)."""
         if not self.config.object_dims:
             raise ConfigError("this head has no object read-out (trained with object_aux = 0)")
-        return self._condition(views, state)[1] * self.object_std + self.object_mean
+        return self._condition(views, state, velocity)[1] * self.object_std + self.object_mean
 
-    def _condition(self, views, state) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _condition(
+        self, views, state, velocity=None, generator=None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(the MLP's input from the views, state and read-out (B, width), the read-out or None)."""
         if len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
+        if self.config.velocity_input:
+            if velocity is None:
+                raise ConfigError("this head takes the joint velocities (velocity_input); none given")
+            parts = [state, velocity]  # (B, 56) each
+            if self.config.velocity_dropout:
+                given = torch.ones(state.shape[0], 1, device=state.device)
+                if self.training:
+                    u = torch.rand(state.shape[0], 1, generator=generator, device=state.device)
+                    given = (u >= self.config.velocity_dropout).to(state.dtype)
+                parts = [state, velocity * given, given]
+            state = torch.cat(parts, dim=-1)  # (B, 112) or (B, 113)
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, 4 W h w / 16) or (B, 2 P cams) -> (B, hidden)
         parts, objects = [self.state(state if self.config.state_input else torch.zeros_like(state))], None
@@ -158,7 +181,7 @@ class LatentRegressionModel(nn.Module):
         views = batch["latents"]
         if self.config.latent_shift and self.training:
             views = random_latent_shift([views], self.config.latent_shift, generator)[0]
-        cond, objects = self._condition(views, batch["state"])
+        cond, objects = self._condition(views, batch["state"], batch.get("velocity"), generator)
         target = batch["action"][..., self.moving]  # (B, K, M)
         pad = batch.get("action_is_pad")
         keep = torch.ones(target.shape[:2], device=target.device) if pad is None else (~pad).to(target.dtype)

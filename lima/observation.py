@@ -8,15 +8,18 @@ import cv2
 import numpy as np
 import torch
 
+from lima.batching import normalize_velocity
+from recorder.dataset import NormStats
 from robots.errors import ConfigError
 
-__all__ = ["encode_observation", "observation_time"]
+__all__ = ["encode_observation", "observation_time", "saved_velocity_stats"]
 
 
 def encode_observation(policy, observation) -> dict:
     """A rig observation (or a dict with ``images``, ``q``) as a policy's model takes it: each of
     ``policy.cameras`` resized to the model's views and encoded by its frozen tokenizer, the state
-    normalized, the raw q and the observation's time (seconds, or None)."""
+    normalized, the raw q and the observation's time (seconds, or None). A policy whose
+    ``velocity_stats`` is set also gets the measured joint velocities (``qd``), normalized as in training."""
     images = observation.images if hasattr(observation, "images") else observation["images"]
     q = observation.q if hasattr(observation, "q") else observation["q"]
     missing = [c for c in policy.cameras if c not in images]
@@ -34,7 +37,27 @@ def encode_observation(policy, observation) -> dict:
     if q.shape != (policy.config.action_dim,):
         raise ConfigError(f"observation q must be ({policy.config.action_dim},), got {q.shape}")
     state = torch.from_numpy(((q - policy.state_mean) / policy.state_std)[None])
-    return {"views": views, "state": state, "q": torch.from_numpy(q), "time": observation_time(observation)}
+    out = {"views": views, "state": state, "q": torch.from_numpy(q), "time": observation_time(observation)}
+    stats = getattr(policy, "velocity_stats", None)
+    if stats is not None:
+        qd = observation.qd if hasattr(observation, "qd") else observation.get("qd")
+        if qd is None:
+            raise ConfigError("this policy takes the joint velocities; the observation has no qd")
+        qd = np.asarray(qd, np.float64)
+        if qd.shape != q.shape:
+            raise ConfigError(f"observation qd must be {q.shape}, got {qd.shape}")
+        out["velocity"] = torch.from_numpy(normalize_velocity(stats, qd)[None]).float()
+    return out
+
+
+def saved_velocity_stats(config, state: dict) -> NormStats | None:
+    """The velocity input's normalization saved with a run (None for a model without that input)."""
+    if not getattr(config, "velocity_input", False):
+        return None
+    if "velocity_std" not in state:
+        raise ConfigError("the run takes joint velocities (velocity_input) but saved no velocity_std")
+    std = np.asarray(state["velocity_std"], dtype=np.float64)
+    return NormStats(np.zeros_like(std), std, np.full_like(std, -np.inf), np.full_like(std, np.inf))
 
 
 def observation_time(observation) -> float | None:

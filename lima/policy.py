@@ -19,7 +19,7 @@ from lima.batching import intent_offset
 from lima.checkpoint import load_model
 from lima.chunk_blend import ChunkBlender
 from lima.intent_lag import lag_steps
-from lima.observation import encode_observation
+from lima.observation import encode_observation, saved_velocity_stats
 from lima.runtime import CPU_THREADS, AsyncRuntime, RuntimeThreads
 from robots.errors import ConfigError
 
@@ -48,6 +48,7 @@ class Policy:
         self.cameras = tuple(state["cameras"])
         self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
+        self.velocity_stats = saved_velocity_stats(self.config, state)  # None: no velocity input
         self.instruction = instruction or ""
         self.runtime = AsyncRuntime(self._dream, self._refine, self.config.delta_t, self.asynchronous,
                                     threads if threads is not None else CPU_THREADS)  # fmt: skip
@@ -90,7 +91,8 @@ class Policy:
                 offset = torch.from_numpy(
                     intent_offset(src["q"].numpy(), obs["q"].numpy(), std)[None]
                 ).float()
-        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag, offset=offset)
+        z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag, offset=offset,
+                              velocity=obs.get("velocity"))  # fmt: skip
         chunk = self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
         return chunk + obs["q"] if self.config.relative_actions else chunk
 

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import torch
 
-from lima.observation import encode_observation
+from lima.observation import encode_observation, saved_velocity_stats
 
 __all__ = ["RegressionPolicy"]
 
@@ -25,6 +25,7 @@ class RegressionPolicy:
         self.cameras = tuple(state["cameras"])
         self.state_mean = np.asarray(state["state_mean"], dtype=np.float32)
         self.state_std = np.asarray(state["state_std"], dtype=np.float32)
+        self.velocity_stats = saved_velocity_stats(self.config, state)  # None: no velocity input
         self.instruction = instruction or ""
         self.inference_s: list[float] = []
         self.generator = torch.Generator().manual_seed(0)
@@ -39,7 +40,7 @@ class RegressionPolicy:
     def act(self, observation) -> np.ndarray:
         t0 = time.perf_counter()
         obs = encode_observation(self, observation)
-        chunk = self.model.predict(obs["views"], obs["state"], self.generator)
+        chunk = self.model.predict(obs["views"], obs["state"], self.generator, obs.get("velocity"))
         chunk = self.model.processor.unnormalize(chunk)[0]  # (K, 56)
         if self.config.relative_actions:
             chunk = chunk + obs["q"]

@@ -29,7 +29,7 @@ from safetensors.torch import load_file
 from torch.utils.data import DataLoader
 
 from lima.batching import action_stats as output_stats
-from lima.batching import collate, input_stats
+from lima.batching import collate, input_stats, velocity_stats
 from lima.checkpoint import (
     adopt_tokenizer,
     build_model,
@@ -80,6 +80,7 @@ class TrainRun:
     device: torch.device
     action_stats: NormStats  # the chunks' normalization (of ``action - state`` with relative actions)
     state_stats: NormStats
+    velocity_stats: NormStats | None = None  # the velocity input's normalization (None: no such input)
     opt: torch.optim.Optimizer | None = None
     rank: int = 0
     distributed: bool = False
@@ -146,18 +147,20 @@ def setup_run(
     cfg = _with_object_readout(cfg, dataset, Path(data))
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     state_stats = input_stats(dataset)
+    vel_stats = velocity_stats(dataset) if getattr(cfg, "velocity_input", False) else None
     model = build_model(cfg, action_stats.mean, action_stats.std, len(dataset.cameras)).to(device)
     if getattr(cfg, "object_dims", 0):  # a resumed run's saved statistics replace these
         objects = np.concatenate([ep["objects"] for ep in dataset.episodes])
         model.set_object_stats(objects.mean(0), objects.std(0))
     run = TrainRun(folder=folder, data=Path(data), cfg=cfg, tc=tc, dataset=dataset, model=model,
-                   device=device, action_stats=action_stats, state_stats=state_stats, rank=rank,
-                   distributed=distributed)  # fmt: skip
+                   device=device, action_stats=action_stats, state_stats=state_stats,
+                   velocity_stats=vel_stats, rank=rank, distributed=distributed)  # fmt: skip
     run.extra = {
         "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
         "action_std": action_stats.std.tolist(),
         "state_mean": state_stats.mean.tolist(),
         "state_std": state_stats.std.tolist(),
+        **({} if vel_stats is None else {"velocity_std": vel_stats.std.tolist()}),
         "cameras": list(dataset.cameras),
         "data": str(data),
         "fps": _data_fps(dataset),  # the control rate the chunks were recorded at (intent lag)
@@ -256,7 +259,7 @@ def _loader(run: TrainRun, windows, workers: int):
     sampler = torch.utils.data.DistributedSampler(windows, seed=run.tc.seed) if run.distributed else None
     collate_fn = functools.partial(
         collate, dataset=run.dataset, action_stats=run.action_stats, relative=run.cfg.relative_actions,
-        state_stats=run.state_stats,
+        state_stats=run.state_stats, velocity_stats=run.velocity_stats,
     )  # fmt: skip
     loader = DataLoader(
         windows,

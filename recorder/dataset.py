@@ -110,6 +110,11 @@ class EpisodeDataset:
                 if schema.OBJECT_POSES in f[schema.FRAMES]:
                     poses = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][:n]  # (n, objects, 7)
                     objects = np.ascontiguousarray(poses[:, :, :3].reshape(n, -1), dtype=np.float32)
+                # measured joint velocities (a schema field; None in files written without it): an
+                # optional policy input that tells a moving arm from a resting one at the same q
+                velocity = None
+                if "velocity" in f[schema.FRAMES]:
+                    velocity = f[f"{schema.FRAMES}/velocity"][:n]
                 labels_from = aligned_labels_from(int(f.attrs.get(schema.LABELS_FROM_FRAME, 0)), shift)
                 if not 0 <= labels_from <= n - 1:
                     raise EpisodeFormatError(f"{p}: labels_from_frame {labels_from} outside its {n} frames")
@@ -117,7 +122,7 @@ class EpisodeDataset:
                     {"path": p, "n": n, "state": state, "action": action, "ends": ends, "label_shift": shift,
                      "instruction": str(f.attrs["instruction"]), "task": str(f.attrs["task"]),
                      "fps": float(f.attrs["fps"]), "labels_from": labels_from,
-                     "objects": objects}
+                     "objects": objects, "velocity": velocity}
                 )  # fmt: skip
         self.cameras = tuple(cams or ())
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(ep["labels_from"], ep["n"])]
@@ -154,9 +159,10 @@ class EpisodeDataset:
         e, t = self.index[i]
         ep, K = self.episodes[e], self.config.chunk
         idx = np.minimum(np.arange(t, t + K), ep["n"] - 1)
-        objects = ep.get("objects")
+        objects, velocity = ep.get("objects"), ep.get("velocity")
         return {
             **({} if objects is None else {"objects": objects[t]}),
+            **({} if velocity is None else {"velocity": velocity[t]}),
             "state": ep["state"][t],
             "action": ep["action"][idx],
             "action_is_pad": np.arange(t, t + K) >= ep["n"],

@@ -73,3 +73,31 @@ def test_state_inputs_of_an_idle_or_trembling_joint_stay_near_zero(dataset):
     assert np.abs(stats.normalize(x)[:, still[0]]).max() < 0.1
     batch = collate([dataset[0], dataset[5]], dataset)  # the default is these statistics
     np.testing.assert_allclose(batch["state"][0].numpy(), stats.normalize(dataset[0]["state"]), atol=1e-5)
+
+
+def test_velocities_come_with_each_item_normalized_and_clipped(dataset, episodes_64):
+    """The measured joint velocities reach the batch as recorded, in units of their std (zero mean),
+    clipped to +-VELOCITY_LIMIT; the statistics refuse episodes recorded without them."""
+    import h5py
+
+    from lima.batching import VELOCITY_LIMIT, VELOCITY_STD_FLOOR, normalize_velocity, velocity_stats
+
+    e, t = dataset.index[len(dataset) // 2]
+    with h5py.File(dataset.episodes[e]["path"], "r") as f:
+        recorded = f["frames/velocity"][t]
+    item = dataset[len(dataset) // 2]
+    np.testing.assert_array_equal(item["velocity"], recorded)
+    stats = velocity_stats(dataset)
+    all_v = np.concatenate([ep["velocity"] for ep in dataset.episodes])
+    np.testing.assert_allclose(stats.std, np.maximum(all_v.std(0), VELOCITY_STD_FLOOR))
+    np.testing.assert_array_equal(stats.mean, 0.0)
+    batch = collate([item], dataset, velocity_stats=stats)
+    want = np.clip(recorded / stats.std, -VELOCITY_LIMIT, VELOCITY_LIMIT)
+    np.testing.assert_allclose(batch["velocity"][0].numpy(), want, rtol=1e-6, atol=1e-6)
+    spike = np.zeros(56)
+    spike[40] = 1e3 * stats.std[40]  # a contact's one-tick spike on a finger
+    assert normalize_velocity(stats, spike)[40] == VELOCITY_LIMIT
+    assert "velocity" not in collate([item], dataset)  # only when asked for
+    bare = [ep | {"velocity": None} for ep in dataset.episodes]
+    with pytest.raises(ValueError, match="recorded joint velocities"):
+        velocity_stats(type("D", (), {"episodes": bare})())

@@ -63,6 +63,10 @@ CONFIGS = {
     "regression_flow": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, objective="flow_matching"
     ),
+    # with the measured joint velocities beside the state (velocity_input)
+    "regression_velocity": RegressionConfig(
+        image_size=64, chunk=8, hidden=256, latent_shift=0, velocity_input=True
+    ),
     "regression_objects_only": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0, objects_only=True
     ),
@@ -84,7 +88,7 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
     try:
         for it in items:
             policy.reset(it["instruction"], seed=0)
-            chunk = policy.act({"images": it["images"], "q": it["state"]})
+            chunk = policy.act({"images": it["images"], "q": it["state"], "qd": it["velocity"]})
             real = ~np.asarray(it["action_is_pad"])
             recorded, state = np.asarray(it["action"])[real], np.asarray(it["state"])
             moving = np.abs(recorded - state[None]).max(axis=0) > 1e-3  # the joints the chunk moves
@@ -144,6 +148,52 @@ def test_a_head_without_the_state_input_reads_only_the_views():
     torch.testing.assert_close(a, b)
     other = {c: v + 1.0 for c, v in views.items()}
     assert not torch.allclose(model.predict(other, torch.randn(2, 56)), a)
+
+
+def test_a_head_with_the_velocity_input_reads_it_and_refuses_to_go_without():
+    """``velocity_input``: the chunk depends on the velocities given beside the state, and a call
+    without them is refused rather than run on a zero that means "at rest"."""
+    from lima.modeling_regression import LatentRegressionModel
+    from robots.errors import ConfigError
+
+    torch.manual_seed(0)
+    cfg = RegressionConfig(
+        image_size=64, chunk=4, hidden=32, conv_width=8, state_width=8, velocity_input=True
+    )
+    model = LatentRegressionModel(cfg, np.zeros(56), np.full(56, 0.1)).eval()
+    views = {c: torch.randn(2, 16, 8, 8) for c in ("head", "left_wrist", "right_wrist")}
+    state, qd = torch.randn(2, 56), torch.randn(2, 56)
+    a = model.predict(views, state, velocity=qd)
+    assert not torch.allclose(model.predict(views, state, velocity=qd + 1.0), a)
+    with pytest.raises(ConfigError, match="velocities"):
+        model.predict(views, state)
+    with pytest.raises(ConfigError, match="state_input"):
+        RegressionConfig(velocity_input=True, state_input=False)
+
+
+def test_a_velocity_policy_needs_qd_in_its_observation(five_frames, tmp_path):
+    """The rolled-out policy takes ``qd`` from the observation, normalized by the run's saved std."""
+    from robots.errors import ConfigError
+
+    cfg = RegressionConfig(image_size=64, chunk=8, hidden=64, velocity_input=True)
+    tc = TrainConfig(steps=3, batch_size=5, warmup_steps=1, decay_steps=3, tokenizer_steps=2, num_workers=0)
+    run = train(five_frames, tmp_path / "vel", cfg, tc, progress=False)
+    policy = load_policy(run)
+    ds = EpisodeDataset(five_frames, WindowConfig(chunk=8, future_offsets=(8,), image_size=64))
+    try:
+        it = ds[len(ds) - 1]
+        assert policy.velocity_stats is not None and policy.velocity_stats.std.shape == (56,)
+        with pytest.raises(ConfigError, match="qd"):
+            policy.act({"images": it["images"], "q": it["state"]})
+        obs = encode_observation(policy, {"images": it["images"], "q": it["state"], "qd": it["velocity"]})
+        np.testing.assert_allclose(
+            obs["velocity"][0].numpy(),
+            np.clip(it["velocity"] / policy.velocity_stats.std, -5.0, 5.0),
+            rtol=1e-5, atol=1e-6,
+        )  # fmt: skip
+    finally:
+        policy.close()
+        ds.close()
 
 
 def test_objects_only_needs_the_read_out_it_routes_the_views_through():

@@ -82,3 +82,32 @@ def test_config_refusals_name_the_field():
         preset("tiny", dreamer_batch=-1)
     with pytest.raises(ConfigError, match="dreamer_batch"):
         preset("tiny", dreamer_batch=8, refiner_intent="training_sample", intent_lag=0)
+
+
+@pytest.mark.parametrize("arch", ["chunk_mlp", "dit"])
+def test_a_refiner_with_the_velocity_input_reads_it_and_refuses_to_go_without(arch):
+    """``velocity_input``: the Refiner's loss and its refined chunk depend on the joint velocities given
+    beside the state, and a batch or a call without them is refused (a zero would read as "at rest")."""
+    torch.manual_seed(0)
+    kw = {"chunk_hidden": 64, "chunk_conv_width": 8} if arch == "chunk_mlp" else {}
+    cfg = preset("tiny", refiner_arch=arch, patch=8, latent_shift=0, intent_lag=0, velocity_input=True, **kw)
+    model = LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), STD)).eval()
+    batch = _batch(2, cfg, torch.Generator().manual_seed(1))
+    with pytest.raises(ConfigError, match="velocities"):
+        model.losses(batch, torch.Generator().manual_seed(2))
+    qd = torch.randn(2, 56, generator=torch.Generator().manual_seed(3))
+    a = model.losses(dict(batch, velocity=qd), torch.Generator().manual_seed(2))
+    b = model.losses(dict(batch, velocity=qd + 1.0), torch.Generator().manual_seed(2))
+    assert torch.equal(a["dream"], b["dream"])  # the Dreamer keeps the state alone
+    assert not torch.equal(a["refine"], b["refine"])
+    views = {c: v[:1] for c, v in batch["latents"].items()}
+    shape = (1, cfg.latent_channels, 8, cfg.latent_hw, cfg.latent_hw)
+    z_int = torch.randn(shape, generator=torch.Generator().manual_seed(4))
+    state = batch["state"][:1]
+
+    def refined(v):
+        return model.refine(z_int, views, state, torch.Generator().manual_seed(5), velocity=v)
+
+    assert not torch.equal(refined(qd[:1]), refined(qd[:1] + 1.0))
+    with pytest.raises(ConfigError, match="velocities"):
+        model.refine(z_int, views, state, torch.Generator().manual_seed(5))

@@ -138,7 +138,10 @@ def open_loop_check(
         for i in picks:
             item = dataset[int(i)]
             policy.reset(item["instruction"], seed=int(i))  # the instruction it was trained with
-            chunk = policy.act({"images": item["images"], "q": item["state"]})
+            obs = {"images": item["images"], "q": item["state"]}
+            if "velocity" in item:  # the measured joint velocities, for a policy that takes them
+                obs["qd"] = item["velocity"]
+            chunk = policy.act(obs)
             recorded, state = np.asarray(item["action"]), np.asarray(item["state"])
             for part, sl in PARTS.items():
                 pol[part].append(float(np.abs(chunk[:, sl] - recorded[:, sl]).mean()))

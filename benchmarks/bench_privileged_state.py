@@ -1,0 +1,248 @@
+"""Is it the views? A policy handed the objects' true positions, on the same demonstrations.
+
+    python -m benchmarks.bench_privileged_state --data runs/sc/train --heldout runs/sc/heldout \\
+        --minutes 3 --trials 40 --eval-seed 20000 --variants q q+qd q+qd+fk \\
+        --results benchmarks/results/privileged_state_stack_cup
+
+Every learned policy here grasps the cup and then fails to stack it, and the open question was whether
+that is perception (the cups' positions read from three 128 px views through a frozen tokenizer) or what
+the demonstrations teach. This benchmark removes perception: an MLP gets the cups' simulated positions
+(xyz of each, read from the rig every call, as the episode files record them) with the measured joint
+state, and predicts the chunk as the regression head does (K deltas to the current q for the joints
+that move, normalized, L1), for a fixed wall clock on the same demonstrations. It is then rolled out
+closed loop by the evaluator (no rendering: the policy needs no images), E actions per chunk.
+
+Variants (``--variants``, '+'-joined inputs beside the object positions):
+- ``q``: the joint positions, as the regression head's state input;
+- ``qd``: the measured joint velocities (recorded in every episode file);
+- ``fk``: the right wrist's position by forward kinematics, and its offsets to both cups and theirs to
+  each other (what the chunk must close, in the frame it is closed in).
+
+Results: ``--results`` stem, ``.md`` and ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workflows.eval_policy import EvalPolicy
+
+INPUTS = ("q", "qd", "fk")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, required=True, help="demonstrations (simulated, object poses)")
+    ap.add_argument("--heldout", type=Path, required=True, help="episodes never trained on: held-out loss")
+    ap.add_argument("--task", default="stack_cup")
+    ap.add_argument("--variants", nargs="+", default=["q", "q+qd", "q+qd+fk"])
+    ap.add_argument("--minutes", type=float, default=3.0, help="optimizer-step minutes per variant")
+    ap.add_argument("--chunk", type=int, default=32)
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--trials", type=int, default=40)
+    ap.add_argument("--eval-seed", type=int, default=20000, help="trial i on seed S + i")
+    ap.add_argument("--execute-steps", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="torch seed of every variant")
+    ap.add_argument("--out", type=Path, default=Path("runs/privileged"), help="evaluation reports")
+    ap.add_argument("--results", type=Path, required=True, help="results stem")
+    args = ap.parse_args()
+    for v in args.variants:
+        parts = v.split("+")
+        if "q" not in parts or not set(parts) <= set(INPUTS):
+            ap.error(f"variant {v!r}: '+'-joined inputs from {INPUTS}, always with q")
+
+    from recorder.dataset import EpisodeDataset, WindowConfig
+    from workflows.machine import describe
+
+    window = WindowConfig(chunk=args.chunk, future_offsets=(args.chunk,), image_size=None)
+    train_ds, held_ds = EpisodeDataset(args.data, window), EpisodeDataset(args.heldout, window)
+    rows = []
+    for variant in args.variants:
+        inputs = frozenset(variant.split("+"))
+        row = run_variant(args, inputs, train_ds, held_ds)
+        rows.append({"variant": variant} | row)
+        print(f"[privileged] {variant}: SR {row['summary']['SR']:.2f}", flush=True)
+    command = "python -m benchmarks.bench_privileged_state " + shlex.join(sys.argv[1:])
+    doc = {"command": command, "machine": describe(), "episodes": len(train_ds.episodes), "rows": rows}
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
+    md = args.results.with_suffix(".md")
+    notes = md.read_text().partition(NOTES)[2] if md.is_file() else ""
+    md.write_text(format_results(args, doc) + (f"\n{NOTES}{notes}" if notes else ""))
+
+
+# the results file's hand-written reading, which regenerating the table keeps
+NOTES = "## What it says"
+
+
+class Features:
+    """The MLP's input: q, then (with qd) the velocities, then the objects' xyz, then (with fk) the right
+    wrist's position and its offsets to the two cups and theirs to each other."""
+
+    def __init__(self, inputs: frozenset[str]):
+        self.inputs = inputs
+        self._wrists = None
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray, objects: np.ndarray) -> np.ndarray:
+        parts = [q] + ([qd] if "qd" in self.inputs else []) + [objects]
+        if "fk" in self.inputs:
+            if self._wrists is None:
+                from workflows.open_loop import WristPositions
+
+                self._wrists = WristPositions()
+            w = self._wrists.positions(q)["right"]  # (N, 3), world frame as the objects
+            red, blue = objects[:, :3], objects[:, 3:6]
+            parts += [w, w - red, w - blue, red - blue]
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+
+def windows(ds, features: Features, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, F) inputs and (N, K, 56) relative chunks ``action[t + k] - q[t]`` of every labelled frame."""
+    xs, ys = [], []
+    for ep in ds.episodes:
+        if ep.get("objects") is None or ep.get("velocity") is None:
+            raise SystemExit(f"{ep['path']}: needs recorded object poses and velocities (simulation)")
+        n, lf = ep["n"], ep["labels_from"]
+        idx = np.minimum(np.arange(lf, n)[:, None] + np.arange(chunk)[None], n - 1)  # (N, K)
+        q = ep["state"][lf:n]
+        xs.append(features(q, ep["velocity"][lf:n], ep["objects"][lf:n]))
+        ys.append(ep["action"][idx] - q[:, None])
+    return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
+
+
+def run_variant(args, inputs: frozenset[str], train_ds, held_ds) -> dict:
+    import torch
+    from torch import nn
+
+    from workflows.evaluate import EvalConfig, evaluate
+
+    torch.manual_seed(args.seed)
+    features = Features(inputs)
+    x, y = windows(train_ds, features, args.chunk)
+    xh, yh = windows(held_ds, features, args.chunk)
+    moving = np.flatnonzero(np.abs(y).max(axis=(0, 1)) > 1e-4)
+    x_mean, x_std = x.mean(0), x.std(0) + 1e-3
+    y_mean, y_std = y[:, :, moving].mean(0), y[:, :, moving].std(0) + 1e-3
+
+    def norm_x(v):
+        return torch.from_numpy((v - x_mean) / x_std)
+
+    def norm_y(v):
+        return torch.from_numpy(((v[:, :, moving] - y_mean) / y_std).reshape(len(v), -1))
+
+    xt, yt, xht, yht = norm_x(x), norm_y(y), norm_x(xh), norm_y(yh)
+    width = 512
+    net = nn.Sequential(
+        nn.Linear(x.shape[1], width), nn.GELU(), nn.Linear(width, width), nn.GELU(),
+        nn.Linear(width, width), nn.GELU(), nn.Linear(width, yt.shape[1]),
+    )  # fmt: skip
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    budget, steps, t0 = 60 * args.minutes, 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < budget:
+        for g in opt.param_groups:  # linear decay over the wall clock
+            g["lr"] = 1e-3 * max(0.02, 1 - elapsed / budget)
+        i = torch.randint(0, len(xt), (args.batch,))
+        loss = (net(xt[i]) - yt[i]).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        steps += 1
+    net.eval()
+    with torch.no_grad():
+        fit = {"train": float((net(xt) - yt).abs().mean()), "heldout": float((net(xht) - yht).abs().mean())}
+    stats = (x_mean, x_std, y_mean, y_std, moving)
+    name = args.variants[[frozenset(v.split("+")) for v in args.variants].index(inputs)]
+    report = evaluate(
+        lambda rig: PrivilegedPolicy(rig, net, features, stats, args.chunk),
+        args.out / name.replace("+", "_"),
+        EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, execute_steps=args.execute_steps,
+                   video_trials=0),
+    )  # fmt: skip
+    summary = report.to_json()["summary"]
+    return {
+        "inputs": sorted(inputs),
+        "train_steps": steps,
+        "frames": len(xt),
+        "moving_joints": len(moving),
+        "fit_l1": fit,  # normalized units, every labelled frame
+        "summary": {k: summary[k] for k in ("SR", "PSR", "stage_rates", "measures_mean")},
+        "report": str(args.out / name.replace("+", "_") / "report.json"),
+    }
+
+
+class PrivilegedPolicy(EvalPolicy):
+    """The MLP behind the evaluator's interface; it reads the objects from the rig it is rolled out on."""
+
+    name = "privileged_mlp"
+    needs_images = False
+
+    def __init__(self, rig, net, features: Features, stats, chunk: int):
+        self.rig, self.net, self.features, self.chunk = rig, net, features, chunk
+        self.x_mean, self.x_std, self.y_mean, self.y_std, self.moving = stats
+
+    def reset(self, seed: int, instruction: str) -> None:
+        pass
+
+    def act(self, observation) -> np.ndarray:
+        import torch
+
+        poses = self.rig.object_poses()
+        objects = np.concatenate([poses["cup_red"][:3], poses["cup_blue"][:3]])[None]
+        x = self.features(observation.q[None], observation.qd[None], objects)
+        with torch.no_grad():
+            out = self.net(torch.from_numpy((x - self.x_mean) / self.x_std))[0].numpy()
+        delta = out.reshape(self.chunk, -1) * self.y_std + self.y_mean  # (K, M)
+        chunk = np.repeat(observation.q[None], self.chunk, axis=0)
+        chunk[:, self.moving] += delta
+        return chunk
+
+
+def format_results(args, doc: dict) -> str:
+    m = doc["machine"]
+    rows = doc["rows"]
+    stages = list(rows[0]["summary"]["stage_rates"]) if rows else []
+    lines = [
+        f"# A policy given the objects' true positions, on `{args.task}` (simulation)",
+        "",
+        f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, no GPU; torch {m.get('torch')}.",
+        f"Command: `{doc['command']}`",
+        f"Data: {doc['episodes']} demonstrations in `{args.data}`; held-out loss on `{args.heldout}`. Each "
+        f"variant: an MLP (3 x 512, GELU) trained {args.minutes:g} min at batch {args.batch} (L1 on the "
+        f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on seeds "
+        f"{args.eval_seed}.., {args.execute_steps} actions per chunk, the cups' positions read from the "
+        "simulator at every call.",
+        "",
+        "| inputs | train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
+        + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
+        + " | closest offset (cm) | red cup highest (cm) |",
+        "|" + "---|" * (8 + len(stages)),
+    ]
+    for r in rows:
+        s, meas = r["summary"], r["summary"]["measures_mean"]
+        off, lift = meas.get("cup_offset_m_min"), meas.get("red_lift_m_max")
+        lines.append(
+            f"| {r['variant']} + objects | {r['train_steps']} | {r['fit_l1']['train']:.3f} | "
+            f"{r['fit_l1']['heldout']:.3f} | {100 * s['SR']:.1f}% | {100 * s['PSR']:.1f}% | "
+            + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
+            + f" | {'-' if off is None else f'{100 * off:.1f}'} | "
+            + f"{'-' if lift is None else f'{100 * lift:.1f}'} |"
+        )
+    lines += [
+        "",
+        "Fit: mean L1 over every labelled frame, in units of each chunk element's std (holding still is "
+        "not comparable across inputs and is left out). Closest offset: the trials' mean closest horizontal "
+        "offset between the cups' axes (P2 needs 1.5 cm); red cup highest: the mean greatest lift of its "
+        "lowest point.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
