@@ -18,6 +18,16 @@ Variants (``--variants``, '+'-joined inputs beside the object positions):
 - ``fk``: the right wrist's position by forward kinematics, and its offsets to both cups and theirs to
   each other (what the chunk must close, in the frame it is closed in).
 
+DAgger (``--dagger-rounds R``): perception removed, does data from the policy's own states close the
+gap? Each round is HG-DAgger's, as ``benchmarks/bench_dagger.py`` runs it for the vision head: the last
+round's MLP drives each of ``--takeovers`` episodes (seeds apart from the demonstrations' and the
+trials') for a uniform draw from ``--policy-seconds``, the task's scripted expert takes over as the
+policy left it and finishes (``workflows.takeover``, with its human-like disturbances), and the
+corrections it finished with success join the training frames, only those the expert drove. A new MLP
+is trained from scratch on the demonstrations plus every kept correction for the same minutes and
+evaluated on the same trial seeds. Round 0 is the variant's MLP on the demonstrations alone. The
+corrections record small images (``--takeover-image-size``): nothing here reads them.
+
 Results: ``--results`` stem, ``.md`` and ``.json``.
 """
 
@@ -49,7 +59,16 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--eval-seed", type=int, default=20000, help="trial i on seed S + i")
     ap.add_argument("--execute-steps", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="torch seed of every variant")
+    ap.add_argument("--seed", type=int, default=0, help="torch seed of every variant (a training repeat)")
+    ap.add_argument(
+        "--keep-rows", action="store_true",
+        help="keep the results file's rows of other (variant, seed) pairs, each naming its command",
+    )  # fmt: skip
+    ap.add_argument("--dagger-rounds", type=int, default=0, help="HG-DAgger rounds after round 0")
+    ap.add_argument("--takeovers", type=int, default=60, help="corrections recorded per DAgger round")
+    ap.add_argument("--takeover-seed", type=int, default=5000, help="round r records on seeds S + 1000 r + i")
+    ap.add_argument("--policy-seconds", type=float, nargs=2, default=(4.0, 16.0), metavar=("LO", "HI"))
+    ap.add_argument("--takeover-image-size", type=int, default=32, help="the corrections' camera images")
     ap.add_argument("--out", type=Path, default=Path("runs/privileged"), help="evaluation reports")
     ap.add_argument("--results", type=Path, required=True, help="results stem")
     args = ap.parse_args()
@@ -63,14 +82,24 @@ def main() -> None:
 
     window = WindowConfig(chunk=args.chunk, future_offsets=(args.chunk,), image_size=None)
     train_ds, held_ds = EpisodeDataset(args.data, window), EpisodeDataset(args.heldout, window)
+    command = "python -m benchmarks.bench_privileged_state " + shlex.join(sys.argv[1:])
     rows = []
     for variant in args.variants:
-        inputs = frozenset(variant.split("+"))
-        row = run_variant(args, inputs, train_ds, held_ds)
-        rows.append({"variant": variant} | row)
-        print(f"[privileged] {variant}: SR {row['summary']['SR']:.2f}", flush=True)
-    command = "python -m benchmarks.bench_privileged_state " + shlex.join(sys.argv[1:])
-    doc = {"command": command, "machine": describe(), "episodes": len(train_ds.episodes), "rows": rows}
+        for row in run_variant(args, variant, train_ds, held_ds):
+            rows.append({"variant": variant, "seed": args.seed, "command": command} | row)
+            print(f"[privileged] {variant} seed {args.seed} round {row['round']}: "
+                  f"SR {row['summary']['SR']:.2f}", flush=True)  # fmt: skip
+    path = args.results.with_suffix(".json")
+    if args.keep_rows and path.is_file():
+        made = {_key(r) for r in rows}
+        old = json.loads(path.read_text())
+        kept = [r for r in old["rows"] if _key(r) not in made]
+        rows = [{"seed": 0, "command": old["command"]} | r for r in kept] + rows
+    rows.sort(key=lambda r: (args.variants.index(r["variant"]) if r["variant"] in args.variants else 99,
+                             r["seed"], r.get("round", 0)))  # fmt: skip
+    commands = list(dict.fromkeys(r["command"] for r in rows))
+    doc = {"command": command, "commands": commands, "machine": describe(),
+           "episodes": len(train_ds.episodes), "rows": rows}  # fmt: skip
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
     md = args.results.with_suffix(".md")
@@ -80,6 +109,11 @@ def main() -> None:
 
 # the results file's hand-written reading, which regenerating the table keeps
 NOTES = "## What it says"
+
+
+def _key(row: dict) -> tuple:
+    """A results row's identity: rows of other keys are kept with ``--keep-rows``."""
+    return row["variant"], row.get("seed", 0), row.get("round", 0), row.get("execute_steps", 8)
 
 
 class Features:
@@ -117,16 +151,62 @@ def windows(ds, features: Features, chunk: int) -> tuple[np.ndarray, np.ndarray]
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
 
 
-def run_variant(args, inputs: frozenset[str], train_ds, held_ds) -> dict:
+def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
+    """Round 0 on the demonstrations, then ``--dagger-rounds`` rounds each with its corrections: a row
+    per round."""
+    from recorder.dataset import EpisodeDataset, WindowConfig
+    from workflows.evaluate import EvalConfig, evaluate
+
+    features = Features(frozenset(variant.split("+")))
+    x, y = windows(train_ds, features, args.chunk)
+    xh, yh = windows(held_ds, features, args.chunk)
+    folder = args.out / f"{variant.replace('+', '_')}_seed{args.seed}"
+    rows, kept = [], []  # kept: the corrections' datasets so far
+    recorded, last_policy = 0, None
+    for r in range(args.dagger_rounds + 1):
+        if r > 0:  # the last round's MLP drives, the expert corrects
+            new, made = record_corrections(args, r, last_policy, folder / f"round{r}")
+            recorded += made
+            if new is not None:
+                kept.append(EpisodeDataset(new, WindowConfig(chunk=args.chunk, future_offsets=(args.chunk,),
+                                                             image_size=None)))  # fmt: skip
+        parts = [windows(ds, features, args.chunk) for ds in kept]
+        xr = np.concatenate([x] + [p[0] for p in parts])
+        yr = np.concatenate([y] + [p[1] for p in parts])
+        net, stats, steps, fit = fit_mlp(args, xr, yr, xh, yh, seed=args.seed + 1000 * r)
+
+        def last_policy(rig, net=net, stats=stats):
+            return PrivilegedPolicy(rig, net, features, stats, args.chunk)
+
+        report_dir = folder if r == 0 and not args.dagger_rounds else folder / f"round{r}"
+        report = evaluate(
+            last_policy, report_dir,
+            EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
+                       execute_steps=args.execute_steps, video_trials=0),
+        )  # fmt: skip
+        summary = report.to_json()["summary"]
+        rows.append({
+            "round": r,
+            "execute_steps": args.execute_steps,
+            "corrections": {"kept": sum(len(ds.episodes) for ds in kept), "recorded": recorded},
+            "inputs": sorted(features.inputs),
+            "train_steps": steps,
+            "frames": len(xr),
+            "moving_joints": len(stats[4]),
+            "fit_l1": fit,  # normalized units, every labelled frame
+            "summary": {k: summary[k] for k in ("SR", "PSR", "stage_rates", "measures_mean")},
+            "report": str(report_dir / "report.json"),
+        })  # fmt: skip
+    return rows
+
+
+def fit_mlp(args, x, y, xh, yh, seed: int):
+    """An MLP trained ``--minutes`` of optimizer steps on (x, y); returns it, its normalization, the
+    steps and its L1 fit on the training frames and the held-out ones (normalized units)."""
     import torch
     from torch import nn
 
-    from workflows.evaluate import EvalConfig, evaluate
-
-    torch.manual_seed(args.seed)
-    features = Features(inputs)
-    x, y = windows(train_ds, features, args.chunk)
-    xh, yh = windows(held_ds, features, args.chunk)
+    torch.manual_seed(seed)
     moving = np.flatnonzero(np.abs(y).max(axis=(0, 1)) > 1e-4)
     x_mean, x_std = x.mean(0), x.std(0) + 1e-3
     y_mean, y_std = y[:, :, moving].mean(0), y[:, :, moving].std(0) + 1e-3
@@ -157,24 +237,31 @@ def run_variant(args, inputs: frozenset[str], train_ds, held_ds) -> dict:
     net.eval()
     with torch.no_grad():
         fit = {"train": float((net(xt) - yt).abs().mean()), "heldout": float((net(xht) - yht).abs().mean())}
-    stats = (x_mean, x_std, y_mean, y_std, moving)
-    name = args.variants[[frozenset(v.split("+")) for v in args.variants].index(inputs)]
-    report = evaluate(
-        lambda rig: PrivilegedPolicy(rig, net, features, stats, args.chunk),
-        args.out / name.replace("+", "_"),
-        EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, execute_steps=args.execute_steps,
-                   video_trials=0),
+    return net, (x_mean, x_std, y_mean, y_std, moving), steps, fit
+
+
+def record_corrections(args, r: int, make_policy, folder: Path) -> tuple[Path | None, int]:
+    """Round ``r``'s takeovers by ``make_policy`` into ``folder``; the successful ones hard-linked into
+    ``folder/kept`` (None when there are none). Returns it and how many were recorded."""
+    import os
+
+    from teleop.experts import Disturbances
+    from workflows.takeover import TakeoverConfig, record_takeovers
+
+    config = TakeoverConfig(
+        task=args.task, episodes=args.takeovers, seed=args.takeover_seed + 1000 * r,
+        policy_seconds=tuple(args.policy_seconds), execute_steps=args.execute_steps,
+        image_size=args.takeover_image_size, disturbances=Disturbances.human(),
     )  # fmt: skip
-    summary = report.to_json()["summary"]
-    return {
-        "inputs": sorted(inputs),
-        "train_steps": steps,
-        "frames": len(xt),
-        "moving_joints": len(moving),
-        "fit_l1": fit,  # normalized units, every labelled frame
-        "summary": {k: summary[k] for k in ("SR", "PSR", "stage_rates", "measures_mean")},
-        "report": str(args.out / name.replace("+", "_") / "report.json"),
-    }
+    results = record_takeovers(make_policy, folder / "recorded", config)
+    kept = folder / "kept"
+    kept.mkdir(parents=True, exist_ok=True)
+    for res in results:
+        if res.success:
+            os.link(res.path, kept / res.path.name)
+    print(f"[privileged] round {r}: {sum(res.success for res in results)}/{len(results)} corrections kept",
+          flush=True)  # fmt: skip
+    return (kept if any(res.success for res in results) else None), len(results)
 
 
 class PrivilegedPolicy(EvalPolicy):
@@ -212,23 +299,30 @@ def format_results(args, doc: dict) -> str:
         f"# A policy given the objects' true positions, on `{args.task}` (simulation)",
         "",
         f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, no GPU; torch {m.get('torch')}.",
-        f"Command: `{doc['command']}`",
+        *(f"Command {i + 1}: `{c}`" for i, c in enumerate(doc["commands"])),
         f"Data: {doc['episodes']} demonstrations in `{args.data}`; held-out loss on `{args.heldout}`. Each "
-        f"variant: an MLP (3 x 512, GELU) trained {args.minutes:g} min at batch {args.batch} (L1 on the "
+        "variant and seed (the torch seed of its initialization and batches): an MLP (3 x 512, GELU) "
+        f"trained {args.minutes:g} min at batch {args.batch} (L1 on the "
         f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on seeds "
-        f"{args.eval_seed}.., {args.execute_steps} actions per chunk, the cups' positions read from the "
-        "simulator at every call.",
+        f"{args.eval_seed}.., the cups' positions read from the simulator at every call. DAgger rounds: "
+        "HG-DAgger corrections (the last round's MLP drives, the scripted expert with human-like "
+        "disturbances takes over and finishes; the successful ones join the training frames), then a new "
+        "MLP from scratch for the same minutes.",
         "",
-        "| inputs | train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
+        "| command | inputs | seed | actions per chunk | DAgger round | corrections (kept / recorded) | "
+        "train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | closest offset (cm) | red cup highest (cm) |",
-        "|" + "---|" * (8 + len(stages)),
+        "|" + "---|" * (13 + len(stages)),
     ]
     for r in rows:
         s, meas = r["summary"], r["summary"]["measures_mean"]
         off, lift = meas.get("cup_offset_m_min"), meas.get("red_lift_m_max")
+        c = r.get("corrections", {"kept": 0, "recorded": 0})
         lines.append(
-            f"| {r['variant']} + objects | {r['train_steps']} | {r['fit_l1']['train']:.3f} | "
+            f"| {doc['commands'].index(r['command']) + 1} | {r['variant']} + objects | {r['seed']} | "
+            f"{r.get('execute_steps', 8)} | {r.get('round', 0)} | {c['kept']} / {c['recorded']} | "
+            f"{r['train_steps']} | {r['fit_l1']['train']:.3f} | "
             f"{r['fit_l1']['heldout']:.3f} | {100 * s['SR']:.1f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {'-' if off is None else f'{100 * off:.1f}'} | "

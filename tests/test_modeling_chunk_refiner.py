@@ -92,6 +92,10 @@ def test_a_refiner_with_the_velocity_input_reads_it_and_refuses_to_go_without(ar
     kw = {"chunk_hidden": 64, "chunk_conv_width": 8} if arch == "chunk_mlp" else {}
     cfg = preset("tiny", refiner_arch=arch, patch=8, latent_shift=0, intent_lag=0, velocity_input=True, **kw)
     model = LimaModel(cfg, LimaProcessor(cfg, np.zeros(56), STD)).eval()
+    with torch.no_grad():  # the DiT's adaLN-Zero layers start at zero, which hides every condition
+        for p in model.refiner.parameters():
+            if not p.any():
+                p.normal_(0.0, 0.02)
     batch = _batch(2, cfg, torch.Generator().manual_seed(1))
     with pytest.raises(ConfigError, match="velocities"):
         model.losses(batch, torch.Generator().manual_seed(2))
