@@ -69,6 +69,7 @@ def main() -> None:
     ap.add_argument("--takeover-seed", type=int, default=5000, help="round r records on seeds S + 1000 r + i")
     ap.add_argument("--policy-seconds", type=float, nargs=2, default=(4.0, 16.0), metavar=("LO", "HI"))
     ap.add_argument("--takeover-image-size", type=int, default=32, help="the corrections' camera images")
+    ap.add_argument("--jobs", type=int, default=2, help="processes recording the corrections")
     ap.add_argument("--out", type=Path, default=Path("runs/privileged"), help="evaluation reports")
     ap.add_argument("--results", type=Path, required=True, help="results stem")
     args = ap.parse_args()
@@ -86,7 +87,9 @@ def main() -> None:
     rows = []
     for variant in args.variants:
         for row in run_variant(args, variant, train_ds, held_ds):
-            rows.append({"variant": variant, "seed": args.seed, "command": command} | row)
+            rows.append(
+                {"variant": variant, "seed": args.seed, "data": str(args.data), "command": command} | row
+            )
             print(f"[privileged] {variant} seed {args.seed} round {row['round']}: "
                   f"SR {row['summary']['SR']:.2f}", flush=True)  # fmt: skip
     path = args.results.with_suffix(".json")
@@ -94,11 +97,10 @@ def main() -> None:
         made = {_key(r) for r in rows}
         old = json.loads(path.read_text())
         kept = [r for r in old["rows"] if _key(r) not in made]
-        rows = [{"seed": 0, "command": old["command"]} | r for r in kept] + rows
-    rows.sort(key=lambda r: (args.variants.index(r["variant"]) if r["variant"] in args.variants else 99,
-                             r["seed"], r.get("round", 0)))  # fmt: skip
-    commands = list(dict.fromkeys(r["command"] for r in rows))
-    doc = {"command": command, "commands": commands, "machine": describe(),
+        rows = [{"seed": 0, "command": old["command"], "data": old.get("data")} | r for r in kept] + rows
+    commands = list(dict.fromkeys(r["command"] for r in rows))  # in the order they were first run
+    rows.sort(key=lambda r: (commands.index(r["command"]), r.get("round", 0)))
+    doc = {"command": command, "commands": commands, "machine": describe(), "data": str(args.data),
            "episodes": len(train_ds.episodes), "rows": rows}  # fmt: skip
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=str))
@@ -113,7 +115,9 @@ NOTES = "## What it says"
 
 def _key(row: dict) -> tuple:
     """A results row's identity: rows of other keys are kept with ``--keep-rows``."""
-    return row["variant"], row.get("seed", 0), row.get("round", 0), row.get("execute_steps", 8)
+    after = row.get("policy_seconds")
+    return (row["variant"], row.get("seed", 0), row.get("round", 0), row.get("execute_steps", 8),
+            row.get("data"), None if after is None else tuple(after), row.get("minutes", 3.0))  # fmt: skip
 
 
 class Features:
@@ -162,11 +166,12 @@ def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
     xh, yh = windows(held_ds, features, args.chunk)
     folder = args.out / f"{variant.replace('+', '_')}_seed{args.seed}"
     rows, kept = [], []  # kept: the corrections' datasets so far
-    recorded, last_policy = 0, None
+    counts, last_spec = {}, None  # counts: the corrections of every round so far
     for r in range(args.dagger_rounds + 1):
         if r > 0:  # the last round's MLP drives, the expert corrects
-            new, made = record_corrections(args, r, last_policy, folder / f"round{r}")
-            recorded += made
+            new, made = record_corrections(args, r, last_spec, folder / f"round{r}")
+            for key, v in made.items():
+                counts[key] = counts.get(key, 0) + v
             if new is not None:
                 kept.append(EpisodeDataset(new, WindowConfig(chunk=args.chunk, future_offsets=(args.chunk,),
                                                              image_size=None)))  # fmt: skip
@@ -178,6 +183,8 @@ def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
         def last_policy(rig, net=net, stats=stats):
             return PrivilegedPolicy(rig, net, features, stats, args.chunk)
 
+        last_spec = _policy_spec(net, features, stats, args.chunk)
+
         report_dir = folder if r == 0 and not args.dagger_rounds else folder / f"round{r}"
         report = evaluate(
             last_policy, report_dir,
@@ -188,7 +195,10 @@ def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
         rows.append({
             "round": r,
             "execute_steps": args.execute_steps,
-            "corrections": {"kept": sum(len(ds.episodes) for ds in kept), "recorded": recorded},
+            "minutes": args.minutes,
+            # when the expert took over in this run's DAgger rounds (every row of the run, round 0 too)
+            "policy_seconds": list(args.policy_seconds) if args.dagger_rounds else None,
+            "corrections": {"kept": 0, "recorded": 0} | counts,
             "inputs": sorted(features.inputs),
             "train_steps": steps,
             "frames": len(xr),
@@ -200,11 +210,21 @@ def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
     return rows
 
 
+def make_net(n_in: int, n_out: int):
+    """The MLP: 3 x 512, GELU."""
+    from torch import nn
+
+    width = 512
+    return nn.Sequential(
+        nn.Linear(n_in, width), nn.GELU(), nn.Linear(width, width), nn.GELU(),
+        nn.Linear(width, width), nn.GELU(), nn.Linear(width, n_out),
+    )  # fmt: skip
+
+
 def fit_mlp(args, x, y, xh, yh, seed: int):
     """An MLP trained ``--minutes`` of optimizer steps on (x, y); returns it, its normalization, the
     steps and its L1 fit on the training frames and the held-out ones (normalized units)."""
     import torch
-    from torch import nn
 
     torch.manual_seed(seed)
     moving = np.flatnonzero(np.abs(y).max(axis=(0, 1)) > 1e-4)
@@ -218,11 +238,7 @@ def fit_mlp(args, x, y, xh, yh, seed: int):
         return torch.from_numpy(((v[:, :, moving] - y_mean) / y_std).reshape(len(v), -1))
 
     xt, yt, xht, yht = norm_x(x), norm_y(y), norm_x(xh), norm_y(yh)
-    width = 512
-    net = nn.Sequential(
-        nn.Linear(x.shape[1], width), nn.GELU(), nn.Linear(width, width), nn.GELU(),
-        nn.Linear(width, width), nn.GELU(), nn.Linear(width, yt.shape[1]),
-    )  # fmt: skip
+    net = make_net(x.shape[1], yt.shape[1])
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
     budget, steps, t0 = 60 * args.minutes, 0, time.perf_counter()
     while (elapsed := time.perf_counter() - t0) < budget:
@@ -240,28 +256,73 @@ def fit_mlp(args, x, y, xh, yh, seed: int):
     return net, (x_mean, x_std, y_mean, y_std, moving), steps, fit
 
 
-def record_corrections(args, r: int, make_policy, folder: Path) -> tuple[Path | None, int]:
-    """Round ``r``'s takeovers by ``make_policy`` into ``folder``; the successful ones hard-linked into
-    ``folder/kept`` (None when there are none). Returns it and how many were recorded."""
+def record_corrections(args, r: int, policy: tuple, folder: Path) -> tuple[Path | None, dict]:
+    """Round ``r``'s takeovers by the MLP ``policy`` (``_policy_spec``) into ``folder``, over ``--jobs``
+    processes on consecutive seed ranges; the corrections to train on hard-linked into ``folder/kept``
+    (None when there are none). Kept: the task ended in success, the expert did not give up, and the
+    policy had not already finished the task before the takeover (the expert then reaches for a cup
+    already stacked, which corrects nothing). Returns it and the counts."""
+    import multiprocessing
     import os
+    from concurrent.futures import ProcessPoolExecutor
 
     from teleop.experts import Disturbances
-    from workflows.takeover import TakeoverConfig, record_takeovers
+    from workflows.takeover import TakeoverConfig
 
-    config = TakeoverConfig(
-        task=args.task, episodes=args.takeovers, seed=args.takeover_seed + 1000 * r,
-        policy_seconds=tuple(args.policy_seconds), execute_steps=args.execute_steps,
-        image_size=args.takeover_image_size, disturbances=Disturbances.human(),
-    )  # fmt: skip
-    results = record_takeovers(make_policy, folder / "recorded", config)
+    seed0, n, jobs = args.takeover_seed + 1000 * r, args.takeovers, max(1, min(args.jobs, args.takeovers))
+    bounds = [round(n * j / jobs) for j in range(jobs + 1)]
+    configs = [
+        TakeoverConfig(
+            task=args.task,
+            episodes=bounds[j + 1] - bounds[j],
+            seed=seed0 + bounds[j],
+            policy_seconds=tuple(args.policy_seconds),
+            execute_steps=args.execute_steps,
+            image_size=args.takeover_image_size,
+            disturbances=Disturbances.human(),
+        )
+        for j in range(jobs)
+    ]
+    spawn = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch threads
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn) as pool:
+        parts = [pool.submit(_record_part, policy, folder / "recorded" / f"part{j}", c)
+                 for j, c in enumerate(configs)]  # fmt: skip
+        results = [(j, res) for j, f in enumerate(parts) for res in f.result()]
     kept = folder / "kept"
     kept.mkdir(parents=True, exist_ok=True)
-    for res in results:
-        if res.success:
-            os.link(res.path, kept / res.path.name)
-    print(f"[privileged] round {r}: {sum(res.success for res in results)}/{len(results)} corrections kept",
-          flush=True)  # fmt: skip
-    return (kept if any(res.success for res in results) else None), len(results)
+    counts = {"recorded": len(results), "success": 0, "done_before_takeover": 0, "gave_up": 0, "kept": 0}
+    for j, res in results:
+        gave_up = any(note.startswith("gave up") for note in res.notes)
+        counts["success"] += res.success
+        counts["done_before_takeover"] += res.done_before_takeover
+        counts["gave_up"] += gave_up
+        if res.success and not gave_up and not res.done_before_takeover:
+            os.link(res.path, kept / f"episode_p{j}_{res.path.name.removeprefix('episode_')}")
+            counts["kept"] += 1
+    print(f"[privileged] round {r}: {counts}", flush=True)
+    return (kept if counts["kept"] else None), counts
+
+
+def _policy_spec(net, features: Features, stats, chunk: int) -> tuple:
+    """What a recording process needs to rebuild the MLP policy (picklable)."""
+    first, last = net[0], net[-1]
+    state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    return sorted(features.inputs), (first.in_features, last.out_features), state, stats, chunk
+
+
+def _record_part(policy: tuple, folder: Path, config) -> list:
+    """One process's takeovers (``workflows.takeover.record_takeovers``) with the MLP driving."""
+    import torch
+
+    from workflows.takeover import record_takeovers
+
+    torch.set_num_threads(1)
+    inputs, (n_in, n_out), state, stats, chunk = policy
+    net = make_net(n_in, n_out)
+    net.load_state_dict(state)
+    net.eval()
+    features = Features(frozenset(inputs))
+    return record_takeovers(lambda rig: PrivilegedPolicy(rig, net, features, stats, chunk), folder, config)
 
 
 class PrivilegedPolicy(EvalPolicy):
@@ -291,6 +352,14 @@ class PrivilegedPolicy(EvalPolicy):
         return chunk
 
 
+def _after(row: dict) -> str:
+    """The takeover range of a row's DAgger run ("-": no DAgger; "4-16" for rows written without it)."""
+    after = row.get("policy_seconds")
+    if after is None:
+        return "4-16" if row.get("corrections", {}).get("recorded") else "-"
+    return f"{after[0]:g}-{after[1]:g}"
+
+
 def format_results(args, doc: dict) -> str:
     m = doc["machine"]
     rows = doc["rows"]
@@ -300,28 +369,34 @@ def format_results(args, doc: dict) -> str:
         "",
         f"Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, no GPU; torch {m.get('torch')}.",
         *(f"Command {i + 1}: `{c}`" for i, c in enumerate(doc["commands"])),
-        f"Data: {doc['episodes']} demonstrations in `{args.data}`; held-out loss on `{args.heldout}`. Each "
+        "Data: each row's training folder, and the labelled frames it trained on (corrections included); "
+        "held-out loss on "
+        f"`{args.heldout}`. Each "
         "variant and seed (the torch seed of its initialization and batches): an MLP (3 x 512, GELU) "
-        f"trained {args.minutes:g} min at batch {args.batch} (L1 on the "
+        f"trained for its minutes at batch {args.batch} (L1 on the "
         f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on seeds "
         f"{args.eval_seed}.., the cups' positions read from the simulator at every call. DAgger rounds: "
         "HG-DAgger corrections (the last round's MLP drives, the scripted expert with human-like "
         "disturbances takes over and finishes; the successful ones join the training frames), then a new "
-        "MLP from scratch for the same minutes.",
+        "MLP from scratch for the same minutes (round r with torch seed S + 1000 r).",
         "",
-        "| command | inputs | seed | actions per chunk | DAgger round | corrections (kept / recorded) | "
+        "| command | inputs | training folder | frames | seed | train min | actions per chunk | "
+        "takeover after (s) | DAgger round | corrections (kept / recorded) | "
         "train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | closest offset (cm) | red cup highest (cm) |",
-        "|" + "---|" * (13 + len(stages)),
+        "|" + "---|" * (17 + len(stages)),
     ]
     for r in rows:
         s, meas = r["summary"], r["summary"]["measures_mean"]
         off, lift = meas.get("cup_offset_m_min"), meas.get("red_lift_m_max")
         c = r.get("corrections", {"kept": 0, "recorded": 0})
         lines.append(
-            f"| {doc['commands'].index(r['command']) + 1} | {r['variant']} + objects | {r['seed']} | "
-            f"{r.get('execute_steps', 8)} | {r.get('round', 0)} | {c['kept']} / {c['recorded']} | "
+            f"| {doc['commands'].index(r['command']) + 1} | {r['variant']} + objects | "
+            f"`{r.get('data') or doc.get('data', '?')}` | {r['frames']} | "
+            f"{r['seed']} | "
+            f"{r.get('minutes', 3.0):g} | {r.get('execute_steps', 8)} | {_after(r)} | {r.get('round', 0)} | "
+            f"{c['kept']} / {c['recorded']} | "
             f"{r['train_steps']} | {r['fit_l1']['train']:.3f} | "
             f"{r['fit_l1']['heldout']:.3f} | {100 * s['SR']:.1f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())

@@ -43,6 +43,7 @@ def held(tmp_path_factory):
 def test_the_expert_takes_over_and_the_labels_start_at_the_takeover(held):
     out, (res,) = held
     assert res.success and res.expert_finished and res.takeover_frame == 30
+    assert not res.done_before_takeover
     ep = load_episode(res.path, images=False)
     attrs = ep["attrs"]
     assert attrs["operator"] == "takeover:hold" and int(attrs["seed"]) == 3
@@ -79,12 +80,24 @@ def test_a_cup_already_in_the_hand_is_carried_on_not_dropped(tmp_path):
         lambda rig: ScriptedEvalPolicy(rig, "stack_cup"), tmp_path, cfg, log=lambda _: None
     )
     assert "takeover: the cup is in the hand" in res.notes
-    assert res.success and res.takeover_frame == 186
+    assert res.success and res.takeover_frame == 186 and not res.done_before_takeover
     with h5py.File(res.path, "r") as f:
         stages = json.loads(f.attrs["stages"])
         red_z = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][res.takeover_frame :, 0, 2]
     assert stages == {"grasp_cup": True, "stack_cup": True}
     assert red_z.min() > 0.02  # never back on the table: held, then resting nested in the blue cup
+
+
+def test_a_takeover_after_the_policy_finished_the_task_says_so(tmp_path):
+    # the expert itself as "the policy" for 14 s: it has stacked the cup and let go by then, so the frames
+    # the expert drives after the takeover correct nothing, and DAgger must be able to tell
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(14.0, 14.0), max_seconds=20.0, image_size=64)
+    lines: list[str] = []
+    (res,) = record_takeovers(
+        lambda rig: ScriptedEvalPolicy(rig, "stack_cup"), tmp_path, cfg, log=lines.append
+    )
+    assert res.done_before_takeover and res.success
+    assert "the policy had already finished the task" in lines[0]
 
 
 def test_takeover_config_and_tasks_are_checked(tmp_path, monkeypatch):

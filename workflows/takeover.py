@@ -67,6 +67,9 @@ class TakeoverResult:
     success: bool
     expert_finished: bool  # the expert's plan ran to its end within max_seconds
     notes: list[str]  # what the expert decided (a grasp taken over, re-grasps, corrections)
+    # the task already succeeded when the expert took over: its frames correct nothing (the Stack Cup
+    # expert then reaches for a cup already stacked), and DAgger should not train on them
+    done_before_takeover: bool = False
 
 
 def record_takeovers(
@@ -102,7 +105,8 @@ def record_takeovers(
                 writer = EpisodeWriter(
                     out, dataclasses.replace(meta, seed=seed, labels_from_frame=k_takeover)
                 )
-                k = _drive(rig, obs, policy, expert, writer, config, k_takeover, seed, instruction)
+                k, done_before = _drive(rig, obs, policy, expert, writer, config, k_takeover, seed,
+                                        instruction)  # fmt: skip
                 outcome = rig.task_outcome()
                 path = writer.finish(
                     success=outcome.success,
@@ -112,11 +116,13 @@ def record_takeovers(
                 res = TakeoverResult(
                     path, seed, k_takeover, k + 1, outcome.success,
                     expert_finished=expert.done(), notes=expert.trial_notes(),
+                    done_before_takeover=done_before,
                 )  # fmt: skip
                 results.append(res)
                 log(
                     f"[takeover] {path.name}: seed {seed}, the expert took over at "
                     f"{k_takeover / rig.fps:.1f} s, {res.frames} frames, success={res.success}"
+                    + (", the policy had already finished the task" if done_before else "")
                     + (f"  ({'; '.join(res.notes)})" if res.notes else "")
                 )
         finally:
@@ -125,14 +131,14 @@ def record_takeovers(
 
 
 def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover: int, seed: int,
-           instruction: str) -> int:  # fmt: skip
+           instruction: str) -> tuple[int, bool]:  # fmt: skip
     """One episode: the policy's chunks until step ``k_takeover``, then the expert until it is done (or
-    the time is up); every frame recorded. Returns the last step's index. The episode is discarded if
-    anything raises."""
+    the time is up); every frame recorded. Returns the last step's index and whether the task had
+    already succeeded at the takeover. The episode is discarded if anything raises."""
     max_steps = round(config.max_seconds * rig.fps)
     period_ns = round(1e9 / rig.fps)
     queue: list[np.ndarray] = []
-    k = 0
+    k, done_before = 0, False
     try:
         for k in range(max_steps):
             if k < k_takeover:
@@ -142,6 +148,7 @@ def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover:
                 action = queue.pop(0)
             else:
                 if k == k_takeover:
+                    done_before = rig.task_status().success
                     expert.reset(seed, instruction)  # the robot as the policy left it
                 action = expert.act(obs)[0]
             # frame k: the observation the action was chosen on, and that action
@@ -154,4 +161,4 @@ def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover:
     except BaseException:
         writer.discard()
         raise
-    return k
+    return k, done_before
