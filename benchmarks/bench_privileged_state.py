@@ -23,7 +23,8 @@ gap? Each round is HG-DAgger's, as ``benchmarks/bench_dagger.py`` runs it for th
 round's MLP drives each of ``--takeovers`` episodes (seeds apart from the demonstrations' and the
 trials') for a uniform draw from ``--policy-seconds``, the task's scripted expert takes over as the
 policy left it and finishes (``workflows.takeover``, with its human-like disturbances), and the
-corrections it finished with success join the training frames, only those the expert drove. A new MLP
+corrections worth training on join the training frames, only those the expert drove: the task ended in
+success, the expert did not give up, and the policy had not already finished the task. A new MLP
 is trained from scratch on the demonstrations plus every kept correction for the same minutes and
 evaluated on the same trial seeds. Round 0 is the variant's MLP on the demonstrations alone. The
 corrections record small images (``--takeover-image-size``): nothing here reads them.
@@ -62,7 +63,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="torch seed of every variant (a training repeat)")
     ap.add_argument(
         "--keep-rows", action="store_true",
-        help="keep the results file's rows of other (variant, seed) pairs, each naming its command",
+        help="keep the results file's other rows (variant, seed, data, minutes, DAgger run), each naming its "
+        "command",
     )  # fmt: skip
     ap.add_argument("--dagger-rounds", type=int, default=0, help="HG-DAgger rounds after round 0")
     ap.add_argument("--takeovers", type=int, default=60, help="corrections recorded per DAgger round")
@@ -86,7 +88,7 @@ def main() -> None:
     command = "python -m benchmarks.bench_privileged_state " + shlex.join(sys.argv[1:])
     rows = []
     for variant in args.variants:
-        for row in run_variant(args, variant, train_ds, held_ds):
+        for row in run_variant(args, variant, window, train_ds, held_ds):
             rows.append(
                 {"variant": variant, "seed": args.seed, "data": str(args.data), "command": command} | row
             )
@@ -155,10 +157,10 @@ def windows(ds, features: Features, chunk: int) -> tuple[np.ndarray, np.ndarray]
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
 
 
-def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
-    """Round 0 on the demonstrations, then ``--dagger-rounds`` rounds each with its corrections: a row
-    per round."""
-    from recorder.dataset import EpisodeDataset, WindowConfig
+def run_variant(args, variant: str, window, train_ds, held_ds) -> list[dict]:
+    """Round 0 on the demonstrations, then ``--dagger-rounds`` rounds each with its corrections (read
+    with ``window``, as the demonstrations): a row per round."""
+    from recorder.dataset import EpisodeDataset
     from workflows.evaluate import EvalConfig, evaluate
 
     features = Features(frozenset(variant.split("+")))
@@ -173,8 +175,7 @@ def run_variant(args, variant: str, train_ds, held_ds) -> list[dict]:
             for key, v in made.items():
                 counts[key] = counts.get(key, 0) + v
             if new is not None:
-                kept.append(EpisodeDataset(new, WindowConfig(chunk=args.chunk, future_offsets=(args.chunk,),
-                                                             image_size=None)))  # fmt: skip
+                kept.append(EpisodeDataset(new, window))
         parts = [windows(ds, features, args.chunk) for ds in kept]
         xr = np.concatenate([x] + [p[0] for p in parts])
         yr = np.concatenate([y] + [p[1] for p in parts])
@@ -377,7 +378,8 @@ def format_results(args, doc: dict) -> str:
         f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on seeds "
         f"{args.eval_seed}.., the cups' positions read from the simulator at every call. DAgger rounds: "
         "HG-DAgger corrections (the last round's MLP drives, the scripted expert with human-like "
-        "disturbances takes over and finishes; the successful ones join the training frames), then a new "
+        "disturbances takes over and finishes; those that succeeded, where the expert did not give up and "
+        "the policy had not already finished, join the training frames), then a new "
         "MLP from scratch for the same minutes (round r with torch seed S + 1000 r).",
         "",
         "| command | inputs | training folder | frames | seed | train min | actions per chunk | "
