@@ -42,9 +42,8 @@ class RegressionConfig:
     state_input: bool = True
     # the measured joint velocities as an input beside the state. A PD-tracked arm lags its command by
     # up to 2 cm while it moves, and a single q cannot tell a moving arm from one at rest there: the
-    # chunk's deltas to q then depend on what the input does not hold, and the closed loop overshoots
-    # the ends of moves (measured with privileged object positions in
-    # benchmarks/results/privileged_state_stack_cup.md)
+    # chunk's deltas to q then depend on what the input does not hold (with the objects' true positions
+    # instead of views: benchmarks/results/privileged_state_stack_cup.md)
     velocity_input: bool = False
     # with velocity_input: the chance that a training sample's velocities are hidden (zeroed, with a
     # 0/1 "given" flag beside them that is 1 at run time). A head that can read the arm's motion off qd
