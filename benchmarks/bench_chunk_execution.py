@@ -11,7 +11,8 @@ side by side on the same demonstrations, the same frozen tokenizer and the same 
 
 - ``--execute-steps``: the evaluator runs the first E actions of each 32-step chunk before asking
   again (8 in every earlier table). Fewer means more feedback from the cup's position while placing.
-  It changes nothing in training: each run is evaluated at every E.
+  It changes nothing in training: each run is evaluated at every E. ``ensM``: the head is asked every
+  step and the running chunks are temporally ensembled (ACT's scheme, ``workflows.temporal_ensemble``).
 - ``--schedules``: "paper" is the trainer's step schedule, which at a fixed budget of unknown step
   count stays near the peak learning rate (the bench sets decay over 10x the step cap); "budget" anneals
   with a cosine to 0.06x over the wall clock (``TrainConfig.schedule``).
@@ -44,7 +45,11 @@ def main() -> None:
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--preset", default="regression")
     ap.add_argument("--schedules", nargs="+", default=["paper", "budget"], choices=["paper", "budget"])
-    ap.add_argument("--execute-steps", type=int, nargs="+", default=[8, 4, 2])
+    ap.add_argument(
+        "--execute-steps", nargs="+", default=["8", "4", "2"], metavar="E",
+        help="each run's rollouts: E actions per chunk, or ensM (a chunk every step, temporally ensembled "
+        "with weights exp(-M i): workflows.temporal_ensemble)",
+    )  # fmt: skip
     ap.add_argument(
         "--latent-shifts", type=int, nargs="+", default=[-1],
         help="random-shift augmentation of the latents, grid cells, for each run (-1: the preset's)",
@@ -78,6 +83,7 @@ def main() -> None:
         help="keep the results file's rows that this command does not remake (each row names its command)",
     )  # fmt: skip
     args = ap.parse_args()
+    args.execute_steps = [_execution(ap, e) for e in args.execute_steps]
     if args.results is None:
         args.results = Path("benchmarks/results") / f"chunk_execution_{args.task}"
 
@@ -91,11 +97,13 @@ def main() -> None:
         combos = [_run_spec(r) for r in args.runs]
     for schedule, shift, aux, flags in combos:
         name, base = _trained_run(args, schedule, shift, aux, flags)
-        for e in args.execute_steps:
-            summary = _evaluated(args, name, Path(base["run"]), e)
-            rows.append(base | {"execute_steps": e, "eval_seed": args.eval_seed, "summary": summary,
-                                "command": cmd})  # fmt: skip
-            print(f"[exec] {name} E={e}: SR {summary['SR']:.2f} PSR {summary['PSR']:.2f}", flush=True)
+        for e, m in args.execute_steps:
+            summary = _evaluated(args, name, Path(base["run"]), e, m)
+            rows.append(base | {"execute_steps": e, "ensemble": m, "eval_seed": args.eval_seed,
+                                "summary": summary, "command": cmd})  # fmt: skip
+            print(
+                f"[exec] {name} E={_e(rows[-1])}: SR {summary['SR']:.2f} PSR {summary['PSR']:.2f}", flush=True
+            )
             remade = {_key(r) for r in rows}
             _write(args, [r for r in kept if _key(r) not in remade] + rows, describe())
 
@@ -165,15 +173,39 @@ def _trained_run(
     return name, base
 
 
-def _evaluated(args, name: str, run: Path, execute_steps: int) -> dict:
-    """The closed-loop summary of ``run`` executing ``execute_steps`` actions per chunk (reused with
-    ``--reuse`` when its report exists)."""
+def _execution(ap: argparse.ArgumentParser, text: str) -> tuple[int, float | None]:
+    """(actions per chunk, temporal-ensemble weight or None) of an ``--execute-steps`` entry."""
+    try:
+        if text.startswith("ens"):
+            m = float(text.removeprefix("ens"))
+            if m >= 0:
+                return 1, m
+        elif int(text) >= 1:
+            return int(text), None
+    except ValueError:
+        pass
+    ap.error(f"--execute-steps {text!r}: want N >= 1 actions per chunk or ensM with M >= 0")
+    raise AssertionError  # ap.error exits
+
+
+def _e(row: dict) -> str:
+    """A row's execution: E, or "ens M" for a temporal ensemble."""
+    m = row.get("ensemble")
+    return str(row["execute_steps"]) if m is None else f"ens {m:g}"
+
+
+def _evaluated(args, name: str, run: Path, execute_steps: int, ensemble: float | None = None) -> dict:
+    """The closed-loop summary of ``run`` executing ``execute_steps`` actions per chunk, or with
+    ``ensemble`` a temporally ensembled chunk every step (reused with ``--reuse`` when its report
+    exists)."""
     from workflows.eval_policies import choose_policy
     from workflows.evaluate import EvalConfig, evaluate
 
     ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=args.max_seconds,
-                    execute_steps=execute_steps, image_size=128, video_trials=1)  # fmt: skip
-    report_dir = args.out / "eval" / f"{name}_e{execute_steps}_s{args.eval_seed}"
+                    execute_steps=execute_steps, ensemble=ensemble, image_size=128,
+                    video_trials=1)  # fmt: skip
+    how = f"e{execute_steps}" if ensemble is None else f"ens{ensemble:g}"
+    report_dir = args.out / "eval" / f"{name}_{how}_s{args.eval_seed}"
     if args.reuse and (report_dir / "report.json").is_file():
         return json.loads((report_dir / "report.json").read_text())["summary"]
     return evaluate(choose_policy(str(run), args.task).make, report_dir, ec).to_json()["summary"]
@@ -200,7 +232,7 @@ def _key(row: dict) -> tuple:
             row.get("object_aux", 0.0), row.get("state_input", True), row.get("view_features", "flatten"),
             row.get("relative_actions", True), row.get("objective", "l1"), row["execute_steps"],
             row.get("eval_seed", 20000), row.get("velocity_input", False),
-            row.get("velocity_dropout", 0.0))  # fmt: skip
+            row.get("velocity_dropout", 0.0), row.get("ensemble"))  # fmt: skip
 
 
 def _kept_rows(args) -> list[dict]:
@@ -245,7 +277,8 @@ def _write(args, rows: list[dict], machine: dict) -> None:
         f"Data (each row's folder): {counts} demonstrations; the frozen tokenizer of "
         f"`{args.tokenizer_from}`. Each run: {args.budget_minutes:g} min of optimizer steps. "
         f"Evaluation: {args.trials} trials per row, trial i on seed S + i, {args.max_seconds:g} s limit, "
-        "E actions executed per chunk.",
+        "E actions executed per chunk (ens M: a chunk every step, temporally ensembled with weights "
+        "exp(-M i) from the oldest).",
         "",
         "| command | data | schedule | latent shift | object aux | state input | views | actions | objective "
         "| E "
@@ -267,7 +300,7 @@ def _write(args, rows: list[dict], machine: dict) -> None:
             f"{row.get('view_features', 'flatten')} | "
             f"{'relative' if row.get('relative_actions', True) else 'absolute'} | "
             f"{row.get('objective', 'l1')} | "
-            f"{row['execute_steps']} | {row.get('eval_seed', 20000)} | "
+            f"{_e(row)} | {row.get('eval_seed', 20000)} | "
             f"{100 * s['SR']:.0f}% | {100 * s['PSR']:.1f}% | "
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {row['train_steps']} | {'-' if lr is None else f'{lr:.1e}'} | {_fit(row, 'train')} | "

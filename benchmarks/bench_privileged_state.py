@@ -10,13 +10,19 @@ the demonstrations teach. This benchmark removes perception: an MLP gets the cup
 (xyz of each, read from the rig every call, as the episode files record them) with the measured joint
 state, and predicts the chunk as the regression head does (K deltas to the current q for the joints
 that move, normalized, L1), for a fixed wall clock on the same demonstrations. It is then rolled out
-closed loop by the evaluator (no rendering: the policy needs no images), E actions per chunk.
+closed loop by the evaluator (no rendering: the policy needs no images), once per ``--executions``
+entry: N actions per chunk, or ``ensM``, a chunk every step temporally ensembled
+(``workflows.temporal_ensemble``); the same trained MLP for each, so they differ only in execution.
 
 Variants (``--variants``, '+'-joined inputs beside the object positions):
 - ``q``: the joint positions, as the regression head's state input;
 - ``qd``: the measured joint velocities (recorded in every episode file);
 - ``fk``: the right wrist's position by forward kinematics, and its offsets to both cups and theirs to
-  each other (what the chunk must close, in the frame it is closed in).
+  each other (what the chunk must close, in the frame it is closed in);
+- ``prev``: the joint target in force when the state was measured (the command sent before it, as the
+  rig reports it in ``Observation.target``), as its offset to q. Where a hand closes on a cup or opens
+  from it, the measured q stands still while the command moves: without the target the policy cannot
+  see how far its own command has gone, and every chunk starts the motion again.
 
 DAgger (``--dagger-rounds R``): perception removed, does data from the policy's own states close the
 gap? Each round is HG-DAgger's, as ``benchmarks/bench_dagger.py`` runs it for the vision head: the last
@@ -45,7 +51,7 @@ import numpy as np
 
 from workflows.eval_policy import EvalPolicy
 
-INPUTS = ("q", "qd", "fk")
+INPUTS = ("q", "qd", "fk", "prev")
 
 
 def main() -> None:
@@ -60,6 +66,12 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--eval-seed", type=int, default=20000, help="trial i on seed S + i")
     ap.add_argument("--execute-steps", type=int, default=8)
+    ap.add_argument(
+        "--executions", nargs="+", default=None, metavar="E",
+        help="how each trained MLP is rolled out, a row each: N (N actions per chunk) or ensM (a chunk "
+        "every step, temporally ensembled with weights exp(-M i): workflows.temporal_ensemble); the first "
+        "drives the DAgger takeovers. Default: --execute-steps",
+    )  # fmt: skip
     ap.add_argument("--seed", type=int, default=0, help="torch seed of every variant (a training repeat)")
     ap.add_argument(
         "--keep-rows", action="store_true",
@@ -74,11 +86,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="processes recording the corrections")
     ap.add_argument("--out", type=Path, default=Path("runs/privileged"), help="evaluation reports")
     ap.add_argument("--results", type=Path, required=True, help="results stem")
-    args = ap.parse_args()
-    for v in args.variants:
-        parts = v.split("+")
-        if "q" not in parts or not set(parts) <= set(INPUTS):
-            ap.error(f"variant {v!r}: '+'-joined inputs from {INPUTS}, always with q")
+    args = _checked(ap, ap.parse_args())
 
     from recorder.dataset import EpisodeDataset, WindowConfig
     from workflows.machine import describe
@@ -115,22 +123,49 @@ def main() -> None:
 NOTES = "## What it says"
 
 
+def _checked(ap: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` with ``executions`` parsed; a bad variant or execution is the parser's error."""
+    try:
+        args.executions = [_execution(e) for e in args.executions or [str(args.execute_steps)]]
+    except ValueError as err:
+        ap.error(f"--executions: {err}")
+    for v in args.variants:
+        parts = v.split("+")
+        if "q" not in parts or not set(parts) <= set(INPUTS):
+            ap.error(f"variant {v!r}: '+'-joined inputs from {INPUTS}, always with q")
+    return args
+
+
+def _execution(text: str) -> tuple[int, float | None]:
+    """(actions executed per chunk, temporal-ensemble weight or None) of an ``--executions`` entry."""
+    if text.startswith("ens"):
+        m = float(text.removeprefix("ens"))
+        if not m >= 0:
+            raise ValueError(f"{text!r}: the ensemble weight must be >= 0")
+        return 1, m
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"{text!r}: want N >= 1 actions per chunk or ensM")
+    return int(text), None
+
+
 def _key(row: dict) -> tuple:
     """A results row's identity: rows of other keys are kept with ``--keep-rows``."""
     after = row.get("policy_seconds")
     return (row["variant"], row.get("seed", 0), row.get("round", 0), row.get("execute_steps", 8),
-            row.get("data"), None if after is None else tuple(after), row.get("minutes", 3.0))  # fmt: skip
+            row.get("data"), None if after is None else tuple(after), row.get("minutes", 3.0),
+            row.get("ensemble"))  # fmt: skip
 
 
 class Features:
     """The MLP's input: q, then (with qd) the velocities, then the objects' xyz, then (with fk) the right
-    wrist's position and its offsets to the two cups and theirs to each other."""
+    wrist's position and its offsets to the two cups and theirs to each other, then (with prev) the
+    target in force minus q."""
 
     def __init__(self, inputs: frozenset[str]):
         self.inputs = inputs
         self._wrists = None
 
-    def __call__(self, q: np.ndarray, qd: np.ndarray, objects: np.ndarray) -> np.ndarray:
+    def __call__(self, q: np.ndarray, qd: np.ndarray, objects: np.ndarray, target: np.ndarray) -> np.ndarray:
         parts = [q] + ([qd] if "qd" in self.inputs else []) + [objects]
         if "fk" in self.inputs:
             if self._wrists is None:
@@ -140,6 +175,8 @@ class Features:
             w = self._wrists.positions(q)["right"]  # (N, 3), world frame as the objects
             red, blue = objects[:, :3], objects[:, 3:6]
             parts += [w, w - red, w - blue, red - blue]
+        if "prev" in self.inputs:
+            parts.append(target - q)
         return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
@@ -152,7 +189,9 @@ def windows(ds, features: Features, chunk: int) -> tuple[np.ndarray, np.ndarray]
         n, lf = ep["n"], ep["labels_from"]
         idx = np.minimum(np.arange(lf, n)[:, None] + np.arange(chunk)[None], n - 1)  # (N, K)
         q = ep["state"][lf:n]
-        xs.append(features(q, ep["velocity"][lf:n], ep["objects"][lf:n]))
+        # the target in force at frame t: the command issued after frame t - 1 (the rig starts holding q)
+        target = np.concatenate([ep["state"][:1], ep["action"][:-1]])[lf:n]
+        xs.append(features(q, ep["velocity"][lf:n], ep["objects"][lf:n], target))
         ys.append(ep["action"][idx] - q[:, None])
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
 
@@ -181,33 +220,37 @@ def run_variant(args, variant: str, window, train_ds, held_ds) -> list[dict]:
         yr = np.concatenate([y] + [p[1] for p in parts])
         net, stats, steps, fit = fit_mlp(args, xr, yr, xh, yh, seed=args.seed + 1000 * r)
 
-        def last_policy(rig, net=net, stats=stats):
-            return PrivilegedPolicy(rig, net, features, stats, args.chunk)
-
         last_spec = _policy_spec(net, features, stats, args.chunk)
+        for execute_steps, m in args.executions:
 
-        report_dir = folder if r == 0 and not args.dagger_rounds else folder / f"round{r}"
-        report = evaluate(
-            last_policy, report_dir,
-            EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
-                       execute_steps=args.execute_steps, video_trials=0),
-        )  # fmt: skip
-        summary = report.to_json()["summary"]
-        rows.append({
-            "round": r,
-            "execute_steps": args.execute_steps,
-            "minutes": args.minutes,
-            # when the expert took over in this run's DAgger rounds (every row of the run, round 0 too)
-            "policy_seconds": list(args.policy_seconds) if args.dagger_rounds else None,
-            "corrections": {"kept": 0, "recorded": 0} | counts,
-            "inputs": sorted(features.inputs),
-            "train_steps": steps,
-            "frames": len(xr),
-            "moving_joints": len(stats[4]),
-            "fit_l1": fit,  # normalized units, every labelled frame
-            "summary": {k: summary[k] for k in ("SR", "PSR", "stage_rates", "measures_mean")},
-            "report": str(report_dir / "report.json"),
-        })  # fmt: skip
+            def last_policy(rig, net=net, stats=stats):
+                return PrivilegedPolicy(rig, net, features, stats, args.chunk)
+
+            base = folder if r == 0 and not args.dagger_rounds else folder / f"round{r}"
+            suffix = f"_ens{m:g}" if m is not None else f"_e{execute_steps}"
+            report_dir = base if len(args.executions) == 1 else base.with_name(base.name + suffix)
+            report = evaluate(
+                last_policy, report_dir,
+                EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed,
+                           execute_steps=execute_steps, ensemble=m, video_trials=0),
+            )  # fmt: skip
+            summary = report.to_json()["summary"]
+            rows.append({
+                "round": r,
+                "execute_steps": execute_steps,
+                "ensemble": m,
+                "minutes": args.minutes,
+                # when the expert took over in this run's DAgger rounds (every row of the run, round 0 too)
+                "policy_seconds": list(args.policy_seconds) if args.dagger_rounds else None,
+                "corrections": {"kept": 0, "recorded": 0} | counts,
+                "inputs": sorted(features.inputs),
+                "train_steps": steps,
+                "frames": len(xr),
+                "moving_joints": len(stats[4]),
+                "fit_l1": fit,  # normalized units, every labelled frame
+                "summary": {k: summary[k] for k in ("SR", "PSR", "stage_rates", "measures_mean")},
+                "report": str(report_dir / "report.json"),
+            })  # fmt: skip
     return rows
 
 
@@ -278,7 +321,8 @@ def record_corrections(args, r: int, policy: tuple, folder: Path) -> tuple[Path 
             episodes=bounds[j + 1] - bounds[j],
             seed=seed0 + bounds[j],
             policy_seconds=tuple(args.policy_seconds),
-            execute_steps=args.execute_steps,
+            execute_steps=args.executions[0][0],  # the takeovers roll out the first execution
+            ensemble=args.executions[0][1],
             image_size=args.takeover_image_size,
             disturbances=Disturbances.human(),
         )
@@ -344,7 +388,8 @@ class PrivilegedPolicy(EvalPolicy):
 
         poses = self.rig.object_poses()
         objects = np.concatenate([poses["cup_red"][:3], poses["cup_blue"][:3]])[None]
-        x = self.features(observation.q[None], observation.qd[None], objects)
+        target = observation.q if observation.target is None else observation.target
+        x = self.features(observation.q[None], observation.qd[None], objects, target[None])
         with torch.no_grad():
             out = self.net(torch.from_numpy((x - self.x_mean) / self.x_std))[0].numpy()
         delta = out.reshape(self.chunk, -1) * self.y_std + self.y_mean  # (K, M)
@@ -359,6 +404,12 @@ def _after(row: dict) -> str:
     if after is None:
         return "4-16" if row.get("corrections", {}).get("recorded") else "-"
     return f"{after[0]:g}-{after[1]:g}"
+
+
+def _ensemble(row: dict) -> str:
+    """The row's temporal-ensemble weight ("-": chunks executed as they come)."""
+    m = row.get("ensemble")
+    return "-" if m is None else f"{m:g}"
 
 
 def format_results(args, doc: dict) -> str:
@@ -382,12 +433,12 @@ def format_results(args, doc: dict) -> str:
         "the policy had not already finished, join the training frames), then a new "
         "MLP from scratch for the same minutes (round r with torch seed S + 1000 r).",
         "",
-        "| command | inputs | training folder | frames | seed | train min | actions per chunk | "
+        "| command | inputs | training folder | frames | seed | train min | actions per chunk | ensemble m | "
         "takeover after (s) | DAgger round | corrections (kept / recorded) | "
         "train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | closest offset (cm) | red cup highest (cm) |",
-        "|" + "---|" * (17 + len(stages)),
+        "|" + "---|" * (18 + len(stages)),
     ]
     for r in rows:
         s, meas = r["summary"], r["summary"]["measures_mean"]
@@ -397,7 +448,8 @@ def format_results(args, doc: dict) -> str:
             f"| {doc['commands'].index(r['command']) + 1} | {r['variant']} + objects | "
             f"`{r.get('data') or doc.get('data', '?')}` | {r['frames']} | "
             f"{r['seed']} | "
-            f"{r.get('minutes', 3.0):g} | {r.get('execute_steps', 8)} | {_after(r)} | {r.get('round', 0)} | "
+            f"{r.get('minutes', 3.0):g} | {r.get('execute_steps', 8)} | {_ensemble(r)} | {_after(r)} | "
+            f"{r.get('round', 0)} | "
             f"{c['kept']} / {c['recorded']} | "
             f"{r['train_steps']} | {r['fit_l1']['train']:.3f} | "
             f"{r['fit_l1']['heldout']:.3f} | {100 * s['SR']:.1f}% | {100 * s['PSR']:.1f}% | "

@@ -10,7 +10,9 @@ import pytest
 
 from lima.configuration_lima import preset
 from lima.trainer import TrainConfig, train
+from robots.tasks.stack_cup import BASE, PICK
 from workflows.eval_policies import LimaEvalPolicy, ReplayEvalPolicy, ScriptedEvalPolicy, choose_policy
+from workflows.eval_policy import EvalPolicy
 from workflows.evaluate import EvalConfig, EvalReport, TrialResult, evaluate
 
 
@@ -37,6 +39,64 @@ def test_eval_config_names_bad_values():
         EvalConfig(trials=0)
     with pytest.raises(ValueError, match="execute_steps"):
         EvalConfig(execute_steps=0)
+
+
+class _PlacesTheCups(EvalPolicy):
+    """Holds the arms still and puts the red cup in the blue one (or beside it) by hand, per call: the
+    stack is made on the calls in ``stacked`` (a set of call indices) and undone on the others."""
+
+    name = "places_the_cups"
+    needs_images = False
+
+    def __init__(self, rig, stacked):
+        self.rig, self.stacked, self.calls = rig, stacked, 0
+
+    def reset(self, seed: int, instruction: str) -> None:
+        self.calls = 0
+
+    def act(self, observation) -> np.ndarray:
+        task = self.rig.task
+        blue = self.rig.object_poses()[BASE][:3]
+        if self.calls in self.stacked:
+            task.place(self.rig.data, PICK, blue + [0.0, 0.0, task.cup.nest_height()])
+        else:
+            task.place(self.rig.data, PICK, blue + [0.0, 0.15, 0.0])
+        self.calls += 1
+        return np.repeat(observation.q[None], 10, axis=0)  # hold still for 10 steps
+
+
+def test_a_trial_ends_only_once_success_has_held_for_the_settle_time(tmp_path):
+    # stacked on the first 5 steps, undone for 60, then stacked for good: a success that held for a
+    # moment neither ends the trial (the old rule judged it a failure 30 steps after the first success)
+    # nor counts; the trial runs on and ends 30 steps (1 s) after the stack that holds
+    stacked = set(range(5)) | set(range(65, 10_000))
+    cfg = EvalConfig(trials=1, seed=0, execute_steps=1, video_trials=0, max_seconds=10.0)
+    rep = evaluate(lambda rig: _PlacesTheCups(rig, stacked), tmp_path, cfg, log=lambda m: None)
+    t = rep.trials[0]
+    assert t.success
+    assert 65 + 30 <= t.steps <= 65 + 30 + 5  # the held stack's first step plus the settle
+    never = set(range(5))  # stacked for a moment only: runs to the time limit, and fails
+    rep = evaluate(lambda rig: _PlacesTheCups(rig, never), tmp_path / "never", cfg, log=lambda m: None)
+    assert not rep.trials[0].success and rep.trials[0].steps == 300
+    m = rep.trials[0].measures  # it was stacked, and ended beside the blue cup
+    assert m["cup_offset_m_min"] < 0.005 and m["cup_offset_m_final"] > 0.1
+
+
+def test_an_ensembled_rollout_asks_the_policy_every_step_and_a_plain_one_every_chunk(tmp_path):
+    never = set()  # never stacked: every trial runs to its limit
+    cfg = EvalConfig(trials=1, seed=0, execute_steps=1, ensemble=0.01, video_trials=0, max_seconds=1.0)
+    policies = []
+
+    def make(rig):
+        policies.append(_PlacesTheCups(rig, never))
+        return policies[-1]
+
+    evaluate(make, tmp_path / "ens", cfg, log=lambda m: None)
+    assert policies[-1].calls == 30  # 1 s at 30 fps
+    evaluate(make, tmp_path / "e8", EvalConfig(trials=1, video_trials=0, max_seconds=1.0), log=lambda m: None)
+    assert policies[-1].calls == 4  # 8 of each 10-step chunk: asked on steps 0, 8, 16 and 24
+    with pytest.raises(ValueError, match="execute_steps must be 1"):
+        EvalConfig(execute_steps=8, ensemble=0.01)
 
 
 def test_scripted_expert_succeeds_and_the_trial_is_logged_and_filmed(tmp_path):

@@ -116,7 +116,9 @@ def test_progress_tracker_latches_in_order():
     tr.update(TaskStatus({"grasp_cup": False, "stack_cup": False}, False))
     assert tr.reached["grasp_cup"] and tr.progress == 0.5
     tr.update(TaskStatus({"grasp_cup": False, "stack_cup": True}, True))
-    assert tr.progress == 1.0 and tr.success
+    assert tr.progress == 1.0 and tr.success and tr.holding
+    tr.update(TaskStatus({"grasp_cup": False, "stack_cup": False}, False))
+    assert tr.success and not tr.holding  # success is latched; holding is the latest status's
     tr.reset()
     assert tr.progress == 0.0 and not tr.success
 

@@ -1,10 +1,14 @@
 """Closed-loop evaluation on the simulated rig: ``lima eval``.
 
-Each trial resets the rig with its own seed (trial ``i``: ``seed + i``), rolls the policy out — the
-policy is asked for a chunk, the first ``execute_steps`` actions are commanded one control period each,
-then it is asked again — until the task succeeds (plus a short settle, so a success that falls apart is
-not counted: success is judged at the end), the policy is done, or ``max_seconds`` pass. Progress
-stages are latched by the task's tracker, as the paper's PSR counts them.
+Each trial resets the rig with its own seed (trial ``i``: ``seed + i``) and rolls the policy out: the
+policy is asked for a chunk, the first ``execute_steps`` actions are commanded one control period
+each, then it is asked again (with ``ensemble`` it is asked every step and the running chunks are
+ensembled: :mod:`workflows.chunk_execution`). A trial ends when the task's success has held for
+``settle_seconds`` without a break, when the policy is done, or after ``max_seconds``; success is
+judged at its end. A success that falls apart is not counted, and one that holds for a moment only (a
+hand that let go of the cup and touches it again while it opens, before it backs off) does not end the
+trial half-way through a release. Progress stages are latched by the task's tracker, as the paper's
+PSR counts them.
 
 The report (``report.json``) holds per-trial results and the paper's figures: SR, PSR, per-stage
 success rates and the inference time (for LiMA the amortized time per Refiner update,
@@ -26,6 +30,7 @@ import numpy as np
 from robots.errors import ConfigError
 from robots.layout import ARM_SLICES, HAND_SLICES
 from robots.sim_rig import SimRig, SimRigConfig
+from workflows.chunk_execution import ChunkExecution
 from workflows.errors import HarnessError
 from workflows.eval_policy import EvalPolicy
 from workflows.machine import summary
@@ -37,8 +42,12 @@ class EvalConfig:
     trials: int = 20  # rollouts
     seed: int = 0  # trial i uses seed + i (replays use their episodes' seeds)
     max_seconds: float = 25.0  # simulated time limit per trial, s
-    settle_seconds: float = 1.0  # after success first holds, keep running this long and judge again
+    settle_seconds: float = 1.0  # how long success must hold without a break to end the trial early
     execute_steps: int = 8  # actions executed from each chunk before asking the policy again
+    # temporal ensembling (workflows.temporal_ensemble): the policy is asked every step and the command
+    # is the mean of the running chunks' actions for it, weighted exp(-ensemble * i) from the oldest;
+    # needs execute_steps = 1. None: each chunk's first execute_steps actions as they come
+    ensemble: float | None = None
     image_size: int = 128  # camera resolution the rig renders, px (square)
     video_trials: int = 2  # trials with a saved rollout video (the first ones)
     fps: float = 30.0  # control rate, Hz
@@ -50,8 +59,7 @@ class EvalConfig:
             raise ConfigError(f"max_seconds must be > 0, got {self.max_seconds}")
         if self.settle_seconds < 0:
             raise ConfigError(f"settle_seconds must be >= 0, got {self.settle_seconds}")
-        if self.execute_steps < 1:
-            raise ConfigError(f"execute_steps must be >= 1, got {self.execute_steps}")
+        ChunkExecution(self.execute_steps, self.ensemble)  # names a bad execute_steps or ensemble
         if self.video_trials < 0:
             raise ConfigError(f"video_trials must be >= 0, got {self.video_trials}")
 
@@ -169,21 +177,20 @@ def rollout(
     log: dict[str, list] = {"t": [], "state": [], "action": [], "stages": [], "objects": []}
     object_names = list(rig.object_poses())
     measures: dict[str, list[float]] = {}
-    queue: list[np.ndarray] = []
+    execution = ChunkExecution(config.execute_steps, config.ensemble)
     success_since: int | None = None
     k = 0
     try:
         for k in range(max_steps):
-            if not queue:
+            if execution.needs_chunk:
                 obs = rig.observe(images=policy.needs_images)
                 chunk = np.asarray(policy.act(obs), dtype=float)
                 if chunk.ndim != 2 or chunk.shape[1] != rig.dim or len(chunk) == 0:
                     raise ConfigError(
                         f"policy {policy.name} returned a chunk of shape {chunk.shape}, want (K, 56)"
                     )
-                queue = list(chunk[: config.execute_steps])
-            action = queue.pop(0)
-            report = rig.command(action)
+                execution.add(chunk)
+            report = rig.command(execution.pop())
             rig.step()
             if writer is not None:
                 writer.write(rig)
@@ -196,11 +203,13 @@ def rollout(
             log["objects"].append(np.concatenate([poses[n] for n in object_names]) if poses else [])
             for name, value in rig.task_measures().items():
                 measures.setdefault(name, []).append(value)
-            if rig.tracker.success and success_since is None:
+            if not rig.tracker.holding:
+                success_since = None
+            elif success_since is None:
                 success_since = k
             if success_since is not None and k - success_since >= settle:
                 break
-            if policy.done() and not queue and success_since is None:
+            if policy.done() and execution.needs_chunk and success_since is None:
                 break
     finally:
         if writer is not None:

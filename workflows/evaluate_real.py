@@ -21,6 +21,7 @@ import numpy as np
 from robots.errors import ConfigError
 from robots.rig import Rig
 from robots.tasks import ProgressTracker, TaskStatus, make_task
+from workflows.chunk_execution import ChunkExecution
 from workflows.eval_policy import EvalPolicy
 from workflows.evaluate import EvalConfig, EvalReport, TrialResult
 from workflows.machine import summary
@@ -58,13 +59,13 @@ def rollout_on_rig(
     obs = rig.reset()
     policy.reset(trial, instruction)
     notes: list[str] = []
-    queue: list[np.ndarray] = []
+    execution = ChunkExecution(config.execute_steps, config.ensemble)
     actions, states = [], []
     steps = 0
     first = True
     try:
         for _ in range(round(config.max_seconds * rig.fps)):
-            if not queue:
+            if execution.needs_chunk:
                 obs = rig.observe()
                 states.append(obs.q)
                 chunk = np.asarray(policy.act(obs), dtype=float)
@@ -75,8 +76,8 @@ def rollout_on_rig(
                     raise ConfigError(
                         f"policy {policy.name} returned a chunk of shape {chunk.shape}, want (K, 56)"
                     )
-                queue = list(chunk[: config.execute_steps])
-            actions.append(rig.command(queue.pop(0)).target)
+                execution.add(chunk)
+            actions.append(rig.command(execution.pop()).target)
             rig.step()
             steps += 1
     except KeyboardInterrupt:

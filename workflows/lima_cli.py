@@ -86,7 +86,11 @@ def _add_eval(sub) -> None:
     e.add_argument("--seed", type=int, default=0, help="trial i uses seed + i")
     e.add_argument("--out", type=Path, default=None, help="report folder (default runs/eval/<policy>-<task>)")
     e.add_argument("--max-seconds", type=float, default=25.0, help="simulated time limit per trial")
-    e.add_argument("--execute-steps", type=int, default=8, help="actions executed from each chunk")
+    e.add_argument("--execute-steps", type=int, default=None,
+                   help="actions executed from each chunk (default 8; 1 with --ensemble)")  # fmt: skip
+    e.add_argument("--ensemble", type=float, default=None, metavar="M",
+                   help="ask the policy every step and send the temporal ensemble of its running chunks, "
+                   "weighted exp(-M i) from the oldest (ACT's; M = 0.01 is theirs)")  # fmt: skip
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
@@ -111,7 +115,10 @@ def _add_takeover(sub) -> None:
     tk.add_argument("--policy-seconds", type=float, nargs=2, default=(3.0, 9.0), metavar=("LO", "HI"),
                     help="the policy drives for a uniform draw from [LO, HI] s, then the expert")  # fmt: skip
     tk.add_argument("--max-seconds", type=float, default=40.0, help="longest episode, s")
-    tk.add_argument("--execute-steps", type=int, default=8, help="policy actions executed from each chunk")
+    tk.add_argument("--execute-steps", type=int, default=None,
+                    help="policy actions run per chunk (default 8; 1 with --ensemble)")  # fmt: skip
+    tk.add_argument("--ensemble", type=float, default=None, metavar="M",
+                    help="the policy's chunks temporally ensembled, as lima eval --ensemble")  # fmt: skip
     tk.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     tk.add_argument("--disturbances", choices=["none", "human"], default="none", help="the expert's")
 
@@ -213,6 +220,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if result.train_steps > 0 else 1
 
 
+def _execute_steps(args: argparse.Namespace) -> int:
+    """--execute-steps as given, else 8 (1 with --ensemble, which asks for a chunk every step)."""
+    if args.execute_steps is not None:
+        return args.execute_steps
+    return 1 if args.ensemble is not None else 8
+
+
 def _cmd_takeover(args: argparse.Namespace) -> int:
     from workflows.eval_policies import choose_policy
     from workflows.takeover import TakeoverConfig, record_takeovers
@@ -227,7 +241,7 @@ def _cmd_takeover(args: argparse.Namespace) -> int:
     choice = choose_policy(args.policy, args.task)
     config = TakeoverConfig(
         task=args.task, episodes=args.episodes, seed=args.seed, policy_seconds=tuple(args.policy_seconds),
-        max_seconds=args.max_seconds, execute_steps=args.execute_steps,
+        max_seconds=args.max_seconds, execute_steps=_execute_steps(args), ensemble=args.ensemble,
         image_size=args.image_size or choice.image_size or 128, disturbances=disturbances,
     )  # fmt: skip
     results = record_takeovers(choice.make, args.out, config)
@@ -250,7 +264,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     size = args.image_size or choice.image_size or 128
     config = EvalConfig(
         task=args.task, trials=args.trials, seed=args.seed, max_seconds=args.max_seconds,
-        execute_steps=args.execute_steps, image_size=size, video_trials=args.video_trials,
+        execute_steps=_execute_steps(args), ensemble=args.ensemble, image_size=size,
+        video_trials=args.video_trials,
     )  # fmt: skip
     name = Path(args.policy.split(":", 1)[-1]).name or args.policy
     out = args.out or Path("runs/eval") / f"{name}-{args.task}{'-real' if args.rig == 'real' else ''}"

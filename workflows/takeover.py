@@ -27,6 +27,7 @@ import numpy as np
 from recorder.episode_writer import EpisodeWriter
 from robots.errors import ConfigError
 from robots.sim_rig import SimRig, SimRigConfig
+from workflows.chunk_execution import ChunkExecution
 from workflows.eval_policies import ScriptedEvalPolicy
 from workflows.eval_policy import EvalPolicy
 
@@ -39,6 +40,7 @@ class TakeoverConfig:
     policy_seconds: tuple[float, float] = (3.0, 9.0)  # the policy drives for a uniform draw from this range
     max_seconds: float = 40.0  # longest episode, policy and expert together, s
     execute_steps: int = 8  # policy actions executed per chunk before it is asked again (as evaluated)
+    ensemble: float | None = None  # temporal ensembling of the policy's chunks (EvalConfig.ensemble)
     image_size: int = 128  # square camera images, as the demonstrations were recorded
     fps: float = 30.0  # control and camera rate, Hz
     disturbances: object | None = field(default=None, compare=False)  # the expert's Disturbances, or None
@@ -54,8 +56,7 @@ class TakeoverConfig:
                 f"policy_seconds {self.policy_seconds} leave the expert no time within "
                 f"max_seconds {self.max_seconds}"
             )
-        if self.execute_steps < 1:
-            raise ConfigError(f"execute_steps must be >= 1, got {self.execute_steps}")
+        ChunkExecution(self.execute_steps, self.ensemble)  # names a bad execute_steps or ensemble
 
 
 @dataclass
@@ -137,15 +138,14 @@ def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover:
     already succeeded at the takeover. The episode is discarded if anything raises."""
     max_steps = round(config.max_seconds * rig.fps)
     period_ns = round(1e9 / rig.fps)
-    queue: list[np.ndarray] = []
+    execution = ChunkExecution(config.execute_steps, config.ensemble)
     k, done_before = 0, False
     try:
         for k in range(max_steps):
             if k < k_takeover:
-                if not queue:
-                    chunk = np.asarray(policy.act(obs), dtype=float)
-                    queue = list(chunk[: config.execute_steps])
-                action = queue.pop(0)
+                if execution.needs_chunk:
+                    execution.add(policy.act(obs))
+                action = execution.pop()
             else:
                 if k == k_takeover:
                     done_before = rig.task_status().success

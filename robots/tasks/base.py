@@ -56,11 +56,13 @@ class ProgressTracker:
     def __init__(self, stages: tuple[str, ...]):
         self.stages = stages
         self.reached = dict.fromkeys(stages, False)
-        self.success = False
+        self.success = False  # latched: the task succeeded at some step
+        self.holding = False  # the latest status is a success (not latched)
 
     def reset(self) -> None:
         self.reached = dict.fromkeys(self.stages, False)
         self.success = False
+        self.holding = False
 
     def update(self, status: TaskStatus) -> dict[str, bool]:
         for i, stage in enumerate(self.stages):
@@ -68,6 +70,7 @@ class ProgressTracker:
             if status.stages.get(stage, False) and earlier:
                 self.reached[stage] = True
         self.success = self.success or status.success
+        self.holding = bool(status.success)
         return dict(self.reached)
 
     @property
