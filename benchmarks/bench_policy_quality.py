@@ -18,6 +18,7 @@ Results: ``benchmarks/results/policy_quality.md`` / ``.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shlex
 import sys
@@ -74,6 +75,11 @@ def _args() -> argparse.Namespace:
     ap.add_argument("--lr", type=float, default=None, help="LiMA's peak lr (default: the preset's)")
     ap.add_argument("--tokenizer-steps", type=int, default=300, help="LiMA's tokenizer-only steps")
     ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument(
+        "--ensembles", type=float, nargs="*", default=[], metavar="M",
+        help="also roll every method out temporally ensembled (a chunk every step, weights exp(-M i)), "
+        "a row each ('METHOD ens M'), beside 8 actions per chunk",
+    )  # fmt: skip
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
     ap.add_argument(
         "--results", type=Path, default=None,
@@ -119,24 +125,37 @@ def main() -> None:
             make, steps, t_train = _scripted(args.task)
         else:
             sys.exit(f"unknown method {m!r}")
-        if args.reuse and (report_dir / "report.json").is_file():
-            rep = json.loads((report_dir / "report.json").read_text())
-        else:
-            rep = evaluate(make, report_dir, ec).to_json()
+        reps = {m: _evaluated(args, make, report_dir, ec, evaluate)}
+        for e in args.ensembles:  # the same run, a chunk every step, ensembled
+            ens = dataclasses.replace(ec, execute_steps=1, ensemble=e)
+            reps[f"{m} ens {e:g}"] = _evaluated(
+                args, make, report_dir.with_name(f"{m}_ens{e:g}"), ens, evaluate
+            )
         timing = run / TIMING  # the minutes a reused run took when it was trained
         if t_train:
             timing.parent.mkdir(parents=True, exist_ok=True)
             timing.write_text(json.dumps({"train_minutes": t_train / 60}))
         minutes = json.loads(timing.read_text())["train_minutes"] if timing.is_file() else None
-        rows[m] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
-                   "train_minutes": minutes}  # fmt: skip
+        figures = {}
         if m in VARIANTS or m in REGRESSION_VARIANTS:
-            figures = run / "bench_learning.json"  # kept beside the run, so --reuse does not redo them
-            if not (args.reuse and figures.is_file()):
-                figures.write_text(json.dumps(_learning_figures(run, args, open_loop_check)))
-            rows[m] |= json.loads(figures.read_text())
-        print(f"[bench] {m}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True)
+            path = run / "bench_learning.json"  # kept beside the run, so --reuse does not redo them
+            if not (args.reuse and path.is_file()):
+                path.write_text(json.dumps(_learning_figures(run, args, open_loop_check)))
+            figures = json.loads(path.read_text())
+        for name, rep in reps.items():
+            rows[name] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
+                          "train_minutes": minutes} | figures  # fmt: skip
+            print(
+                f"[bench] {name}: SR {rep['summary']['SR']:.2f} PSR {rep['summary']['PSR']:.2f}", flush=True
+            )
         _write(args, rows, describe(), len(episodes), ec)
+
+
+def _evaluated(args, make, report_dir: Path, ec, evaluate) -> dict:
+    """The report of ``make``'s policy under ``ec`` (reused with ``--reuse`` when it exists)."""
+    if args.reuse and (report_dir / "report.json").is_file():
+        return json.loads((report_dir / "report.json").read_text())
+    return evaluate(make, report_dir, ec).to_json()
 
 
 def _train_config(args, tokenizer_run: Path | None):
@@ -323,7 +342,9 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
         f"the files), recorded with `lima-teleop record --rig sim --task {args.task} --operator scripted "
         "--episodes N --seed S --image-size 128 --auto` (in parallel runs over consecutive seed ranges).",
         f"Evaluation: {ec.trials} trials per method on seeds {ec.seed}..{ec.seed + ec.trials - 1}, "
-        f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk.",
+        f"{ec.max_seconds:.0f} s limit, {ec.execute_steps} actions executed per chunk (rows 'ens M': the "
+        "same run asked every step, its running chunks temporally ensembled with weights exp(-M i), "
+        "oldest first).",
         f"Command: `{cmd}`",
         f"Training: {args.batch_size or 'each preset' + chr(39) + 's'} samples a step; "
         + (

@@ -153,7 +153,7 @@ def _key(row: dict) -> tuple:
     after = row.get("policy_seconds")
     return (row["variant"], row.get("seed", 0), row.get("round", 0), row.get("execute_steps", 8),
             row.get("data"), None if after is None else tuple(after), row.get("minutes", 3.0),
-            row.get("ensemble"))  # fmt: skip
+            row.get("ensemble"), row.get("eval_seed", 20000))  # fmt: skip
 
 
 class Features:
@@ -239,6 +239,7 @@ def run_variant(args, variant: str, window, train_ds, held_ds) -> list[dict]:
                 "round": r,
                 "execute_steps": execute_steps,
                 "ensemble": m,
+                "eval_seed": args.eval_seed,
                 "minutes": args.minutes,
                 # when the expert took over in this run's DAgger rounds (every row of the run, round 0 too)
                 "policy_seconds": list(args.policy_seconds) if args.dagger_rounds else None,
@@ -426,19 +427,20 @@ def format_results(args, doc: dict) -> str:
         f"`{args.heldout}`. Each "
         "variant and seed (the torch seed of its initialization and batches): an MLP (3 x 512, GELU) "
         f"trained for its minutes at batch {args.batch} (L1 on the "
-        f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on seeds "
-        f"{args.eval_seed}.., the cups' positions read from the simulator at every call. DAgger rounds: "
+        f"normalized {args.chunk}-step chunk of deltas to q), then {args.trials} trials on the row's seeds, "
+        "the cups' positions read from the simulator at every call. DAgger rounds: "
         "HG-DAgger corrections (the last round's MLP drives, the scripted expert with human-like "
         "disturbances takes over and finishes; those that succeeded, where the expert did not give up and "
         "the policy had not already finished, join the training frames), then a new "
         "MLP from scratch for the same minutes (round r with torch seed S + 1000 r).",
         "",
         "| command | inputs | training folder | frames | seed | train min | actions per chunk | ensemble m | "
+        "trial seeds | "
         "takeover after (s) | DAgger round | corrections (kept / recorded) | "
         "train steps | fit train (L1) | fit held-out (L1) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
         + " | closest offset (cm) | red cup highest (cm) |",
-        "|" + "---|" * (18 + len(stages)),
+        "|" + "---|" * (19 + len(stages)),
     ]
     for r in rows:
         s, meas = r["summary"], r["summary"]["measures_mean"]
@@ -448,7 +450,8 @@ def format_results(args, doc: dict) -> str:
             f"| {doc['commands'].index(r['command']) + 1} | {r['variant']} + objects | "
             f"`{r.get('data') or doc.get('data', '?')}` | {r['frames']} | "
             f"{r['seed']} | "
-            f"{r.get('minutes', 3.0):g} | {r.get('execute_steps', 8)} | {_ensemble(r)} | {_after(r)} | "
+            f"{r.get('minutes', 3.0):g} | {r.get('execute_steps', 8)} | {_ensemble(r)} | "
+            f"{r.get('eval_seed', 20000)}.. | {_after(r)} | "
             f"{r.get('round', 0)} | "
             f"{c['kept']} / {c['recorded']} | "
             f"{r['train_steps']} | {r['fit_l1']['train']:.3f} | "
