@@ -90,7 +90,8 @@ def _add_eval(sub) -> None:
                    help="actions executed from each chunk (default 8; 1 with --ensemble)")  # fmt: skip
     e.add_argument("--ensemble", type=float, default=None, metavar="M",
                    help="ask the policy every step and send the temporal ensemble of its running chunks, "
-                   "weighted exp(-M i) from the oldest (ACT's; M = 0.01 is theirs)")  # fmt: skip
+                   "weighted exp(-M i) from the oldest (ACT's; M = 0.01 is theirs); on the real rig the "
+                   "policy must then answer within a control period")  # fmt: skip
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
     e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
