@@ -83,7 +83,13 @@ def main() -> None:
         help="keep the results file's rows that this command does not remake (each row names its command)",
     )  # fmt: skip
     args = ap.parse_args()
-    args.execute_steps = [_execution(ap, e) for e in args.execute_steps]
+    from robots.errors import ConfigError
+    from workflows.chunk_execution import parse_execution
+
+    try:
+        args.execute_steps = [parse_execution(e) for e in args.execute_steps]
+    except ConfigError as err:
+        ap.error(f"--execute-steps: {err}")
     if args.results is None:
         args.results = Path("benchmarks/results") / f"chunk_execution_{args.task}"
 
@@ -171,21 +177,6 @@ def _trained_run(
             base[f"open_loop_{split}"] = {"right_wrist_cm": rep.wrist_error_cm["right"],
                                          "hold_right_wrist_cm": rep.wrist_hold_cm["right"]}  # fmt: skip
     return name, base
-
-
-def _execution(ap: argparse.ArgumentParser, text: str) -> tuple[int, float | None]:
-    """(actions per chunk, temporal-ensemble weight or None) of an ``--execute-steps`` entry."""
-    try:
-        if text.startswith("ens"):
-            m = float(text.removeprefix("ens"))
-            if m >= 0:
-                return 1, m
-        elif int(text) >= 1:
-            return int(text), None
-    except ValueError:
-        pass
-    ap.error(f"--execute-steps {text!r}: want N >= 1 actions per chunk or ensM with M >= 0")
-    raise AssertionError  # ap.error exits
 
 
 def _e(row: dict) -> str:

@@ -125,27 +125,18 @@ NOTES = "## What it says"
 
 def _checked(ap: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:
     """``args`` with ``executions`` parsed; a bad variant or execution is the parser's error."""
+    from robots.errors import ConfigError
+    from workflows.chunk_execution import parse_execution
+
     try:
-        args.executions = [_execution(e) for e in args.executions or [str(args.execute_steps)]]
-    except ValueError as err:
+        args.executions = [parse_execution(e) for e in args.executions or [str(args.execute_steps)]]
+    except ConfigError as err:
         ap.error(f"--executions: {err}")
     for v in args.variants:
         parts = v.split("+")
         if "q" not in parts or not set(parts) <= set(INPUTS):
             ap.error(f"variant {v!r}: '+'-joined inputs from {INPUTS}, always with q")
     return args
-
-
-def _execution(text: str) -> tuple[int, float | None]:
-    """(actions executed per chunk, temporal-ensemble weight or None) of an ``--executions`` entry."""
-    if text.startswith("ens"):
-        m = float(text.removeprefix("ens"))
-        if not m >= 0:
-            raise ValueError(f"{text!r}: the ensemble weight must be >= 0")
-        return 1, m
-    if not text.isdigit() or int(text) < 1:
-        raise ValueError(f"{text!r}: want N >= 1 actions per chunk or ensM")
-    return int(text), None
 
 
 def _key(row: dict) -> tuple:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from robots.errors import ConfigError
-from workflows.chunk_execution import ChunkExecution
+from workflows.chunk_execution import ChunkExecution, parse_execution
 
 
 def test_the_first_execute_steps_actions_of_each_chunk_are_sent_in_order():
@@ -37,3 +37,11 @@ def test_an_ensemble_with_more_than_one_step_per_chunk_is_refused():
         ChunkExecution(execute_steps=8, ensemble=0.01)
     with pytest.raises(ConfigError, match="execute_steps must be >= 1"):
         ChunkExecution(execute_steps=0)
+
+
+def test_executions_are_parsed_from_their_command_line_spelling():
+    assert parse_execution("8") == (8, None)
+    assert parse_execution("ens0.01") == (1, 0.01)
+    for bad in ("0", "x", "ens-1", "ens"):
+        with pytest.raises(ConfigError, match=f"execution {bad!r}"):
+            parse_execution(bad)

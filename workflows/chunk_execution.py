@@ -14,7 +14,7 @@ import numpy as np
 from robots.errors import ConfigError
 from workflows.temporal_ensemble import TemporalEnsemble
 
-__all__ = ["ChunkExecution"]
+__all__ = ["ChunkExecution", "parse_execution"]
 
 
 class ChunkExecution:
@@ -51,3 +51,14 @@ class ChunkExecution:
     def pop(self) -> np.ndarray:
         """The next command."""
         return self._queue.pop(0)
+
+
+def parse_execution(text: str) -> tuple[int, float | None]:
+    """``N`` (N actions per chunk) or ``ensM`` (a chunk every step, ensembled with weight M), as
+    (execute_steps, ensemble) for :class:`ChunkExecution`: the benchmarks' command-line spelling."""
+    try:
+        steps, m = (1, float(text.removeprefix("ens"))) if text.startswith("ens") else (int(text), None)
+        ChunkExecution(steps, m)
+    except (ValueError, ConfigError) as err:
+        raise ConfigError(f"execution {text!r}: want N >= 1 actions per chunk or ensM with M >= 0") from err
+    return steps, m
