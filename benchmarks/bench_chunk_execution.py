@@ -61,6 +61,7 @@ def main() -> None:
         "'+'-joined flags: 'nostate' for a head without the proprioceptive input, 'keypoints' for "
         "spatial soft-argmax view features (view_features='keypoints', conv_width 32), 'objectsonly' for "
         "views that reach the MLP only through the object read-out (objects_only; needs OBJECT_AUX > 0), "
+        "'offsets' for a read-out that also places the objects relative to the right wrist (object_offsets), "
         "'absolute' for chunks of absolute joint targets (relative_actions off), 'flow' for a head that "
         "samples its chunk by flow matching (objective='flow_matching') instead of regressing it with L1, "
         "'vel' for a head that also takes the measured joint velocities (velocity_input), 'veldrop' for "
@@ -134,6 +135,8 @@ def _trained_run(
         preset = preset.replace(view_features="keypoints", conv_width=32)
     if "objectsonly" in flags:
         preset = preset.replace(objects_only=True)
+    if "offsets" in flags:
+        preset = preset.replace(object_offsets=True)
     if "absolute" in flags:
         preset = preset.replace(relative_actions=False)
     if "flow" in flags:
@@ -164,7 +167,8 @@ def _trained_run(
             "relative_actions": preset.relative_actions,
             "objective": getattr(preset, "objective", "l1"),
             "view_features": getattr(preset, "view_features", "flatten")
-            + ("+objects only" if getattr(preset, "objects_only", False) else ""),
+            + ("+objects only" if getattr(preset, "objects_only", False) else "")
+            + ("+wrist offsets" if getattr(preset, "object_offsets", False) else ""),
             "train_steps": int(hist[-1]["step"]),
             "final_lr": hist[-1].get("lr"), "final_loss": hist[-1].get("loss")}  # fmt: skip
     rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
@@ -215,7 +219,7 @@ def _run_spec(text: str) -> tuple[str, int, float, frozenset]:
     return parts[0], int(parts[1]), float(parts[2]) if len(parts) >= 3 else 0.0, flags
 
 
-FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "absolute", "flow", "vel", "veldrop"})
+FLAGS = frozenset({"nostate", "keypoints", "objectsonly", "offsets", "absolute", "flow", "vel", "veldrop"})
 
 
 def _key(row: dict) -> tuple:

@@ -49,9 +49,20 @@ VARIANTS = {
     # and the measured joint velocities into the Refiner (LimaConfig.velocity_input)
     "lima_chunk_mlp_vel": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16, "train_batch": 64,
                            "velocity_input": True},
+    # and a read-out of the objects and their offsets to the right wrist from the Refiner's view features,
+    # fed to its MLP (LimaConfig.object_aux; lima/object_targets.py says why)
+    "lima_chunk_mlp_objects": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16,
+                               "train_batch": 64, "velocity_input": True, "object_aux": 1.0,
+                               "object_offsets": True},
 }  # fmt: skip
-# the regression head (the floor LiMA must beat), as preset and with the joint velocities as an input
-REGRESSION_VARIANTS = {"regression": {}, "regression_vel": {"velocity_input": True}}
+# the regression head (the floor LiMA must beat), as preset, with the joint velocities as an input, and
+# with the views reaching its MLP only through that read-out of the objects and their wrist offsets
+REGRESSION_VARIANTS = {
+    "regression": {},
+    "regression_vel": {"velocity_input": True},
+    "regression_objects": {"velocity_input": True, "object_aux": 1.0, "objects_only": True,
+                           "object_offsets": True},
+}  # fmt: skip
 
 
 def _args() -> argparse.Namespace:

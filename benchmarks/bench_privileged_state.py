@@ -160,7 +160,7 @@ class Features:
         parts = [q] + ([qd] if "qd" in self.inputs else []) + [objects]
         if "fk" in self.inputs:
             if self._wrists is None:
-                from workflows.open_loop import WristPositions
+                from robots.wrist_positions import WristPositions
 
                 self._wrists = WristPositions()
             w = self._wrists.positions(q)["right"]  # (N, 3), world frame as the objects

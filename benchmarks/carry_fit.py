@@ -21,7 +21,7 @@ import numpy as np
 def carry_fit(policy_run: Path, data: Path, frames_per_episode: int = 6) -> dict:
     from lima.policy import load_policy
     from recorder.dataset import EpisodeDataset, WindowConfig
-    from workflows.open_loop import WristPositions
+    from robots.wrist_positions import WristPositions
 
     policy = load_policy(policy_run)
     c = policy.config

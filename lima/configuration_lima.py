@@ -97,6 +97,15 @@ class LimaConfig:
     # current proprioception; the Dreamer keeps the state alone). Why: a PD-tracked arm lags its command
     # while it moves, which a single q does not show (benchmarks/results/privileged_state_stack_cup.md)
     velocity_input: bool = False
+    # weight of an auxiliary read-out of the task objects' positions from the chunk Refiner's view
+    # features (L1 on their normalized xyz, recorded in simulation), which also feeds its MLP: a
+    # supervised, low-dimensional path from the views to where the target is, as the regression head's
+    # (lima/configuration_regression.py). 0: off. chunk_mlp Refiner only.
+    object_aux: float = 0.0
+    # with object_aux: the read-out also places each object relative to the right wrist (world axes),
+    # the offsets a placing chunk must close (lima/object_targets.py)
+    object_offsets: bool = False
+    object_dims: int = 0  # coordinates read out (3 per object, 6 with offsets); the trainer sets it
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
     # at batch 8: loss 0.27 against 0.12 at 1e-3, grasps in 0 against 5 of 20 trials;
@@ -189,6 +198,14 @@ class LimaConfig:
             bad("dreamer_batch", "must be >= 0 (0: the whole batch)")
         if self.dreamer_batch and self.refiner_intent != "preliminary":
             bad("dreamer_batch", "needs refiner_intent='preliminary' (an intent for every sample)")
+        if self.object_aux < 0:
+            bad("object_aux", "must be >= 0")
+        if self.object_aux and self.refiner_arch != "chunk_mlp":
+            bad("object_aux", "the object read-out is the chunk_mlp Refiner's (refiner_arch='chunk_mlp')")
+        if self.object_offsets and not self.object_aux > 0:
+            bad("object_offsets", "needs object_aux > 0 (the read-out that places the offsets)")
+        if self.object_dims < 0 or self.object_dims % 3:
+            bad("object_dims", "must be a multiple of 3 (xyz per object)")
         slot = self.latent_channels * self.latent_hw**2
         if self.chunk * self.action_dim > slot:
             bad(

@@ -64,7 +64,10 @@ class RegressionConfig:
     # bottleneck: the chunk is then a function of the state and a few object coordinates, as the
     # scripted expert's is). Needs recorded object positions, so simulation only.
     objects_only: bool = False
-    object_dims: int = 0  # coordinates read out (3 per object); the trainer sets it from the data
+    # with object_aux: the read-out also places each object relative to the right wrist (world axes),
+    # the offsets a placing chunk must close (lima/object_targets.py says why); no kinematics at run time
+    object_offsets: bool = False
+    object_dims: int = 0  # coordinates read out (3 per object, 6 with offsets); the trainer sets it
     # how the chunk is learned: "l1" regresses it (one chunk per observation: where demonstrations
     # answer "when" or "where" in more than one way it learns their median), "flow_matching" learns to
     # denoise it from Gaussian noise on a straight path (x0 prediction, MSE) and samples one chunk per
@@ -110,6 +113,8 @@ class RegressionConfig:
         """The inputs that need another one."""
         if self.objects_only and not self.object_aux > 0:
             bad("objects_only", "needs object_aux > 0 (the read-out it routes the views through)")
+        if self.object_offsets and not self.object_aux > 0:
+            bad("object_offsets", "needs object_aux > 0 (the read-out that places the offsets)")
         if self.velocity_input and not self.state_input:
             bad("velocity_input", "joins the state input; it needs state_input = True")
         if not 0 <= self.velocity_dropout < 1:

@@ -25,6 +25,7 @@ from lima.batching import CONSTANT_STD
 from lima.configuration_lima import LimaConfig
 from lima.dit import TimestepEmbedder
 from lima.latent_layout import DREAMER_SLOTS, REFINER_SLOTS
+from robots.errors import ConfigError
 
 __all__ = ["ChunkRefiner"]
 
@@ -54,14 +55,34 @@ class ChunkRefiner(nn.Module):
         self.state = nn.Linear(c.action_dim * (2 if c.velocity_input else 1), c.chunk_state_width)
         self.noisy_chunk = nn.Linear(c.chunk * self.m, d)
         self.time = TimestepEmbedder(d)
+        width = 2 * d + c.chunk_state_width
+        if c.object_dims:
+            self.object_readout = nn.Linear(d, c.object_dims)
+            self.object_embed = nn.Sequential(nn.Linear(c.object_dims, c.chunk_state_width), nn.GELU())
+            # the read-out targets' mean and std (metres), set from the data by the trainer
+            self.register_buffer("object_mean", torch.zeros(c.object_dims))
+            self.register_buffer("object_std", torch.ones(c.object_dims))
+            width += c.chunk_state_width
         self.head = nn.Sequential(
-            nn.GELU(), nn.Linear(2 * d + c.chunk_state_width, d), nn.GELU(),
+            nn.GELU(), nn.Linear(width, d), nn.GELU(),
             nn.Linear(d, d), nn.GELU(), nn.Linear(d, c.chunk * self.m),
         )  # fmt: skip
 
+    def set_object_stats(self, mean, std) -> None:
+        """The read-out targets' mean and std (metres), which the read-out is normalized by."""
+        self.object_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.object_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp(min=1e-3))
+
     def forward(
-        self, z_t: torch.Tensor, t: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor
-    ) -> torch.Tensor:
+        self,
+        z_t: torch.Tensor,
+        t: torch.Tensor,
+        z_int: torch.Tensor,
+        state: torch.Tensor,
+        return_objects: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """The x0 prediction (Refiner layout); with ``return_objects`` also the object read-out (B, 3 n),
+        normalized (a Refiner built with ``object_aux``)."""
         b, k = z_t.shape[0], self.config.chunk
         views = [z_t[:, :, i] for i in _CURRENT]  # 3 x (B, C, h, w)
         if self.config.future_visual_intent:
@@ -69,10 +90,19 @@ class ChunkRefiner(nn.Module):
         f = self.view_proj(self.conv(torch.cat(views, dim=1)).flatten(1))  # (B, 6 C, h, w) -> (B, hidden)
         chunk_t = self.processor.read_chunk(z_t)[..., self.moving].reshape(b, -1)  # (B, K M)
         noisy = self.noisy_chunk(chunk_t) + self.time(t)  # (B, hidden)
-        out = self.head(torch.cat([f, self.state(state), noisy], dim=-1))  # (B, K M)
+        parts = [f, self.state(state), noisy]
+        objects = None
+        if self.config.object_dims:
+            objects = self.object_readout(f)  # (B, 3 n) normalized
+            parts.append(self.object_embed(objects))
+        out = self.head(torch.cat(parts, dim=-1))  # (B, K M)
         chunk = out.new_zeros(b, k, self.config.action_dim)
         chunk[:, :, self.moving] = out.reshape(b, k, -1)[..., : int(self.moving.sum())]
         x0 = z_t.clone()
         self.processor.write_chunk(x0, chunk)  # (B, C, 8, H, W): the action slots
         x0[:, :, _PRIMARY_FUTURE] = z_int[:, :, DREAMER_SLOTS.index("primary_future")]
+        if return_objects:
+            if objects is None:
+                raise ConfigError("this Refiner has no object read-out (object_aux = 0)")
+            return x0, objects
         return x0

@@ -8,9 +8,10 @@ views and the state.
 The Refiner's intent Z_int is what inference hands it: the Dreamer's preliminary denoising from pure
 noise (detached; ``refiner_intent``), lightly perturbed by Boundary Noise Injection. The Refiner learns
 x0-prediction on the latent bridge between its target X0 and the prior X1 built from that Z_int.
-L = L_dream + lambda L_refine (+ L_recon), each the mean of its target slots' MSE, the imagined-view
-slots weighted by ``future_loss_weight`` and, with ``pad_mask``, the steps padded past an episode's end
-left out (both 1 / off in the paper preset: the paper's plain MSE over the target slots).
+L = L_dream + lambda L_refine (+ L_recon) (+ object_aux L_objects: the chunk Refiner's object read-out),
+each the mean of its target slots' MSE, the imagined-view slots weighted by ``future_loss_weight`` and,
+with ``pad_mask``, the steps padded past an episode's end left out (both 1 / off in the paper preset:
+the paper's plain MSE over the target slots).
 Inference: ``dream`` runs a few preliminary denoising steps; ``refine`` samples the bridge from X1 in
 N steps; ``read_chunk`` decodes the (K, 56) chunk (normalized; the policy de-normalizes).
 """
@@ -153,7 +154,7 @@ class LimaModel(nn.Module):
 
     def _refiner_loss(self, batch, views, fut, chunk, z_int, keep, generator):
         """The latent bridge from the intent prior to the execution latent (or an ablation's source).
-        Returns (the loss, its action and imagined-view terms)."""
+        Returns (the loss, its action and imagined-view terms, the object read-out's L1 or None)."""
         c = self.config
         x0 = self.processor.refiner_target(views, fut, chunk)
         lag = batch.get("intent_lag")  # (B,) control steps, with LimaConfig.intent_lag
@@ -174,13 +175,24 @@ class LimaModel(nn.Module):
             w = tb.view(-1, 1, 1, 1, 1)
             x_t = (1 - w) * x0 + w * src
         x_t = torch.where(r, x_t, x0)  # the current views are given
-        x0_hat = self.refiner(x_t, tb, z_int, self.refiner_state(batch["state"], batch.get("velocity")))
+        state = self.refiner_state(batch["state"], batch.get("velocity"))
+        object_loss = None
+        if c.object_aux > 0:
+            if "objects" not in batch:
+                raise ConfigError(
+                    "object_aux needs the episodes' recorded object positions (batch 'objects')"
+                )
+            x0_hat, objects = self.refiner(x_t, tb, z_int, state, return_objects=True)
+            target = (batch["objects"] - self.refiner.object_mean) / self.refiner.object_std
+            object_loss = F.l1_loss(objects, target)
+        else:
+            x0_hat = self.refiner(x_t, tb, z_int, state)
         r_masks = None if keep is None else self.processor.refiner_action_mask(keep)
         r_terms = self._slot_terms(x0_hat, x0, REFINER_SLOTS, _REFINE_TARGETS, r_masks)
         refine_action, refine_future = _split(r_terms, _REFINE_ACTIONS)
         n_act = len(r_terms) - 1
         refine = (refine_action * n_act + c.future_loss_weight * refine_future) / len(r_terms)
-        return refine, refine_action, refine_future
+        return refine, refine_action, refine_future, object_loss
 
     def losses(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         c = self.config
@@ -202,18 +214,25 @@ class LimaModel(nn.Module):
         if n < b:  # the intent's given slots for the whole batch
             z0 = self.processor.dreamer_target(views, fut, chunk, batch["state"])
         z_int = self._training_intent(batch, z0, z0_hat, intent_views, text, tmask, generator)
-        refine, refine_action, refine_future = self._refiner_loss(
+        refine, refine_action, refine_future, object_loss = self._refiner_loss(
             batch, views, fut, chunk, z_int, keep, generator
         )
         total = dream + c.refine_loss_weight * refine + recon
         parts = {"dream_action": dream_action, "dream_future": dream_future,
                  "refine_action": refine_action, "refine_future": refine_future}  # fmt: skip
+        if object_loss is not None:
+            total = total + c.object_aux * object_loss
+            parts["objects"] = object_loss
         return {"loss": total, "dream": dream.detach(), "refine": refine.detach(), "recon": recon.detach(),
                 **{k: v.detach() for k, v in parts.items()}}  # fmt: skip
 
     def forward(self, batch: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """The training losses (so that DDP wraps it)."""
         return self.losses(batch, generator)
+
+    def set_object_stats(self, mean, std) -> None:
+        """The object read-out targets' mean and std (metres): the chunk Refiner's read-out."""
+        self.refiner.set_object_stats(mean, std)
 
     def refiner_state(self, state: torch.Tensor, velocity: torch.Tensor | None) -> torch.Tensor:
         """The Refiner's proprioceptive input: the normalized state (B, 56), and with

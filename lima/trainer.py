@@ -49,6 +49,7 @@ from lima.latent_cache import (
     pretrain_tokenizer,
     standardized_cache,
 )
+from lima.object_targets import with_readout_targets
 from lima.train_config import TrainConfig, lr_at
 from recorder.dataset import EpisodeDataset, NormStats, WindowConfig
 from robots.errors import ConfigError
@@ -123,8 +124,8 @@ def _devices(seed: int) -> tuple[torch.device, int, bool]:
 
 
 def _with_object_readout(cfg, dataset: EpisodeDataset, data: Path):
-    """A regression config with ``object_aux`` gets the data's object coordinates."""
-    if not (isinstance(cfg, RegressionConfig) and cfg.object_aux > 0 and not cfg.object_dims):
+    """A config with ``object_aux`` gets the data's object coordinates (the read-out's size)."""
+    if not (getattr(cfg, "object_aux", 0) > 0 and not cfg.object_dims):
         return cfg
     if not dataset.object_dims:
         raise ConfigError(f"{data}: object_aux needs episodes with recorded object poses (simulation)")
@@ -144,6 +145,8 @@ def setup_run(
     dataset = EpisodeDataset(data, window)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
+    if getattr(cfg, "object_offsets", False):
+        with_readout_targets(dataset, offsets=True)  # before the read-out's size and statistics
     cfg = _with_object_readout(cfg, dataset, Path(data))
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     state_stats = input_stats(dataset)

@@ -5,6 +5,7 @@ learn a task, whatever else it does, so this fails CI."""
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import h5py
@@ -12,13 +13,15 @@ import numpy as np
 import pytest
 import torch
 
-from lima.configuration_lima import preset
+from lima.configuration_lima import LimaConfig, preset
 from lima.configuration_regression import RegressionConfig
+from lima.object_targets import readout_targets
 from lima.observation import encode_observation
 from lima.policy import load_policy
 from lima.trainer import TrainConfig, train
 from recorder import schema
 from recorder.dataset import EpisodeDataset, WindowConfig
+from robots.wrist_positions import WristPositions
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +55,20 @@ CONFIGS = {
         refiner_arch="chunk_mlp",
         chunk_hidden=256,
     ),
+    # and with an object read-out (offsets to the right wrist too) feeding its MLP
+    "lima_tiny_chunk_mlp_objects": preset(
+        "tiny",
+        image_size=64,
+        patch=2,
+        chunk=8,
+        coarse_steps=4,
+        intent_lag=0,
+        latent_shift=0,
+        refiner_arch="chunk_mlp",
+        chunk_hidden=256,
+        object_aux=1.0,
+        object_offsets=True,
+    ),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
     "regression_keypoints": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, view_features="keypoints", conv_width=32
@@ -69,6 +86,17 @@ CONFIGS = {
     ),
     "regression_objects_only": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, object_aux=1.0, objects_only=True
+    ),
+    # the views only through a read-out that also places the cups relative to the right wrist
+    "regression_objects_offsets": RegressionConfig(
+        image_size=64,
+        chunk=8,
+        hidden=256,
+        latent_shift=0,
+        object_aux=1.0,
+        objects_only=True,
+        object_offsets=True,
+        velocity_input=True,
     ),
 }
 
@@ -100,18 +128,28 @@ def test_a_run_trained_on_five_frames_fits_them(five_frames, tmp_path, name):
     err, hold = float(np.mean(errors)), float(np.mean(holds))
     # the recorded chunks, to a fifth of what holding still misses them by
     assert err < 0.2 * hold, (name, err, hold)
-    if getattr(cfg, "object_aux", 0):  # and the read-out, saved with the run, places the objects there
-        assert policy.model.config.object_dims == 6  # two cups, xyz each
+    if isinstance(cfg, LimaConfig) and cfg.object_aux:  # the Refiner's read-out learned the objects
+        history = json.loads((run / "history.json").read_text())
+        assert policy.model.config.object_dims == 12
+        assert history[-1]["objects"] < 0.2 * history[0]["objects"], (history[0], history[-1])
+    if isinstance(cfg, RegressionConfig) and cfg.object_aux:  # the read-out places the objects there
+        offsets = cfg.object_offsets
+        # two cups, xyz each, and with offsets each relative to the right wrist
+        assert policy.model.config.object_dims == (12 if offsets else 6)
+        wrists = WristPositions() if offsets else None
         with torch.no_grad():
             for it in items:
-                obs = encode_observation(policy, {"images": it["images"], "q": it["state"]})
-                got = policy.model.predict_objects(obs["views"], obs["state"])[0].numpy()
-                assert np.abs(got - it["objects"]).max() < 0.01, (got, it["objects"])
+                obs = encode_observation(policy, {"images": it["images"], "q": it["state"],
+                                                  "qd": it["velocity"]})  # fmt: skip
+                got = policy.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))
+                want = readout_targets(it["objects"][None], it["state"][None], wrists)[0]
+                assert np.abs(got[0].numpy() - want).max() < 0.01, (got, want)
         # and the command that reports it: the two cups, to well under a centimetre on these frames
         from workflows.object_readout import readout_errors_cm
 
         errors = readout_errors_cm(run, five_frames, samples=5)
-        assert sorted(errors) == ["cup_blue.x", "cup_blue.y", "cup_red.x", "cup_red.y"]
+        names = ["cup_blue", "cup_red"] + (["cup_blue-wrist", "cup_red-wrist"] if offsets else [])
+        assert sorted(errors) == sorted(f"{n}.{k}" for n in names for k in "xy")
         assert max(errors.values()) < 1.0, errors
 
 
@@ -201,3 +239,14 @@ def test_objects_only_needs_the_read_out_it_routes_the_views_through():
 
     with pytest.raises(ConfigError, match="objects_only"):
         RegressionConfig(objects_only=True)
+
+
+def test_wrist_offsets_and_a_lima_read_out_need_what_they_build_on():
+    from robots.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="object_offsets"):
+        RegressionConfig(object_offsets=True)
+    with pytest.raises(ConfigError, match="object_offsets"):
+        preset("tiny", refiner_arch="chunk_mlp", object_offsets=True)
+    with pytest.raises(ConfigError, match="chunk_mlp"):  # the DiT Refiner has no read-out
+        preset("tiny", object_aux=1.0)

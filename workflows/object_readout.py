@@ -6,7 +6,8 @@ A run trained with ``object_aux`` (and ``objects_only``) reads the objects' posi
 When such a run still places badly, this says whether the read-out is to blame: frames sampled from
 ``DEMOS`` go through the run's policy (its tokenizer, its normalization) and
 ``LatentRegressionModel.predict_objects``. The error is the mean absolute horizontal error per object
-and axis, in cm, against ``/frames/object_poses``. Run it on the training folder and on held-out
+and axis, in cm, against ``/frames/object_poses`` (for a run with ``object_offsets`` also of each
+object's offset to the right wrist, ``<object>-wrist``). Run it on the training folder and on held-out
 episodes.
 """
 
@@ -26,9 +27,11 @@ __all__ = ["readout_errors_cm"]
 def readout_errors_cm(run: Path, data: Path, samples: int = 150, seed: int = 0) -> dict[str, float]:
     """``{"<object>.x": cm, "<object>.y": cm, ...}``: mean absolute error of the read-out over
     ``samples`` frames drawn without replacement (seeded) from the episodes of ``data``."""
+    from lima.object_targets import readout_targets
     from lima.observation import encode_observation
     from lima.policy import load_policy
     from recorder.dataset import EpisodeDataset, WindowConfig
+    from robots.wrist_positions import WristPositions
 
     policy = load_policy(run)
     try:
@@ -41,14 +44,20 @@ def readout_errors_cm(run: Path, data: Path, samples: int = 150, seed: int = 0) 
             if not ds.object_dims:
                 raise ConfigError(f"{data}: no recorded object poses (simulation episodes needed)")
             names = _object_names(data, ds.object_dims // 3)
+            wrists = WristPositions() if getattr(cfg, "object_offsets", False) else None
+            if wrists is not None:
+                names = names + [f"{n}-wrist" for n in names]
             pick = np.random.default_rng(seed).choice(len(ds), min(samples, len(ds)), replace=False)
             errors = []
             with torch.no_grad():
                 for i in pick:
                     item = ds[int(i)]
-                    obs = encode_observation(policy, {"images": item["images"], "q": item["state"]})
-                    got = policy.model.predict_objects(obs["views"], obs["state"])[0].numpy()
-                    diff = np.abs(got - np.asarray(item["objects"])).reshape(len(names), 3)[:, :2]
+                    seen = {"images": item["images"], "q": item["state"], "qd": item.get("velocity")}
+                    obs = encode_observation(policy, seen)
+                    got = policy.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))
+                    got = got[0].numpy()
+                    want = readout_targets(item["objects"][None], item["state"][None], wrists)[0]
+                    diff = np.abs(got - want).reshape(len(names), 3)[:, :2]
                     errors.append(diff)
         finally:
             ds.close()

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from robots.errors import ConfigError
-from robots.layout import JOINT_NAMES, LEFT_ARM, LEFT_HAND, RIGHT_ARM, RIGHT_HAND
+from robots.layout import LEFT_ARM, LEFT_HAND, RIGHT_ARM, RIGHT_HAND
+from robots.wrist_positions import WristPositions
 
 PARTS = {"left_arm": LEFT_ARM, "right_arm": RIGHT_ARM, "left_hand": LEFT_HAND, "right_hand": RIGHT_HAND}
 
@@ -67,32 +68,6 @@ class OpenLoopReport:
         return "\n".join(lines)
 
 
-class WristPositions:
-    """Wrist positions (the rig's wrist sites, the frame retargeting steers) of 56-vectors, by forward
-    kinematics of the simulated rig's model."""
-
-    def __init__(self):
-        import mujoco
-
-        from robots.mjcf_scene import build_rig_spec, wrist_site
-
-        self._mj = mujoco
-        self.model = build_rig_spec().compile()
-        self.data = mujoco.MjData(self.model)
-        self.qadr = np.array([self.model.jnt_qposadr[self.model.joint(n).id] for n in JOINT_NAMES])
-        self.flange = {s: self.model.site(wrist_site(s)).id for s in ("left", "right")}
-
-    def positions(self, qs: np.ndarray) -> dict[str, np.ndarray]:
-        """(K, 56) joint vectors -> side -> (K, 3) wrist-site positions, m."""
-        out = {s: np.empty((len(qs), 3)) for s in self.flange}
-        for k, q in enumerate(qs):
-            self.data.qpos[self.qadr] = q
-            self._mj.mj_kinematics(self.model, self.data)
-            for side, body in self.flange.items():
-                out[side][k] = self.data.site_xpos[body]
-        return out
-
-
 @dataclass
 class _Stamped:
     """An observation with a simulated time stamp, so the policy measures its intent's age."""
@@ -132,8 +107,8 @@ def open_loop_check(
     pol: dict[str, list[float]] = {p: [] for p in PARTS}
     hold: dict[str, list[float]] = {p: [] for p in PARTS}
     wrists = WristPositions()
-    w_pol: dict[str, list[float]] = {s: [] for s in wrists.flange}
-    w_hold: dict[str, list[float]] = {s: [] for s in wrists.flange}
+    w_pol: dict[str, list[float]] = {s: [] for s in wrists.site}
+    w_hold: dict[str, list[float]] = {s: [] for s in wrists.site}
     try:
         for i in picks:
             item = dataset[int(i)]

@@ -31,8 +31,8 @@ import numpy as np
 from robots.errors import ConfigError
 from robots.layout import RIGHT_HAND
 from robots.tasks.stack_cup import BASE, PICK, StackCup
+from robots.wrist_positions import WristPositions
 from workflows.errors import InputNotFoundError
-from workflows.open_loop import WristPositions
 
 
 @dataclass

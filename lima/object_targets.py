@@ -1,0 +1,46 @@
+"""What a regression head's object read-out is trained to place.
+
+The read-out (``RegressionConfig.object_aux``) is a supervised path from the views to where the task
+objects are. Placing a cup is closing the offset between the hand and the target, in the frame it is
+closed in, and that offset is a nonlinear function of the joint state (forward kinematics) that a head
+reading q would have to learn. With the objects' true positions handed to an MLP, adding the right wrist's
+offsets to them as inputs lifted Stack Cup from 5% to 37.5%
+(benchmarks/results/privileged_state_stack_cup.md).
+With ``object_offsets`` the read-out places each object relative to the right wrist too (world axes), so
+the head gets those offsets from its views (the right wrist camera sees exactly them) and needs no
+kinematics at run time; the targets' wrist comes from forward kinematics of the recorded state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["readout_targets", "with_readout_targets"]
+
+
+def readout_targets(objects: np.ndarray, state: np.ndarray, wrists=None) -> np.ndarray:
+    """(N, 3 n) recorded object positions -> the read-out's targets: the same, and with ``wrists`` (a
+    :class:`robots.wrist_positions.WristPositions`) each object minus the right wrist of ``state``
+    (N, 56) beside them, (N, 6 n). Metres, world axes."""
+    objects = np.asarray(objects, dtype=np.float32)
+    if wrists is None:
+        return objects
+    if len(state) != len(objects):
+        raise ValueError(f"{len(state)} states for {len(objects)} object rows")
+    wrist = wrists.positions(state)["right"].astype(np.float32)  # (N, 3)
+    n = objects.shape[1] // 3
+    offsets = objects - np.tile(wrist, (1, n))  # (N, 3 n)
+    return np.concatenate([objects, offsets], axis=1)
+
+
+def with_readout_targets(dataset, offsets: bool) -> None:
+    """Replace each episode's in-memory ``objects`` (what a batch's ``objects`` holds) with
+    :func:`readout_targets`; the episode files are not touched. Without ``offsets``: nothing to do."""
+    if not offsets:
+        return
+    from robots.wrist_positions import WristPositions
+
+    wrists = WristPositions()
+    for ep in dataset.episodes:
+        if ep.get("objects") is not None:
+            ep["objects"] = readout_targets(ep["objects"], ep["state"], wrists)
