@@ -39,36 +39,14 @@ def five_frames(episodes_64, tmp_path_factory):
 
 # the tiny recipe at 64 px; without the random shifts, which exist to keep a model from fitting its
 # frames exactly
+TINY_64 = {"image_size": 64, "patch": 2, "chunk": 8, "coarse_steps": 4, "intent_lag": 0, "latent_shift": 0}
+# LiMA with the convolution + MLP Refiner (refiner_arch="chunk_mlp") in place of the DiT
+CHUNK_MLP_64 = TINY_64 | {"refiner_arch": "chunk_mlp", "chunk_hidden": 256}
 CONFIGS = {
-    "lima_tiny": preset(
-        "tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, intent_lag=0, latent_shift=0
-    ),
-    # LiMA with the convolution + MLP Refiner (refiner_arch="chunk_mlp") in place of the DiT
-    "lima_tiny_chunk_mlp": preset(
-        "tiny",
-        image_size=64,
-        patch=2,
-        chunk=8,
-        coarse_steps=4,
-        intent_lag=0,
-        latent_shift=0,
-        refiner_arch="chunk_mlp",
-        chunk_hidden=256,
-    ),
+    "lima_tiny": preset("tiny", **TINY_64),
+    "lima_tiny_chunk_mlp": preset("tiny", **CHUNK_MLP_64),
     # and with an object read-out (offsets to the right wrist too) feeding its MLP
-    "lima_tiny_chunk_mlp_objects": preset(
-        "tiny",
-        image_size=64,
-        patch=2,
-        chunk=8,
-        coarse_steps=4,
-        intent_lag=0,
-        latent_shift=0,
-        refiner_arch="chunk_mlp",
-        chunk_hidden=256,
-        object_aux=1.0,
-        object_offsets=True,
-    ),
+    "lima_tiny_chunk_mlp_objects": preset("tiny", **CHUNK_MLP_64, object_aux=1.0, object_offsets=True),
     "regression": RegressionConfig(image_size=64, chunk=8, hidden=256, latent_shift=0),
     "regression_keypoints": RegressionConfig(
         image_size=64, chunk=8, hidden=256, latent_shift=0, view_features="keypoints", conv_width=32
