@@ -1,21 +1,21 @@
-"""What a regression head's object read-out is trained to place.
+"""What an object read-out is trained to place.
 
-The read-out (``RegressionConfig.object_aux``) is a supervised path from the views to where the task
-objects are. Placing a cup is closing the offset between the hand and the target, in the frame it is
-closed in, and that offset is a nonlinear function of the joint state (forward kinematics) that a head
-reading q would have to learn. With the objects' true positions handed to an MLP, adding the right wrist's
-offsets to them as inputs lifted Stack Cup from 5% to 37.5%
-(benchmarks/results/privileged_state_stack_cup.md).
-With ``object_offsets`` the read-out places each object relative to the right wrist too (world axes), so
-the head gets those offsets from its views (the right wrist camera sees exactly them) and needs no
-kinematics at run time; the targets' wrist comes from forward kinematics of the recorded state.
+The read-out (``object_aux`` of the regression head and of LiMA's chunk Refiner) is a supervised path
+from the views to where the task objects are. Placing a cup is closing the offset between the hand and
+the target, in the frame it is closed in, and that offset is a nonlinear function of the joint state
+(forward kinematics) that a head reading q would have to learn. With the objects' true positions
+handed to an MLP, adding the right wrist's offsets to them as inputs lifted Stack Cup from 5% to 37.5%
+(benchmarks/results/privileged_state_stack_cup.md). With ``object_offsets`` the read-out places each
+object relative to the right wrist too (world axes), so the head gets those offsets from its views (the
+right wrist camera sees exactly them) and needs no kinematics at run time; the targets' wrist comes
+from forward kinematics of the recorded state.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["readout_targets", "with_readout_targets"]
+__all__ = ["add_wrist_offsets", "readout_targets"]
 
 
 def readout_targets(objects: np.ndarray, state: np.ndarray, wrists=None) -> np.ndarray:
@@ -33,11 +33,9 @@ def readout_targets(objects: np.ndarray, state: np.ndarray, wrists=None) -> np.n
     return np.concatenate([objects, offsets], axis=1)
 
 
-def with_readout_targets(dataset, offsets: bool) -> None:
+def add_wrist_offsets(dataset) -> None:
     """Replace each episode's in-memory ``objects`` (what a batch's ``objects`` holds) with
-    :func:`readout_targets`; the episode files are not touched. Without ``offsets``: nothing to do."""
-    if not offsets:
-        return
+    :func:`readout_targets` with the right wrist's offsets; the episode files are not touched."""
     from robots.wrist_positions import WristPositions
 
     wrists = WristPositions()

@@ -49,7 +49,7 @@ from lima.latent_cache import (
     pretrain_tokenizer,
     standardized_cache,
 )
-from lima.object_targets import with_readout_targets
+from lima.object_targets import add_wrist_offsets
 from lima.train_config import TrainConfig, lr_at
 from recorder.dataset import EpisodeDataset, NormStats, WindowConfig
 from robots.errors import ConfigError
@@ -146,7 +146,7 @@ def setup_run(
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     if getattr(cfg, "object_offsets", False):
-        with_readout_targets(dataset, offsets=True)  # before the read-out's size and statistics
+        add_wrist_offsets(dataset)  # before the read-out's size and statistics
     cfg = _with_object_readout(cfg, dataset, Path(data))
     action_stats = output_stats(dataset, cfg.chunk, cfg.relative_actions)
     state_stats = input_stats(dataset)
