@@ -51,6 +51,10 @@ def _markdown(d: dict) -> str:
         ("frames", f"{s['frames']}"),
         ("dropped frames", f"{s['dropped_frames']}"),
         ("late frames (gap > 1.5 periods)", f"{s['late_frames']}"),
+        ("late ticks (started > half a period late, counted by the loop)", f"{s['late_ticks']}"),
+        ("frame intervals recorded / due at the nominal rate", f"{s['real_time_fraction']:.3f}"),
+        ("episodes whose file holds other than the frames the recorder logged",
+         f"{s['frames_unlike_log']}"),
         ("episodes valid by `inspect`", f"{s['episodes_valid']} / {s['episodes_kept']}"),
         ("RSS, median of the first / last window", f"{s['rss_first_mb']:.1f} / {s['rss_last_mb']:.1f} MB "
                                                    f"({s['rss_growth_pct']:+.2f}%)"),

@@ -78,7 +78,8 @@ class SoakReport:
     config: dict
     command: list[str]
     samples: list[SoakSample]
-    episodes: list[dict]  # per kept episode: file, frames, dropped and late frames, valid, error
+    # per kept episode: file, frames (and those the recorder logged), dropped and late frames, valid, error
+    episodes: list[dict]
     wall_s: float
     returncode: int
     log_tail: list[str] = field(default_factory=list)
@@ -89,6 +90,12 @@ class SoakReport:
             return [s for s in self.samples if s.t_s >= self.samples[-1].t_s - c["window_s"]]
         lo = c["warmup_s"]
         return [s for s in self.samples if lo <= s.t_s < lo + c["window_s"]]
+
+    def _real_time_fraction(self) -> float:
+        """Frame intervals recorded over those the episodes' wall time holds at the nominal rate: below 1
+        the loop ran behind the clock (every tick still recorded, later than due, and counted late)."""
+        due = sum(e["fps"] * e["duration_s"] for e in self.episodes)
+        return sum(max(e["frames"] - 1, 0) for e in self.episodes) / due if due > 0 else 0.0
 
     def summary(self) -> dict:
         first, last = self._window(False), self._window(True)
@@ -102,6 +109,13 @@ class SoakReport:
             "frames": sum(e["frames"] for e in self.episodes),
             "dropped_frames": sum(e["dropped_frames"] for e in self.episodes),
             "late_frames": sum(e["late_frames"] for e in self.episodes),
+            "late_ticks": sum(e["late_ticks"] for e in self.episodes),
+            "frames_unlike_log": sum(e["frames"] != e["logged_frames"] for e in self.episodes),
+            "real_time_fraction": self._real_time_fraction(),
+            "slow_unflagged": sum(
+                e["frames"] - 1 < 0.95 * e["fps"] * e["duration_s"] and e["late_ticks"] == 0
+                for e in self.episodes
+            ),
             "mean_episode_s": float(np.mean([e["duration_s"] for e in self.episodes] or [0.0])),
             "rss_first_mb": rss0 / 1024,
             "rss_last_mb": rss1 / 1024,
@@ -150,6 +164,7 @@ class _LogReader(threading.Thread):
         super().__init__(name="soak-log", daemon=True)
         self.stream, self.log_path = stream, log_path
         self.backlog = self.episode = 0
+        self.kept: dict[str, int] = {}  # file name -> the frames the recorder said it kept there
         self.tail: list[str] = []
 
     def run(self) -> None:
@@ -159,6 +174,8 @@ class _LogReader(threading.Thread):
                 m = _TICK.search(line)
                 if m:
                     self.episode, self.backlog = int(m.group(1)), int(m.group(4))
+                if k := _KEPT.search(line):
+                    self.kept[k.group(1)] = int(k.group(2))
                 self.tail = (self.tail + [line.rstrip()])[-40:]
 
 
@@ -211,7 +228,10 @@ def run_soak(config: SoakConfig, log=print) -> SoakReport:
                 child.wait()
         reader.join(timeout=10)
     wall = time.monotonic() - t0
-    episodes = [_check(p, inspect_episode) for p in sorted((config.out / "episodes").glob("episode_*.h5"))]
+    episodes = [
+        _check(p, inspect_episode) | {"logged_frames": reader.kept.get(p.name, -1)}
+        for p in sorted((config.out / "episodes").glob("episode_*.h5"))
+    ]
     return SoakReport(asdict(config) | {"out": str(config.out)}, cmd, samples, episodes, wall,
                       child.returncode, reader.tail)  # fmt: skip
 
@@ -221,11 +241,12 @@ def _check(path: Path, inspect_episode) -> dict:
         s = inspect_episode(path)
     except Exception as exc:  # a file that fails validation is reported, not skipped
         return {"file": path.name, "valid": False, "error": f"{type(exc).__name__}: {exc}", "frames": 0,
-                "dropped_frames": 0, "late_frames": 0, "duration_s": 0.0}  # fmt: skip
+                "dropped_frames": 0, "late_frames": 0, "late_ticks": 0, "duration_s": 0.0,
+                "fps": 0.0}  # fmt: skip
     return {
         "file": path.name, "valid": s.status == "complete", "error": "", "frames": s.frames,
         "dropped_frames": int(s.counts.get("dropped_frames", 0)), "late_frames": s.late_frames,
-        "late_ticks": int(s.counts.get("late_ticks", 0)), "duration_s": s.duration_s,
+        "late_ticks": int(s.counts.get("late_ticks", 0)), "duration_s": s.duration_s, "fps": s.fps_nominal,
     }  # fmt: skip
 
 
