@@ -80,6 +80,10 @@ def _args() -> argparse.Namespace:
         "--budget-minutes", type=float, default=None,
         help="wall-clock training budget per learned method (then --train-steps is only an upper bound)",
     )  # fmt: skip
+    ap.add_argument(
+        "--schedule", default="paper", choices=["paper", "budget"],
+        help="LiMA's and the regression head's lr schedule; 'budget' anneals over --budget-minutes",
+    )  # fmt: skip
     ap.add_argument("--heldout", type=Path, default=None, help="episodes never trained on: open-loop fit")
     ap.add_argument("--eval-seed", type=int, default=0, help="trial i on seed S + i")
     ap.add_argument("--open-loop-samples", type=int, default=64)
@@ -177,7 +181,7 @@ def _train_config(args, tokenizer_run: Path | None):
         steps=n, batch_size=args.batch_size, warmup_steps=min(100, n),
         decay_steps=n if args.budget_minutes is None else 10 * n, checkpoint_every=n, peak_lr=args.lr,
         tokenizer_steps=args.tokenizer_steps, tokenizer_batch=16, max_minutes=args.budget_minutes,
-        tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
+        schedule=args.schedule, tokenizer_from=None if tokenizer_run is None else str(tokenizer_run),
     )  # fmt: skip
 
 
@@ -364,8 +368,13 @@ def _write(args, rows: dict, machine: dict, n_episodes: int, ec) -> None:
             else ""
         )
         + f"LiMA at a peak learning rate of {lima_lr:g} "
-        f"({'--lr' if args.lr is not None else 'the tiny preset'}), 100 warm-up steps, linear decay over "
-        "the run; ACT with LeRobot's own optimizer settings.",
+        f"({'--lr' if args.lr is not None else 'the tiny preset'}), 100 warm-up steps, "
+        + (
+            "then a cosine to 0.06x over the wall-clock budget"
+            if args.schedule == "budget"
+            else "linear decay over the run"
+        )
+        + "; ACT with LeRobot's own optimizer settings.",
         "",
         "| Method | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))

@@ -11,6 +11,7 @@ _PUBLIC = {
     "TrainConfig": "lima.train_config",
     "train": "lima.trainer",
     "load_model": "lima.checkpoint",
+    "export_checkpoint": "lima.checkpoint",
     "Policy": "lima.policy",
     "load_policy": "lima.policy",
     "CheckpointMismatchError": "lima.errors",

@@ -25,6 +25,7 @@ __all__ = [
     "build_model",
     "config_from_json",
     "config_to_json",
+    "export_checkpoint",
     "load_model",
     "load_weights",
     "resolve_preset",
@@ -107,6 +108,26 @@ def load_model(ckpt: str | Path, use_ema: bool = True) -> tuple[LimaModel, dict]
     load_weights(model, load_file(str(weights)))
     model.eval()
     return model, state
+
+
+def export_checkpoint(run: str | Path, out: str | Path, card: dict | None = None) -> Path:
+    """A run's policy as it is shipped: the weights it runs with (EMA when present) with the parameters
+    in float16 and the buffers (normalization statistics, latent scale) kept in float32, beside its
+    config and state, without the optimizer; ``card`` (how it was trained and measured) goes to
+    ``policy.json``. :func:`load_model` reads the folder as it reads a checkpoint: ``load_state_dict``
+    casts the half weights back to the model's float32, so inference is unchanged but for rounding."""
+    model, state = load_model(run)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = {k for k, _ in model.named_parameters()}
+    tensors = {k: (v.detach().half() if k in params else v.detach()).cpu().contiguous()
+               for k, v in model.state_dict().items()}  # fmt: skip
+    save_file(tensors, str(out / "model.safetensors"))
+    (out / "config.json").write_text(json.dumps(config_to_json(model.config), indent=2))
+    (out / "state.json").write_text(json.dumps(state, indent=2))
+    if card is not None:
+        (out / "policy.json").write_text(json.dumps(card, indent=2) + "\n")
+    return out
 
 
 # buffers that runs saved before they existed lack; their defaults reproduce the old behaviour

@@ -57,3 +57,11 @@ def test_lima_demo_quick_runs_every_stage_and_writes_its_report(tmp_path):
     img = Image.open(tmp_path / "rollout_montage.png")
     assert img.size[0] == 2 * 64 and img.size[1] >= 2 * 64  # head | right wrist, several time samples
     assert Image.open(tmp_path / "stage_rates.png").size[0] > 100
+    # beside it, the policy shipped for the task, on the same seed, rolled out as its card says
+    assert summary["shipped_policy"].endswith("policies/stack_cup"), summary
+    shipped = json.loads((tmp_path / "eval_shipped" / "report.json").read_text())
+    assert shipped["summary"]["trials"] == 1 and shipped["trials"][0]["seed"] == report["trials"][0]["seed"]
+    card = json.loads((Path(summary["shipped_policy"]) / "policy.json").read_text())
+    assert shipped["config"]["ensemble"] == card["ensemble"]
+    assert shipped["config"]["execute_steps"] == card["execute_steps"]
+    assert "The policy shipped for stack_cup" in md

@@ -22,6 +22,8 @@ from robots.sharpa_hand import HandFaultError
 HOME = home_configuration()
 W, H = 64, 48
 
+# the CAN hand's reply timeout is the test's, not the lab's (5 ms): the fake actuators answer from a Python
+# thread, which a loaded 2-core machine can keep off the CPU for tens of milliseconds
 RIG_YAML = """
 fps: 30
 arms:
@@ -29,7 +31,7 @@ arms:
   right: {ip: 10.0.0.2, controller: e-series}
 hands:
   left: {driver: sharpa_sdk, serial: SW-L-1}
-  right: {driver: can, channel: rr_test, interface: virtual, motor_ids: [IDS], reply_timeout_s: 0.05}
+  right: {driver: can, channel: rr_test, interface: virtual, motor_ids: [IDS], reply_timeout_s: 0.25}
 cameras:
   serials: {head: "111", left_wrist: "222", right_wrist: "333"}
   width: WIDTH
@@ -218,7 +220,7 @@ def test_operator_judged_evaluation_on_the_real_rig(rig, tmp_path):
     cfg = EvalConfig(task="stack_cup", trials=2, max_seconds=0.4, execute_steps=4, video_trials=0)
     rep = evaluate_on_rig(r, lambda _rig: Nudge(), tmp_path, cfg, judge=judge, log=lambda m: None)
     assert asked == [(0, ("grasp_cup", "stack_cup")), (1, ("grasp_cup", "stack_cup"))]
-    assert [t.steps for t in rep.trials] == [12, 12]
+    assert [t.steps for t in rep.trials] == [12, 12], [t.notes for t in rep.trials]  # a fault says why
     # P2 without P1 does not count: the second trial reached nothing
     assert rep.trials[1].stages == {"grasp_cup": False, "stack_cup": False} and rep.trials[1].progress == 0
     assert rep.success_rate == 0.5 and rep.progress_success_rate == 0.5

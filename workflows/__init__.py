@@ -21,6 +21,7 @@ _PUBLIC = {
     "TakeoverConfig": "workflows.takeover",
     "record_takeovers": "workflows.takeover",
     "open_loop_check": "workflows.open_loop",
+    "shipped_policy": "workflows.shipped_policy",
     "train_baseline_from_episodes": "workflows.lerobot_baseline",
 }
 __all__ = sorted(_PUBLIC)

@@ -4,7 +4,9 @@
    (expert -> operator state -> retargeter -> SimRig), and the recorder writes the episodes.
 2. **Train**: LiMA's ``tiny`` preset trains on them for a wall-clock budget, with a progress bar.
 3. **Evaluate**: the trained policy is rolled out in closed loop with the asynchronous runtime on
-   unseen seeds; SR, PSR, per-stage rates and the amortized inference time are measured.
+   unseen seeds; SR, PSR, per-stage rates and the amortized inference time are measured. Beside it, on
+   the same seeds, the policy shipped for the task (``policies/<task>``, trained longer on more
+   demonstrations; :mod:`workflows.shipped_policy`) is rolled out as its card says it was measured.
 4. **Report**: ``report.md`` (tables), ``summary.json``, the loss curves, a per-stage bar chart, a
    montage of a rollout and its video; ``--dashboard`` then serves episodes and policy in the browser.
 
@@ -42,6 +44,7 @@ class DemoConfig:
     seed: int = 0  # demonstrations use seeds 1000 + seed + i, trials seed + i: never the same scene
     montage_rows: int = 6  # time samples in the rollout montage
     fps: float = 30.0
+    shipped: bool = True  # also roll out the policy shipped for the task, when there is one
 
     def __post_init__(self) -> None:
         for name in ("episodes", "eval_trials", "train_steps", "batch_size", "montage_rows", "chunk"):
@@ -86,6 +89,9 @@ class DemoResult:
     amortized_inference_ms: float
     stage_seconds: dict[str, float]  # wall time of record / train / eval / report
     video: str | None
+    shipped_policy: str | None = None  # the shipped policy's folder, when it was rolled out
+    shipped_success_rate: float | None = None
+    shipped_progress_success_rate: float | None = None
 
 
 def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
@@ -160,6 +166,7 @@ def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
         settle_seconds=min(1.0, cfg.eval_seconds / 4),
     )
     report = evaluate(lambda rig: LimaEvalPolicy(run_dir), eval_dir, ec, log=log)
+    shipped = _evaluate_shipped(cfg, ec, out / "eval_shipped", log) if cfg.shipped else None
     seconds["eval"] = time.perf_counter() - t0
 
     # 4. report
@@ -182,17 +189,57 @@ def run_demo(config: DemoConfig | None = None, log=print) -> DemoResult:
         amortized_inference_ms=report.inference_time_s() * 1e3,
         stage_seconds=seconds,
         video=video,
+        **_shipped_fields(shipped),
     )
     Path(result.summary).write_text(json.dumps(asdict(result), indent=2) + "\n")
-    Path(result.report).write_text(_report_md(cfg, result, report, montage_path if video else None))
+    Path(result.report).write_text(
+        _report_md(cfg, result, report, montage_path if video else None, shipped and shipped[1])
+    )
     log(report.format_tables())
+    if shipped is not None:
+        log(shipped[1].format_tables())
     log(
         f"[demo] done in {sum(seconds.values()) / 60:.1f} min: demonstrations "
         f"{100 * demo_sr:.0f}% successful, "
         f"{result.train_steps} training steps, policy SR {100 * result.eval_success_rate:.0f}%"
+        + (
+            ""
+            if result.shipped_success_rate is None
+            else f"; the shipped policy SR {100 * result.shipped_success_rate:.0f}%"
+        )
     )
     log(f"[demo] report: {result.report}")
     return result
+
+
+def _shipped_fields(shipped) -> dict:
+    if shipped is None:
+        return {}
+    folder, report = shipped
+    return {"shipped_policy": folder, "shipped_success_rate": report.success_rate,
+            "shipped_progress_success_rate": report.progress_success_rate}  # fmt: skip
+
+
+def _evaluate_shipped(cfg: DemoConfig, ec, out: Path, log):
+    """The policy shipped for the task, rolled out on the demo's seeds as its card says it was measured:
+    (its folder, its report), or None when the task has none."""
+    import dataclasses
+
+    from workflows.eval_policies import choose_policy
+    from workflows.evaluate import evaluate
+    from workflows.shipped_policy import load_card, shipped_policy
+
+    folder = shipped_policy(cfg.task)
+    if folder is None:
+        log(f"[demo] no policy is shipped for {cfg.task}; only the one trained here is rolled out")
+        return None
+    card = load_card(folder)
+    choice = choose_policy(str(folder), cfg.task)
+    log(f"[demo] 3/4 rolling out the shipped policy {folder.name} ({choice.image_size} px) on the same seeds")
+    shipped_ec = dataclasses.replace(
+        ec, image_size=choice.image_size, execute_steps=card.execute_steps, ensemble=card.ensemble
+    )
+    return str(folder), evaluate(choice.make, out, shipped_ec, log=log)
 
 
 def rollout_montage(video: Path, rows: int) -> Image.Image:
@@ -243,7 +290,7 @@ def stage_chart(report, path: Path) -> None:
     plt.close(fig)
 
 
-def _report_md(cfg: DemoConfig, result: DemoResult, report, montage: Path | None) -> str:
+def _report_md(cfg: DemoConfig, result: DemoResult, report, montage: Path | None, shipped=None) -> str:
     s = result.stage_seconds
     lines = [
         f"# lima demo — {cfg.task}",
@@ -260,6 +307,17 @@ def _report_md(cfg: DemoConfig, result: DemoResult, report, montage: Path | None
         "",
         report.format_tables(),
         "",
+        *(
+            []
+            if shipped is None
+            else [
+                f"The policy shipped for {cfg.task} (`{result.shipped_policy}`, its card in `policy.json`), "
+                "on the same seeds:",
+                "",
+                shipped.format_tables(),
+                "",
+            ]
+        ),
         "Loss curves: `run/loss_curves.png`; per-stage rates: `stage_rates.png`; "
         "per-trial logs: `eval/trials/`.",
     ]

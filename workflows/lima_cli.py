@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_eval(sub)
     _add_takeover(sub)
     _add_check(sub)
+    _add_export(sub)
     _add_baseline_train(sub)
     _add_dashboard(sub)
     return p
@@ -132,6 +133,18 @@ def _add_check(sub) -> None:
     k.add_argument("--seed", type=int, default=0)
 
 
+def _add_export(sub) -> None:
+    x = sub.add_parser("export", help="a run's policy as shipped: fp16 weights, config, stats, its card")
+    x.add_argument("--policy", type=Path, required=True, help="lima train run folder")
+    x.add_argument("--out", type=Path, required=True, help="the shipped policy's folder")
+    x.add_argument("--task", default="stack_cup", help="the task it was trained for")
+    x.add_argument("--execute-steps", type=int, default=None,
+                   help="how it is rolled out: actions per chunk (default 8; 1 with --ensemble)")  # fmt: skip
+    x.add_argument("--ensemble", type=float, default=None, metavar="M", help="rolled out ensembled, as eval")
+    x.add_argument("--recipe", default="", help="the data recipe and training command, for the card")
+    x.add_argument("--measured", default="", help="what it scored and where that is written, for the card")
+
+
 def _add_baseline_train(sub) -> None:
     b = sub.add_parser("baseline-train", help="train a LeRobot baseline (ACT, Diffusion) on episodes")
     b.add_argument("--data", type=Path, required=True, help="folder of episode files")
@@ -158,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"train": _cmd_train, "eval": _cmd_eval, "takeover": _cmd_takeover, "check": _cmd_check,
                 "baseline-train": _cmd_baseline_train, "dashboard": _cmd_dashboard,
-                "demo": _cmd_demo}  # fmt: skip
+                "demo": _cmd_demo, "export": _cmd_export}  # fmt: skip
     return run_command(commands[args.command], args)
 
 
@@ -180,6 +193,18 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     report = open_loop_check(args.policy, args.data, args.samples, args.seed)
     print(report.format_table())
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from lima.checkpoint import export_checkpoint
+    from workflows.shipped_policy import ShippedCard
+
+    card = ShippedCard(task=args.task, execute_steps=_execute_steps(args), ensemble=args.ensemble,
+                       trained_from=str(args.policy), recipe=args.recipe, measured=args.measured)  # fmt: skip
+    out = export_checkpoint(args.policy, args.out, card.to_json())
+    size = sum(f.stat().st_size for f in out.iterdir()) / 2**20
+    print(f"exported: {out} ({size:.1f} MiB)")
     return 0
 
 
@@ -263,10 +288,16 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     choice = choose_policy(args.policy, args.task, disturbances, sampling_noise=args.sampling_noise,
                            asynchronous=False if args.sync else None)  # fmt: skip
     size = args.image_size or choice.image_size or 128
+    execute_steps, ensemble = _execute_steps(args), args.ensemble
+    card = Path(args.policy) / "policy.json"
+    if card.is_file() and args.execute_steps is None and args.ensemble is None:
+        from workflows.shipped_policy import load_card
+
+        shipped = load_card(card.parent)  # a shipped policy runs as it was measured unless told otherwise
+        execute_steps, ensemble = shipped.execute_steps, shipped.ensemble
     config = EvalConfig(
         task=args.task, trials=args.trials, seed=args.seed, max_seconds=args.max_seconds,
-        execute_steps=_execute_steps(args), ensemble=args.ensemble, image_size=size,
-        video_trials=args.video_trials,
+        execute_steps=execute_steps, ensemble=ensemble, image_size=size, video_trials=args.video_trials,
     )  # fmt: skip
     name = Path(args.policy.split(":", 1)[-1]).name or args.policy
     out = args.out or Path("runs/eval") / f"{name}-{args.task}{'-real' if args.rig == 'real' else ''}"
