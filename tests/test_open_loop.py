@@ -81,3 +81,16 @@ def test_lima_check_prints_the_table_and_names_bad_data(run, episodes_128, tmp_p
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert bad.returncode == 2 and "no finished episodes" in bad.stderr
+
+
+def test_a_run_that_takes_joint_velocities_is_checked_with_an_aged_intent_too(episodes_64, tmp_path):
+    from lima.configuration_lima import preset
+
+    cfg = preset("tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, refiner_arch="chunk_mlp",
+                 chunk_hidden=64, velocity_input=True)  # fmt: skip
+    tc = TrainConfig(steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, tokenizer_steps=2)
+    run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)
+    report = open_loop_check(run, episodes_64, samples=3, intent_ages=(4,))
+    # the older frame and this one both reach the policy with their measured velocities
+    assert set(report.aged[4]) == {"left_wrist_cm", "right_wrist_cm"}
+    assert all(np.isfinite(v) for v in report.aged[4].values())

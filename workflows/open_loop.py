@@ -75,6 +75,15 @@ class _Stamped:
     images: dict
     q: np.ndarray
     sim_time: float
+    qd: np.ndarray | None = None  # the measured joint velocities, for a policy that takes them
+
+
+def _older_frame(dataset, cameras, e: int, t: int, fps: float) -> _Stamped:
+    """Frame ``t`` of episode ``e`` as the runtime saw it then: its views, state and velocities."""
+    ep = dataset.episodes[e]
+    velocity = ep.get("velocity")
+    return _Stamped({c: dataset.view(e, c, t) for c in cameras}, ep["state"][t], t / fps,
+                    None if velocity is None else velocity[t])  # fmt: skip
 
 
 def open_loop_check(
@@ -128,11 +137,9 @@ def open_loop_check(
             for age in ages:
                 e, t = dataset.index[int(i)]
                 t_old = max(0, t - age)
-                old = _Stamped({c: dataset.view(e, c, t_old) for c in policy.cameras},
-                               dataset.episodes[e]["state"][t_old], t_old / fps)  # fmt: skip
                 policy.reset(item["instruction"], seed=int(i))
-                policy.act(old)  # the Dreamer runs on the older frame; its intent is cached
-                late = policy.act(_Stamped(item["images"], state, t / fps))  # the Refiner on this frame
+                policy.act(_older_frame(dataset, policy.cameras, e, t_old, fps))  # the Dreamer's; cached
+                late = policy.act(_Stamped(item["images"], state, t / fps, obs.get("qd")))  # the Refiner
                 p_late = wrists.positions(late)
                 for side in w_pol:
                     dist = 100 * float(np.linalg.norm(p_late[side] - p_rec[side], axis=1).mean())
