@@ -87,7 +87,7 @@ def test_a_run_that_takes_joint_velocities_is_checked_with_an_aged_intent_too(ep
     from lima.configuration_lima import preset
 
     cfg = preset("tiny", image_size=64, patch=2, chunk=8, coarse_steps=4, refiner_arch="chunk_mlp",
-                 chunk_hidden=64, velocity_input=True)  # fmt: skip
+                 chunk_hidden=64, velocity_input=True, intent_lag=4)  # fmt: skip
     tc = TrainConfig(steps=2, batch_size=2, warmup_steps=1, decay_steps=2, num_workers=0, tokenizer_steps=2)
     run = train(episodes_64, tmp_path / "run", cfg, tc, progress=False)
     report = open_loop_check(run, episodes_64, samples=3, intent_ages=(4,))
