@@ -22,16 +22,16 @@ from robots.sharpa_hand import HandFaultError
 HOME = home_configuration()
 W, H = 64, 48
 
-# the CAN hand's reply timeout is the test's, not the lab's (5 ms): the fake actuators answer from a Python
-# thread, which a loaded 2-core machine can keep off the CPU for tens of milliseconds
+# deadman times longer than the lab's defaults (0.1 / 0.5 s): on a loaded 2-core host the fakes' threads
+# can stall a command path for over half a second, which stopped the evaluator test's right arm
 RIG_YAML = """
 fps: 30
 arms:
-  left: {ip: 10.0.0.1, controller: cb3, hold_after_s: 0.2, stop_after_s: 0.8}
-  right: {ip: 10.0.0.2, controller: e-series}
+  left: {ip: 10.0.0.1, controller: cb3, hold_after_s: 0.2, stop_after_s: 1.2}
+  right: {ip: 10.0.0.2, controller: e-series, hold_after_s: 0.2, stop_after_s: 1.5}
 hands:
   left: {driver: sharpa_sdk, serial: SW-L-1}
-  right: {driver: can, channel: rr_test, interface: virtual, motor_ids: [IDS], reply_timeout_s: 0.25}
+  right: {driver: can, channel: rr_test, interface: virtual, motor_ids: [IDS], reply_timeout_s: 0.05}
 cameras:
   serials: {head: "111", left_wrist: "222", right_wrist: "333"}
   width: WIDTH
@@ -152,13 +152,13 @@ def test_hand_targets_are_rate_capped_and_the_newest_goes_out_on_step(rig):
     dev = sdk.devices["left"]
     dev.sent.clear()
     t0 = time.monotonic()
-    k = 0
-    while time.monotonic() - t0 < 0.1:  # 100 ms of commands, as fast as they come
+    for k in range(200):  # commands as fast as they come; the cap is judged on the time they took
         target = obs.q.copy()
         target[HAND_SLICES["left"]] += 0.001 * (k % 10)
         r.command(target)
-        k += 1
-    assert k > 50 and len(dev.sent) <= 0.1 / r.hand_period_s + 1, (k, len(dev.sent))
+    elapsed = time.monotonic() - t0
+    assert len(dev.sent) <= elapsed / r.hand_period_s + 1, (elapsed, len(dev.sent))
+    assert len(dev.sent) < 200  # the commands between two hand periods went out as one
     r.step()
     np.testing.assert_allclose(dev.sent[-1], target[HAND_SLICES["left"]])  # the newest, not a stale one
 
