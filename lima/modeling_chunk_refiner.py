@@ -18,6 +18,9 @@ are z_t's and ``primary_future`` is Z_int's imagined view (this Refiner does not
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import torch
 from torch import nn
 
@@ -27,11 +30,18 @@ from lima.dit import TimestepEmbedder
 from lima.latent_layout import DREAMER_SLOTS, REFINER_SLOTS
 from robots.errors import ConfigError
 
-__all__ = ["ChunkRefiner"]
+__all__ = ["ChunkContext", "ChunkRefiner"]
 
 _CURRENT = tuple(REFINER_SLOTS.index(s) for s in ("left_wrist", "right_wrist", "primary"))
 _IMAGINED = tuple(DREAMER_SLOTS.index(s) for s in ("left_future", "right_future", "primary_future"))
 _PRIMARY_FUTURE = REFINER_SLOTS.index("primary_future")
+
+
+class ChunkContext(NamedTuple):
+    """The prediction's inputs other than the noisy chunk and its time."""
+
+    features: torch.Tensor  # (B, 2 hidden + state width [+ state width with objects])
+    objects: torch.Tensor | None  # (B, 3 n) the normalized object read-out, or None without one
 
 
 class ChunkRefiner(nn.Module):
@@ -83,26 +93,47 @@ class ChunkRefiner(nn.Module):
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """The x0 prediction (Refiner layout); with ``return_objects`` also the object read-out (B, 3 n),
         normalized (a Refiner built with ``object_aux``)."""
-        b, k = z_t.shape[0], self.config.chunk
-        views = [z_t[:, :, i] for i in _CURRENT]  # 3 x (B, C, h, w)
+        context = self.context(z_t, z_int, state)
+        x0 = self.predict(context, z_t, t, z_int)
+        if return_objects:
+            if context.objects is None:
+                raise ConfigError("this Refiner has no object read-out (object_aux = 0)")
+            return x0, context.objects
+        return x0
+
+    def context(self, z_given: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor) -> ChunkContext:
+        """What the prediction reads besides the noisy chunk: the current views of ``z_given`` (a
+        Refiner-layout latent whose view slots are the observation), Z_int's imagined views and the
+        state. It is the same at every bridge step, so the sampler computes it once (:meth:`sampler`)."""
+        views = [z_given[:, :, i] for i in _CURRENT]  # 3 x (B, C, h, w)
         if self.config.future_visual_intent:
             views += [z_int[:, :, i] for i in _IMAGINED]
         f = self.view_proj(self.conv(torch.cat(views, dim=1)).flatten(1))  # (B, 6 C, h, w) -> (B, hidden)
-        chunk_t = self.processor.read_chunk(z_t)[..., self.moving].reshape(b, -1)  # (B, K M)
-        noisy = self.noisy_chunk(chunk_t) + self.time(t)  # (B, hidden)
-        parts = [f, self.state(state), noisy]
+        parts = [f, self.state(state)]
         objects = None
         if self.config.object_dims:
             objects = self.object_readout(f)  # (B, 3 n) normalized
             parts.append(self.object_embed(objects))
-        out = self.head(torch.cat(parts, dim=-1))  # (B, K M)
+        return ChunkContext(torch.cat(parts, dim=-1), objects)
+
+    def predict(self, context: ChunkContext, z_t: torch.Tensor, t: torch.Tensor, z_int: torch.Tensor):
+        """The x0 prediction (Refiner layout) from z_t's noisy chunk at bridge time t (B,)."""
+        b, k = z_t.shape[0], self.config.chunk
+        chunk_t = self.processor.read_chunk(z_t)[..., self.moving].reshape(b, -1)  # (B, K M)
+        noisy = self.noisy_chunk(chunk_t) + self.time(t)  # (B, hidden)
+        out = self.head(torch.cat([context.features, noisy], dim=-1))  # (B, K M)
         chunk = out.new_zeros(b, k, self.config.action_dim)
         chunk[:, :, self.moving] = out.reshape(b, k, -1)[..., : int(self.moving.sum())]
         x0 = z_t.clone()
         self.processor.write_chunk(x0, chunk)  # (B, C, 8, H, W): the action slots
         x0[:, :, _PRIMARY_FUTURE] = z_int[:, :, DREAMER_SLOTS.index("primary_future")]
-        if return_objects:
-            if objects is None:
-                raise ConfigError("this Refiner has no object read-out (object_aux = 0)")
-            return x0, objects
         return x0
+
+    def sampler(
+        self, z_given: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor
+    ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """``(z_t, t) -> x0``, as :meth:`forward` with these inputs, for a sampler whose view slots and
+        intent stay fixed over its steps: the views' features are computed once, not at every step
+        (at one observation they were most of a 10-step bridge's time on this CPU)."""
+        context = self.context(z_given, z_int, state)
+        return lambda z_t, t: self.predict(context, z_t, t, z_int)

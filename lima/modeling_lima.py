@@ -260,6 +260,8 @@ class LimaModel(nn.Module):
         x0 = z
         for t, s in itertools.pairwise(ts):
             x0 = self._dream_x0(z, torch.full((b,), float(t), device=z.device), text, tmask, target)
+            if s == 0:  # the last step's prediction is the answer; no state to carry on
+                break
             eps_hat = (z - (1 - t) * x0) / t
             z = torch.where(m, (1 - s) * x0 + s * eps_hat, target)
         return x0
@@ -286,8 +288,13 @@ class LimaModel(nn.Module):
         x1 = self.processor.bridge_prior(z_int, views, lag, offset)
         r = _mask(REFINE_TARGET, x1)
 
+        if isinstance(self.refiner, ChunkRefiner):  # its view features once for all the steps
+            net = self.refiner.sampler(x1, z_int, state)
+        else:
+            net = lambda x, t: self.refiner(x, t, z_int, state)  # noqa: E731
+
         def predict(x_t, t):
-            return torch.where(r, self.refiner(torch.where(r, x_t, x1), t, z_int, state), x1)
+            return torch.where(r, net(torch.where(r, x_t, x1), t), x1)
 
         if c.refiner_prior == "bridge" and c.objective == "bridge":
             return self.bridge.sample(x1, predict, steps, generator)

@@ -97,7 +97,16 @@ class LearnedTextEncoder(nn.Module):
         return ids, ids != 256
 
     def forward(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        ids, mask = self.tokenize(texts)
+        """Each distinct text is encoded once and its rows gathered back: a batch of one task holds B
+        copies of one instruction, and encoding every copy was a third of a tiny training step (the
+        result and its gradient are the same, since the encoder treats each text alone)."""
+        distinct = list(dict.fromkeys(texts))
+        ids, mask = self.tokenize(distinct)
         ids, mask = ids.to(self.pos.device), mask.to(self.pos.device)
-        x = self.embed(ids) + self.pos  # (B, L, D)
-        return self.encoder(x, src_key_padding_mask=~mask), mask
+        x = self.embed(ids) + self.pos  # (U, L, D), U distinct texts
+        encoded = self.encoder(x, src_key_padding_mask=~mask)  # (U, L, D)
+        if len(distinct) == len(texts):
+            return encoded, mask
+        row = {t: i for i, t in enumerate(distinct)}
+        index = torch.tensor([row[t] for t in texts], device=self.pos.device)
+        return encoded[index], mask[index]  # (B, L, D), (B, L)

@@ -123,3 +123,26 @@ def test_the_dreamer_is_given_the_state_and_never_the_answer():
     leak_cfg = cfg.replace(refiner_intent="training_sample", intent_lag=0)
     leaky = intents(LimaModel(leak_cfg, LimaProcessor(leak_cfg, np.zeros(56), np.ones(56))))
     assert not torch.allclose(leaky[0], leaky[1])
+
+
+def test_the_text_encoder_encodes_each_distinct_instruction_once_with_the_same_result():
+    from lima.tokenizers import LearnedTextEncoder
+
+    torch.manual_seed(0)
+    enc = LearnedTextEncoder(dim=32, max_len=24)
+    texts = ["stack the cup", "pack the box", "stack the cup", "stack the cup"]
+    seen = []
+    hook = enc.encoder.register_forward_hook(lambda m, inp, out: seen.append(out.shape[0]))
+    x, mask = enc(texts)
+    hook.remove()
+    assert seen == [2] and x.shape == (4, 24, 32) and mask.shape == (4, 24)
+    alone = [enc([t]) for t in texts]
+    for i, (xa, ma) in enumerate(alone):
+        assert torch.allclose(x[i], xa[0], atol=1e-5) and torch.equal(mask[i], ma[0])
+    # the gradient through the shared rows is the sum of the copies' gradients, as encoded one by one
+    w = torch.randn(4, 24, 32)
+    (x * w).sum().backward()
+    g_shared = enc.embed.weight.grad.clone()
+    enc.zero_grad()
+    sum((xa[0] * w[i]).sum() for i, (xa, _) in enumerate(alone)).backward()
+    assert torch.allclose(g_shared, enc.embed.weight.grad, atol=1e-4)
