@@ -110,14 +110,9 @@ class LatentBridge:
         c = self.config
         if c.p_bni <= 0 or c.bni_gamma <= 0:
             return x1
-        picked = torch.nonzero(
-            torch.rand(x1.shape[0], generator=generator, device=x1.device) < c.p_bni
-        ).flatten()  # (P,) the samples that get noise
-        if not len(picked):
-            return x1
-        # noise drawn for the picked samples only (10% of a batch by default), not the whole latent
-        eps = torch.randn((len(picked), *x1.shape[1:]), generator=generator, device=x1.device, dtype=x1.dtype)
-        return x1.index_add(0, picked, c.bni_gamma * eps)
+        pick = (torch.rand(x1.shape[0], generator=generator, device=x1.device) < c.p_bni).to(x1.dtype)
+        eps = torch.randn(x1.shape, generator=generator, device=x1.device, dtype=x1.dtype)
+        return x1 + pick.reshape((-1,) + (1,) * (x1.ndim - 1)) * c.bni_gamma * eps
 
     def training_pair(
         self,

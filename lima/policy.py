@@ -59,7 +59,6 @@ class Policy:
         if self.config.intent_lag and self.fps is None:
             raise ConfigError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
-        self._text: tuple[str, torch.Tensor, torch.Tensor] | None = None  # (instruction, its encoding)
         self.blender = ChunkBlender(blend_steps, self.fps)
 
     @classmethod
@@ -77,10 +76,7 @@ class Policy:
 
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
-        if self._text is None or self._text[0] != self.instruction:  # the weights are fixed: once
-            with torch.no_grad():  # the Dreamer's worker thread has its own grad mode
-                self._text = (self.instruction, *self.model.text([self.instruction]))
-        _, text, mask = self._text
+        text, mask = self.model.text([self.instruction])
         return self.model.dream(obs["views"], obs["state"], text, mask, self.generator)
 
     def _refine(self, obs: dict, z_int: torch.Tensor) -> torch.Tensor:
