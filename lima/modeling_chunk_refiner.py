@@ -134,6 +134,6 @@ class ChunkRefiner(nn.Module):
     ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         """``(z_t, t) -> x0``, as :meth:`forward` with these inputs, for a sampler whose view slots and
         intent stay fixed over its steps: the views' features are computed once, not at every step
-        (at one observation they were most of a 10-step bridge's time on this CPU)."""
+        (a 10-step bridge at one observation: 85 against 94 ms on this CPU)."""
         context = self.context(z_given, z_int, state)
         return lambda z_t, t: self.predict(context, z_t, t, z_int)

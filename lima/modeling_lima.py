@@ -291,7 +291,9 @@ class LimaModel(nn.Module):
         if isinstance(self.refiner, ChunkRefiner):  # its view features once for all the steps
             net = self.refiner.sampler(x1, z_int, state)
         else:
-            net = lambda x, t: self.refiner(x, t, z_int, state)  # noqa: E731
+
+            def net(x, t):
+                return self.refiner(x, t, z_int, state)
 
         def predict(x_t, t):
             return torch.where(r, net(torch.where(r, x_t, x1), t), x1)
