@@ -124,13 +124,13 @@ def test_its_sampler_predicts_as_forward_with_the_views_read_once():
     cfg = model.config
     shape = (2, cfg.latent_channels, 8, cfg.latent_hw, cfg.latent_hw)
     given, z_int, state = torch.randn(shape), torch.randn(shape), torch.randn(2, 56)
-    predict = refiner.sampler(given, z_int, state)
     calls = []
     hook = refiner.conv.register_forward_hook(lambda *a: calls.append(1))
+    predict = refiner.sampler(given, z_int, state)
     for t in (1.0, 0.5, 0.1):  # bridge states that differ from ``given`` only in the action slots
         z_t = given.clone()
         model.processor.write_chunk(z_t, torch.randn(2, cfg.chunk, 56))
         tt = torch.full((2,), t)
         assert torch.allclose(predict(z_t, tt), refiner(z_t, tt, z_int, state), atol=1e-6)
     hook.remove()
-    assert len(calls) == 3  # the sampler's views once, forward's once a call (3 calls)
+    assert len(calls) == 1 + 3  # the sampler's views once, then forward's once a call; predict's none

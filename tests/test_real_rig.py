@@ -23,7 +23,9 @@ HOME = home_configuration()
 W, H = 64, 48
 
 # deadman times longer than the lab's defaults (0.1 / 0.5 s): on a loaded 2-core host the fakes' threads
-# can stall a command path for over half a second, which stopped the evaluator test's right arm
+# can stall a command path for over half a second, which stopped the evaluator test's right arm. The CAN
+# hand's reply timeout is the test's too, not the lab's (5 ms): the fake actuators answer from a Python
+# thread, which a loaded machine can keep off the CPU for tens of milliseconds
 RIG_YAML = """
 fps: 30
 arms:
