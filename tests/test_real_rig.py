@@ -259,27 +259,30 @@ def test_commands_and_holds_from_two_threads_never_overlap_on_a_bus(rig, monkeyp
     r = rig[0]
     q = r.reset().q
     stop = threading.Event()
-    errors = []
+    errors, cycles = [], [0]
 
     def link():
         while not stop.is_set():
             try:
                 r.hold("operator link: no heartbeat", by="link")
                 r.resume(by="link")
+                cycles[0] += 1
             except Exception as exc:  # any fault here is the finding
                 errors.append(exc)
 
     t = threading.Thread(target=link)
     t.start()
-    end = time.monotonic() + 1.0
+    # counted, not timed: both threads go on until each has done 30 exchanges' worth of work (a busy
+    # machine only makes that take longer); the deadline only keeps a hung bus from hanging the suite
+    deadline = time.monotonic() + 60.0
     n = 0
-    while time.monotonic() < end:
+    while (n < 30 or cycles[0] < 30) and time.monotonic() < deadline and not errors:
         r.command(q)
         r.hand_period_s = 0.0  # every command goes out: the worst case for the bus
         n += 1
     stop.set()
     t.join(2)
-    assert n > 20 and not errors and overlaps[0] == 0
+    assert not errors and overlaps[0] == 0 and n >= 30 and cycles[0] >= 30, (errors, overlaps, n, cycles)
 
 
 def test_a_judge_slower_than_the_deadman_leaves_the_rig_holding_not_stopped(rig, tmp_path):

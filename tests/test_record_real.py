@@ -172,13 +172,21 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     # The episode's own ticks, not the session's: they lie within the episode's frames, and every servoJ
     # the controller received between the first and the last of them has its sample (counted against the
     # controller's log, not a nominal rate: a busy machine stretches the ticks)
+    # "Within" is judged by order, not by a margin in ms (a busy machine stretches the time between a
+    # frame's observation and the drain after it): the first episode's ticks end before the second's first
+    # frame, the second's begin after the first's last frame, and neither reaches back a second before its
+    # own first frame (the ticks of the hold between them are dropped)
+    second = load_episode(files[1])
     t_first, t_last = int(ep["t_ns"][0]), int(ep["t_ns"][-1])
     for side, ip in (("left", "10.0.0.1"), ("right", "10.0.0.2")):
         servo = ep["arm_servo"][side]
         m = len(servo["t_ns"])
         assert servo["value"].shape == (m, 7) and m > 2 * len(state), (side, m)
         t0, t1 = int(servo["t_ns"][0]), int(servo["t_ns"][-1])
-        assert t_first - 100_000_000 < t0 and t1 < t_last + 100_000_000, side
+        assert t_first - 1_000_000_000 < t0 < t_last and t_first < t1 < int(second["t_ns"][0]), side
+        later = second["arm_servo"][side]["t_ns"]
+        assert len(later) > 2 * len(second["state"]) and t_last < int(later[0]) and int(later[0]) > t1, side
+        assert int(second["t_ns"][0]) - 1_000_000_000 < int(later[0]), side
         received = sum(t0 <= c[0] <= t1 for c in ctls[ip].named("servoJ"))
         assert abs(received - m) <= 2, (side, received, m)
         assert np.all(np.diff(servo["value"][:, 0]) >= 0) and np.all(np.diff(servo["t_ns"]) > 0)
