@@ -8,6 +8,7 @@ host side: dropped replies, a reply delay, driver error codes and error frames (
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -39,6 +40,22 @@ class SimMotor:
     enabled: bool = False
     last_s: float | None = None
     error_code: int = 0  # reported in byte 7 of 8-byte replies
+
+
+def _backward_euler_step(m: SimMotor, cmd, h: float) -> None:
+    """One step of ``I v' = tau - c v``, ``p' = v`` with the PD + feed-forward torque taken at the step's
+    end (backward Euler): stable at any step for stiff gains, so a step costs the same whatever the time
+    between commands. (Forward steps needed 0.2 ms ones, up to 5 500 a 22-motor exchange: that Python
+    work, on the host's cores, slowed the very driver it answers to a few exchanges a second.) Where the
+    torque saturates, it is held at the limit over the step instead."""
+    # tau(p1, v1) = kp (p_des - p1) + kd (v_des - v1) + t_ff, with p1 = p + h v1: solve for v1
+    drive = cmd.kp * (cmd.p - m.p) + cmd.kd * cmd.v + cmd.t_ff
+    v1 = (m.v + h * drive / m.inertia) / (1.0 + h * (cmd.kd + m.damping + h * cmd.kp) / m.inertia)
+    tau = mit_torque(cmd, m.p + h * v1, v1)
+    if abs(tau) > m.ranges.t_max:
+        tau = math.copysign(m.ranges.t_max, tau)
+        v1 = (m.v + h * tau / m.inertia) / (1.0 + h * m.damping / m.inertia)
+    m.v, m.p, m.t = v1, m.p + h * v1, tau
 
 
 class MitActuatorNode:
@@ -100,12 +117,8 @@ class MitActuatorNode:
             if m.enabled:
                 dt = min(now - (m.last_s or now), 0.05)
                 m.last_s = now
-                n = max(1, int(dt / 2e-4))
-                h = dt / n
-                for _ in range(n):  # semi-implicit Euler, small steps: stiff gains stay stable
-                    tau = max(-m.ranges.t_max, min(m.ranges.t_max, mit_torque(cmd, m.p, m.v)))
-                    m.v += h * (tau - m.damping * m.v) / m.inertia
-                    m.p += h * m.v
-                    m.t = tau
+                n = max(1, math.ceil(dt / 5e-3))
+                for _ in range(n):
+                    _backward_euler_step(m, cmd, dt / n)
         temp, err = (30.0, m.error_code) if self.eight_byte else (None, None)
         return pack_state(MitState(m.can_id, m.p, m.v, m.t, temp, err), m.ranges)

@@ -122,6 +122,31 @@ def _operator_pc(port: int, key, done: threading.Event) -> threading.Thread:
     return t
 
 
+def _check_servo_ticks(ep: dict, second: dict, ctls: dict) -> None:
+    """Every servo tick of each arm (125 / 500 Hz) beside the frames: the controller's clock and the
+    measured joints. The episode's own ticks, not the session's, and every servoJ the controller received
+    between the first and the last of them has its sample (counted against the controller's log, not a
+    nominal rate: a busy machine stretches the ticks).
+
+    "Its own" is judged by order, not by a margin in ms (a busy machine stretches the time between a
+    frame's observation and the drain after it): the first episode's ticks end before the second's first
+    frame, the second's begin after the first's last frame, and neither reaches back a second before its
+    own first frame (the ticks of the hold between them are dropped)."""
+    t_first, t_last = int(ep["t_ns"][0]), int(ep["t_ns"][-1])
+    for side, ip in (("left", "10.0.0.1"), ("right", "10.0.0.2")):
+        servo = ep["arm_servo"][side]
+        m = len(servo["t_ns"])
+        assert servo["value"].shape == (m, 7) and m > 2 * len(ep["state"]), (side, m)
+        t0, t1 = int(servo["t_ns"][0]), int(servo["t_ns"][-1])
+        assert t_first - 1_000_000_000 < t0 < t_last and t_first < t1 < int(second["t_ns"][0]), side
+        later = second["arm_servo"][side]["t_ns"]
+        assert len(later) > 2 * len(second["state"]) and t_last < int(later[0]) and int(later[0]) > t1, side
+        assert int(second["t_ns"][0]) - 1_000_000_000 < int(later[0]), side
+        received = sum(t0 <= c[0] <= t1 for c in ctls[ip].named("servoJ"))
+        assert abs(received - m) <= 2, (side, received, m)
+        assert np.all(np.diff(servo["value"][:, 0]) >= 0) and np.all(np.diff(servo["t_ns"]) > 0)
+
+
 def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, monkeypatch):
     import teleop.link_source as link_source
 
@@ -168,28 +193,7 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
         np.all(dev_t >= 5000.0) and np.all(np.diff(numbers, axis=0) >= 0) and numbers[-1, 0] > numbers[0, 0]
     )
     assert np.all(np.isfinite(ctl_t)) and np.all(np.diff(ctl_t, axis=0) >= 0)
-    # and every servo tick of each arm (125 / 500 Hz): the controller's clock and the measured joints.
-    # The episode's own ticks, not the session's: they lie within the episode's frames, and every servoJ
-    # the controller received between the first and the last of them has its sample (counted against the
-    # controller's log, not a nominal rate: a busy machine stretches the ticks)
-    # "Within" is judged by order, not by a margin in ms (a busy machine stretches the time between a
-    # frame's observation and the drain after it): the first episode's ticks end before the second's first
-    # frame, the second's begin after the first's last frame, and neither reaches back a second before its
-    # own first frame (the ticks of the hold between them are dropped)
-    second = load_episode(files[1])
-    t_first, t_last = int(ep["t_ns"][0]), int(ep["t_ns"][-1])
-    for side, ip in (("left", "10.0.0.1"), ("right", "10.0.0.2")):
-        servo = ep["arm_servo"][side]
-        m = len(servo["t_ns"])
-        assert servo["value"].shape == (m, 7) and m > 2 * len(state), (side, m)
-        t0, t1 = int(servo["t_ns"][0]), int(servo["t_ns"][-1])
-        assert t_first - 1_000_000_000 < t0 < t_last and t_first < t1 < int(second["t_ns"][0]), side
-        later = second["arm_servo"][side]["t_ns"]
-        assert len(later) > 2 * len(second["state"]) and t_last < int(later[0]) and int(later[0]) > t1, side
-        assert int(second["t_ns"][0]) - 1_000_000_000 < int(later[0]), side
-        received = sum(t0 <= c[0] <= t1 for c in ctls[ip].named("servoJ"))
-        assert abs(received - m) <= 2, (side, received, m)
-        assert np.all(np.diff(servo["value"][:, 0]) >= 0) and np.all(np.diff(servo["t_ns"]) > 0)
+    _check_servo_ticks(ep, load_episode(files[1]), ctls)
     # the operator moved the rig: the right arm's commands followed the link's frames
     right = ARM_SLICES["right"]
     assert np.abs(action[:, right] - HOME[right]).max() > 1e-3
@@ -200,21 +204,24 @@ def test_record_on_the_real_rig_then_inspect_and_export(lab, tmp_path, capsys, m
     check_inspect_and_export(out, tmp_path, capsys, "real")
 
 
-def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path, capsys):
+def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path, capsys, monkeypatch):
+    import recorder.episode_writer as episode_writer
+
     rig_file, port, ctls, unplugged = lab
     out = tmp_path / "episodes"
     done = threading.Event()
     pc = _operator_pc(port, load_key(tmp_path / "link.key"), done)
     time.sleep(0.3)
+    # its cable is pulled once the episode holds 20 frames: counted, not timed (on this 2-core host the
+    # fakes of every device share the recorder's cores, and a tick takes 100-150 ms, not 33)
+    original = episode_writer.EpisodeWriter.add_frame
 
-    def pull_the_head_camera():  # its cable, 1.5 s into the episode (once the episode's file is open)
-        t_end = time.monotonic() + 30.0
-        while not list(out.glob("*.partial")) and time.monotonic() < t_end:
-            time.sleep(0.02)
-        time.sleep(1.5)
-        unplugged.add("111")
+    def add_frame(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        if self.counts["frames"] >= 20:
+            unplugged.add("111")
 
-    threading.Thread(target=pull_the_head_camera, daemon=True).start()
+    monkeypatch.setattr(episode_writer.EpisodeWriter, "add_frame", add_frame)
     rc = cli.main([
         "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link",
         "--episodes", "1", "--seconds", "4", "--auto", "--out", str(out),
@@ -226,7 +233,7 @@ def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path
     (path,) = sorted(out.glob("episode_*.h5"))  # the frames before the fault are kept
     ep = load_episode(path, images=False)
     counts = json.loads(ep["attrs"]["counts"])
-    assert "DeviceTimeoutError" in counts["ended_by_fault"] and 10 < len(ep["state"]) < 90
+    assert "DeviceTimeoutError" in counts["ended_by_fault"] and 20 <= len(ep["state"]) < 90, log.out
     assert not ep["attrs"]["success_known"]
     # the rig held at the fault, while the episode was saved: the last set points are one held pose
     for ctl in ctls.values():
