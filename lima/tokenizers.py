@@ -104,7 +104,12 @@ class LearnedTextEncoder(nn.Module):
         ids, mask = self.tokenize(distinct)
         ids, mask = ids.to(self.pos.device), mask.to(self.pos.device)
         x = self.embed(ids) + self.pos  # (U, L, D), U distinct texts
-        encoded = self.encoder(x, src_key_padding_mask=~mask)  # (U, L, D)
+        # an empty text has no key to attend to: PyTorch's inference fast path (eval under no_grad) then
+        # gives NaN. Its padding slot 0 is attended to inside the encoder; the mask returned stays empty,
+        # so every reader still ignores the row
+        attend = mask.clone()
+        attend[:, 0] |= ~mask.any(1)
+        encoded = self.encoder(x, src_key_padding_mask=~attend)  # (U, L, D)
         if len(distinct) == len(texts):
             return encoded, mask
         row = {t: i for i, t in enumerate(distinct)}

@@ -146,3 +146,23 @@ def test_the_text_encoder_encodes_each_distinct_instruction_once_with_the_same_r
     enc.zero_grad()
     sum((xa[0] * w[i]).sum() for i, (xa, _) in enumerate(alone)).backward()
     assert torch.allclose(g_shared, enc.embed.weight.grad, atol=1e-4)
+
+
+def test_an_empty_instruction_encodes_to_finite_rows_the_readers_ignore_in_either_mode():
+    """An empty text masks every key; PyTorch's inference fast path (eval, no_grad) gave NaN there,
+    which the Dreamer's masked mean then spread (NaN * 0). Other rows are untouched by it."""
+    from lima.tokenizers import LearnedTextEncoder
+
+    torch.manual_seed(0)
+    enc = LearnedTextEncoder(dim=32, max_len=24)
+    texts = ["stack the cup", ""]
+    x_train, mask = enc(texts)
+    enc.eval()
+    with torch.no_grad():
+        x_fast, mask_fast = enc(texts)
+        alone, _ = enc(["stack the cup"])
+    assert torch.isfinite(x_train).all() and torch.isfinite(x_fast).all()
+    assert torch.equal(mask, mask_fast) and not mask[1].any() and mask[0].sum() == len("stack the cup")
+    valid = mask[0]
+    assert torch.allclose(x_fast[0][valid], alone[0][valid], atol=1e-5)
+    assert torch.allclose(x_train[0][valid], x_fast[0][valid], atol=1e-4)
