@@ -18,6 +18,7 @@ from robots.mit_protocol import (
     ENTER_MOTOR_MODE,
     EXIT_MOTOR_MODE,
     SET_ZERO,
+    MitCommand,
     MitFrameError,
     MitRanges,
     MitState,
@@ -42,12 +43,12 @@ class SimMotor:
     error_code: int = 0  # reported in byte 7 of 8-byte replies
 
 
-def _backward_euler_step(m: SimMotor, cmd, h: float) -> None:
+def _backward_euler_step(m: SimMotor, cmd: MitCommand, h: float) -> None:
     """One step of ``I v' = tau - c v``, ``p' = v`` with the PD + feed-forward torque taken at the step's
     end (backward Euler): stable at any step for stiff gains, so a step costs the same whatever the time
-    between commands. (Forward steps needed 0.2 ms ones, up to 5 500 a 22-motor exchange: that Python
-    work, on the host's cores, slowed the very driver it answers to a few exchanges a second.) Where the
-    torque saturates, it is held at the limit over the step instead."""
+    between commands. Forward steps would need 0.2 ms ones, up to 5 500 a 22-motor exchange, and that
+    Python work shares the cores of the driver it answers. Where the torque saturates, it is held at the
+    limit over the step instead."""
     # tau(p1, v1) = kp (p_des - p1) + kd (v_des - v1) + t_ff, with p1 = p + h v1: solve for v1
     drive = cmd.kp * (cmd.p - m.p) + cmd.kd * cmd.v + cmd.t_ff
     v1 = (m.v + h * drive / m.inertia) / (1.0 + h * (cmd.kd + m.damping + h * cmd.kp) / m.inertia)
