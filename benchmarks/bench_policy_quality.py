@@ -54,12 +54,10 @@ VARIANTS = {
     "lima_chunk_mlp_objects": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16,
                                "train_batch": 64, "velocity_input": True, "object_aux": 1.0,
                                "object_offsets": True},
-    # and without the random shift of the views: a shifted view moves the objects 8 px against the
-    # read-out's targets and the proprioception (the regression head stacked 7/40 without it, 1/40 with)
-    "lima_chunk_mlp_objects_noshift": {"refiner_arch": "chunk_mlp", "patch": 8, "dreamer_batch": 16,
-                                       "train_batch": 64, "velocity_input": True, "object_aux": 1.0,
-                                       "object_offsets": True, "latent_shift": 0},
 }  # fmt: skip
+# and without the random shift of the views: a shifted view moves the objects 8 px against the read-out's
+# targets and the proprioception (the regression head stacked 7/40 without it, 1/40 with)
+VARIANTS["lima_chunk_mlp_objects_noshift"] = {**VARIANTS["lima_chunk_mlp_objects"], "latent_shift": 0}
 # the regression head (the floor LiMA must beat), as preset, with the joint velocities as an input, and
 # with the views reaching its MLP only through that read-out of the objects and their wrist offsets
 REGRESSION_VARIANTS = {

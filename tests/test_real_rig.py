@@ -272,8 +272,9 @@ def test_commands_and_holds_from_two_threads_never_overlap_on_a_bus(rig, monkeyp
 
     t = threading.Thread(target=link)
     t.start()
-    # counted, not timed: both threads go on until each has done 30 exchanges' worth of work (a busy
-    # machine only makes that take longer); the deadline only keeps a hung bus from hanging the suite
+    # counted, not timed: both threads go on until each has done 30 rounds (30 commands, 30 hold and
+    # resume cycles; a busy machine only makes that take longer); the deadline only keeps a hung bus from
+    # hanging the suite
     deadline = time.monotonic() + 60.0
     n = 0
     while (n < 30 or cycles[0] < 30) and time.monotonic() < deadline and not errors:
