@@ -113,11 +113,14 @@ class LatentRegressionModel(nn.Module):
         state: torch.Tensor,
         generator: torch.Generator | None = None,
         velocity: torch.Tensor | None = None,
+        objects: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, K, 56) normalized chunk from the views' latents (camera order as given), the state and,
         with ``velocity_input``, the normalized joint velocities; with flow matching one sample, drawn
-        with ``generator``."""
-        cond, _ = self._condition(views, state, velocity)
+        with ``generator``. ``objects`` (B, 3 n) in metres, the read-out's layout, replaces what the
+        read-out places: handing the head the simulator's positions measures how much of its error
+        is perception."""
+        cond, _ = self._condition(views, state, velocity, objects=objects)
         if self.config.objective == "l1":
             return self._chunk(self.head(cond))
         b, n = state.shape[0], self.config.chunk * max(self.m, 1)
@@ -137,9 +140,10 @@ class LatentRegressionModel(nn.Module):
         return self._condition(views, state, velocity)[1] * self.object_std + self.object_mean
 
     def _condition(
-        self, views, state, velocity=None, generator=None
+        self, views, state, velocity=None, generator=None, objects=None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(the MLP's input from the views, state and read-out (B, width), the read-out or None)."""
+        """(the MLP's input from the views, state and read-out (B, width), the read-out or None);
+        ``objects`` (metres) given, the MLP gets them in place of the read-out."""
         if len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         if self.config.velocity_input:
@@ -155,13 +159,17 @@ class LatentRegressionModel(nn.Module):
             state = torch.cat(parts, dim=-1)  # (B, 112) or (B, 113)
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, 4 W h w / 16) or (B, 2 P cams) -> (B, hidden)
-        parts, objects = [self.state(state if self.config.state_input else torch.zeros_like(state))], None
+        parts = [self.state(state if self.config.state_input else torch.zeros_like(state))]
         if not self.config.objects_only:
             parts.insert(0, f)
+        read = None
         if self.config.object_dims:
-            objects = self.object_readout(f)  # (B, 3 n) normalized
-            parts.append(self.object_embed(objects))
-        return torch.cat(parts, dim=-1), objects
+            read = self.object_readout(f)  # (B, 3 n) normalized
+            placed = read if objects is None else (objects - self.object_mean) / self.object_std
+            parts.append(self.object_embed(placed))
+        elif objects is not None:
+            raise ConfigError("objects were given to a head without an object read-out (object_aux = 0)")
+        return torch.cat(parts, dim=-1), read
 
     def _denoise(self, cond: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The clean chunk (B, K M) predicted from the noisy one at time t (B,)."""

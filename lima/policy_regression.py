@@ -3,7 +3,10 @@
 
 ``act`` encodes the views with the run's frozen tokenizer, predicts one chunk (a single forward pass, or
 with flow matching one sample drawn from the generator ``reset`` seeds; no runtime) and returns (K, 56)
-absolute joint targets: the predicted deltas added to the measured q.
+absolute joint targets: the predicted deltas added to the measured q. ``act(observation, objects)``
+hands a head with an object read-out the objects' positions from elsewhere (the simulator's, to measure
+how much of a policy's error is perception) in place of what its read-out places; with
+``keep_readout`` set, ``last_readout`` holds what the read-out placed at the last call.
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ import time
 import numpy as np
 import torch
 
+from lima.object_targets import readout_targets
 from lima.observation import encode_observation, saved_velocity_stats
+from robots.errors import ConfigError
 
 __all__ = ["RegressionPolicy"]
 
@@ -29,6 +34,9 @@ class RegressionPolicy:
         self.instruction = instruction or ""
         self.inference_s: list[float] = []
         self.generator = torch.Generator().manual_seed(0)
+        self._wrists = None  # forward kinematics for the read-out's wrist offsets, built when needed
+        self.keep_readout = False  # True: each act also stores the read-out's positions (metres)
+        self.last_readout: np.ndarray | None = None
 
     def reset(self, instruction: str | None = None, seed: int = 0) -> None:
         if instruction is not None:
@@ -37,15 +45,40 @@ class RegressionPolicy:
         self.generator = torch.Generator().manual_seed(seed)
 
     @torch.no_grad()
-    def act(self, observation) -> np.ndarray:
+    def act(self, observation, objects: np.ndarray | None = None) -> np.ndarray:
+        """(K, 56) joint targets. ``objects``: (3 n,) the task objects' positions (metres, world frame,
+        in the recorded order) given to the head in place of its read-out's."""
         t0 = time.perf_counter()
         obs = encode_observation(self, observation)
-        chunk = self.model.predict(obs["views"], obs["state"], self.generator, obs.get("velocity"))
+        placed = None if objects is None else torch.from_numpy(self._readout_layout(objects, obs["q"]))
+        chunk = self.model.predict(
+            obs["views"], obs["state"], self.generator, obs.get("velocity"), objects=placed
+        )
         chunk = self.model.processor.unnormalize(chunk)[0]  # (K, 56)
         if self.config.relative_actions:
             chunk = chunk + obs["q"]
         self.inference_s.append(time.perf_counter() - t0)
+        if self.keep_readout:  # outside the timing: a diagnostic, not part of the policy
+            read = self.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))
+            self.last_readout = read[0].numpy().astype(np.float64)  # (object_dims,)
         return chunk.numpy().astype(np.float64)
+
+    def _readout_layout(self, objects: np.ndarray, q: torch.Tensor) -> np.ndarray:
+        """(1, object_dims): positions as the read-out places them (with ``object_offsets``, each
+        object's offset to the right wrist of ``q`` beside them)."""
+        if not self.config.object_dims:
+            raise ConfigError("this head has no object read-out to hand positions to (object_aux = 0)")
+        objects = np.asarray(objects, dtype=np.float32).reshape(1, -1)
+        wants = self.config.object_dims // (2 if self.config.object_offsets else 1)
+        if objects.shape[1] != wants:
+            raise ConfigError(
+                f"the head reads {wants // 3} objects' positions ({wants} values), got {objects.shape[1]}"
+            )
+        if self.config.object_offsets and self._wrists is None:
+            from robots.wrist_positions import WristPositions
+
+            self._wrists = WristPositions()
+        return readout_targets(objects, q.numpy()[None], self._wrists if self.config.object_offsets else None)
 
     def close(self) -> None:
         pass

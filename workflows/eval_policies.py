@@ -84,13 +84,28 @@ class LimaEvalPolicy(_TrainedRunPolicy):
 
 
 class RegressionEvalPolicy(_TrainedRunPolicy):
-    """A trained regression-baseline run (``lima train --preset regression``)."""
+    """A trained regression-baseline run (``lima train --preset regression``).
 
-    def __init__(self, run: str | Path):
+    ``oracle``: the simulated rig whose task objects' true positions the head gets at every call in
+    place of its read-out's (a head trained with ``object_aux``). Not a policy for deployment: it
+    measures how much of the closed-loop error is perception, on the same trained head."""
+
+    def __init__(self, run: str | Path, oracle: SimRig | None = None):
         from lima.policy import load_policy
 
         run = Path(run)
-        self._adopt(run, load_policy(run), f"regression:{run.name}")
+        policy = load_policy(run)
+        if oracle is not None and not getattr(policy.config, "object_dims", 0):
+            policy.close()
+            raise ConfigError(f"{run}: the oracle replaces an object read-out, and this head has none")
+        self.oracle = oracle
+        self._adopt(run, policy, f"regression:{run.name}" + (" (true object positions)" if oracle else ""))
+
+    def act(self, observation) -> np.ndarray:
+        if self.oracle is None:
+            return self.policy.act(observation)
+        poses = self.oracle.object_poses()  # the order the recorder writes /frames/object_poses in
+        return self.policy.act(observation, objects=np.concatenate([p[:3] for p in poses.values()]))
 
     def timing(self) -> dict[str, float]:
         s = self.policy.inference_s

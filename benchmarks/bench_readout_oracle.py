@@ -1,0 +1,168 @@
+"""How much of a regression head's closed-loop failure is perception: the same trained head rolled out
+with its own object read-out, and with the simulator's true object positions in its place.
+
+    python -m benchmarks.bench_readout_oracle --run runs/sc/pq_fast/runs/regression_objects \\
+        --out runs/sc/oracle --trials 20 --eval-seed 22000 --ensemble 0.01 \\
+        --results benchmarks/results/readout_oracle_stack_cup
+
+A head trained with ``object_aux`` and ``objects_only`` sees the views only through its read-out of the
+objects' positions (and, with ``object_offsets``, their offsets to the right wrist). Both rows use the
+same weights, the same trial seeds and the same execution; the only difference is where those positions
+come from. The gap between the rows is what perfect perception would buy this head; what the oracle row
+still fails is the head's control.
+
+With its own read-out the rollout also records, at every call, how far the read-out's positions are from
+the truth (horizontal, cm): over all calls, and over the calls while the first object (the one the task
+moves: Stack Cup's red cup) is lifted more than 3 cm above where the trial started it. The relative error
+(first object minus second) is what placing one on the other depends on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from robots.sim_rig import SimRig
+from workflows.eval_policies import RegressionEvalPolicy
+
+LIFTED_M = 0.03  # the first object this far above its start: carried (or placed)
+
+
+class _ReadoutWatch(RegressionEvalPolicy):
+    """The head with its own read-out, recording the read-out's error against the rig's truth."""
+
+    def __init__(self, run: Path, rig: SimRig):
+        super().__init__(run)
+        self.rig = rig
+        self.policy.keep_readout = True
+        self.errors: dict[str, list[np.ndarray]] = {"all": [], "lifted": []}
+        self._start_z: float | None = None
+
+    def reset(self, seed: int, instruction: str) -> None:
+        super().reset(seed, instruction)
+        self._start_z = None
+
+    def act(self, observation) -> np.ndarray:
+        chunk = self.policy.act(observation)
+        truth = np.stack([p[:3] for p in self.rig.object_poses().values()])  # (n, 3)
+        read = self.policy.last_readout[: truth.size].reshape(truth.shape)  # the positions, not offsets
+        if self._start_z is None:
+            self._start_z = float(truth[0, 2])
+        err = [np.hypot(*(read[i, :2] - truth[i, :2])) for i in range(len(truth))]
+        if len(truth) >= 2:
+            err.append(np.hypot(*((read[0, :2] - read[1, :2]) - (truth[0, :2] - truth[1, :2]))))
+        row = 100 * np.asarray(err)  # cm
+        self.errors["all"].append(row)
+        if truth[0, 2] - self._start_z > LIFTED_M:
+            self.errors["lifted"].append(row)
+        return chunk
+
+
+def _closest_offsets(report_dir: Path) -> list[float]:
+    report = json.loads((report_dir / "report.json").read_text())
+    return [t["measures"].get("cup_offset_m_min", float("nan")) * 100 for t in report["trials"]]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", type=Path, required=True, help="a regression run trained with object_aux")
+    ap.add_argument("--out", type=Path, required=True, help="evaluation reports")
+    ap.add_argument("--task", default="stack_cup")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--eval-seed", type=int, default=22000)
+    ap.add_argument("--ensemble", type=float, default=0.01, help="temporal ensembling weight m")
+    ap.add_argument("--results", type=Path, default=None, help="write <results>.md / .json")
+    args = ap.parse_args()
+
+    from workflows.evaluate import EvalConfig, evaluate
+    from workflows.machine import summary
+
+    cfg = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, execute_steps=1,
+                     ensemble=args.ensemble, image_size=128, video_trials=1)  # fmt: skip
+    rows, watch = [], {}
+
+    def own(rig: SimRig) -> RegressionEvalPolicy:
+        watch["policy"] = _ReadoutWatch(args.run, rig)
+        return watch["policy"]
+
+    for label, make in (
+        ("own read-out", own),
+        ("true positions", lambda rig: RegressionEvalPolicy(args.run, rig)),
+    ):
+        report_dir = args.out / label.replace(" ", "_")
+        summ = evaluate(make, report_dir, cfg).to_json()["summary"]
+        offsets = _closest_offsets(report_dir)
+        rows.append({"objects": label, **summ, "closest_offset_cm_mean": float(np.nanmean(offsets))})
+        print(f"[oracle] {label}: {summ}", flush=True)
+    errors = {k: np.asarray(v) for k, v in watch["policy"].errors.items() if v}
+    readout = {
+        k: {
+            "calls": len(v),
+            "mean_cm": v.mean(0).round(3).tolist(),
+            "p90_cm": np.percentile(v, 90, 0).round(3).tolist(),
+        }
+        for k, v in errors.items()
+    }
+    result = {
+        "command": "python -m benchmarks.bench_readout_oracle " + shlex.join(sys.argv[1:]),
+        "machine": summary(),
+        "rows": rows,
+        "readout_error": readout,
+        "readout_columns": "first object, second object, first minus second (horizontal, cm)",
+    }
+    print(json.dumps(result, indent=1))
+    if args.results is not None:
+        args.results.parent.mkdir(parents=True, exist_ok=True)
+        args.results.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+        args.results.with_suffix(".md").write_text(_markdown(result, args))
+
+
+def _markdown(result: dict, args) -> str:
+    lines = [
+        f"# Perception or control: the regression head with its read-out and with the true positions, "
+        f"on `{args.task}` (simulation)",
+        "",
+        f"Machine: {result['machine']}.",
+        f"Command: `{result['command']}`",
+        f"Run: `{args.run}`. Trials: {args.trials} on seeds {args.eval_seed}.., a chunk every step, "
+        f"temporally ensembled (m = {args.ensemble:g}).",
+        "",
+    ]
+    stages = list(result["rows"][0]["stage_rates"])
+    head = [
+        "SR",
+        "PSR",
+        *(f"P{i + 1} {s}" for i, s in enumerate(stages)),
+        "closest offset (cm)",
+        "inference (ms)",
+    ]
+    lines += ["| objects | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
+    for r in result["rows"]:
+        n = r["trials"]
+        cells = [f"{round(r['SR'] * n)}/{n}", f"{100 * r['PSR']:.1f}%"]
+        cells += [f"{round(r['stage_rates'][s] * n)}/{n}" for s in stages]
+        cells += [f"{r['closest_offset_cm_mean']:.2f}", f"{r['inference_time_ms']:.0f}"]
+        lines.append(f"| {r['objects']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Closest offset: the trials' mean closest horizontal offset of the cups' axes (P2 needs 1.5 cm).",
+        "",
+        "The read-out's error in closed loop (the own read-out row), horizontal, cm, mean (p90):",
+        "",
+        "| calls | n | first object | second object | first minus second |",
+        "|---|---|---|---|---|",
+    ]
+    names = {"all": "every call", "lifted": f"first object lifted > {100 * LIFTED_M:.0f} cm"}
+    for k, v in result["readout_error"].items():
+        cells = [f"{m:.2f} ({p:.2f})" for m, p in zip(v["mean_cm"], v["p90_cm"], strict=True)]
+        lines.append(f"| {names[k]} | {v['calls']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()

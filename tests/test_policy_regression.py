@@ -1,0 +1,99 @@
+"""``RegressionPolicy`` with objects handed in: the positions the head acts on come from its read-out, or
+from elsewhere (the simulator's truth, through ``RegressionEvalPolicy(run, oracle=rig)``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lima.configuration_regression import RegressionConfig
+from lima.policy import load_policy
+from lima.trainer import TrainConfig, train
+from robots.errors import ConfigError
+from robots.sim_rig import SimRig
+from workflows.eval_policies import RegressionEvalPolicy
+
+TINY = TrainConfig(steps=3, batch_size=2, warmup_steps=1, decay_steps=3, num_workers=0, tokenizer_steps=2)
+
+
+def _train(episodes: Path, out: Path, **overrides) -> Path:
+    cfg = RegressionConfig(image_size=64, chunk=8, hidden=64, **overrides)
+    return train(episodes, out, cfg, TINY, progress=False)
+
+
+@pytest.fixture(scope="module")
+def runs(episodes_64, tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("regression_runs")
+    return {
+        # the views reach the MLP only through the read-out, offsets to the right wrist beside it
+        "objects": _train(
+            episodes_64, root / "objects", object_aux=1.0, objects_only=True, object_offsets=True
+        ),
+        "positions": _train(episodes_64, root / "positions", object_aux=1.0, objects_only=True),
+        "plain": _train(episodes_64, root / "plain"),
+    }
+
+
+@pytest.fixture(scope="module")
+def rig():
+    with SimRig(image_size=(64, 64)) as r:
+        r.reset(seed=5)
+        yield r
+
+
+def test_the_read_out_positions_handed_back_give_the_same_chunk_and_others_a_different_one(runs, rig):
+    obs = rig.observe(images=True)
+    truth = np.concatenate([p[:3] for p in rig.object_poses().values()])
+    policy = load_policy(runs["positions"])
+    try:
+        policy.keep_readout = True
+        own = policy.act(obs)
+        read = policy.last_readout
+        assert read.shape == (6,)  # two cups, xyz each
+        assert np.abs(policy.act(obs, objects=read) - own).max() < 1e-5
+        assert np.abs(policy.act(obs, objects=truth + 0.05) - own).max() > 1e-5  # it acts on what it is given
+    finally:
+        policy.close()
+    offsets = load_policy(runs["objects"])
+    try:
+        offsets.keep_readout = True
+        own = offsets.act(obs)
+        assert offsets.last_readout.shape == (12,)  # and their offsets to the right wrist
+        # given positions, the offsets come from the kinematics of q
+        assert np.abs(offsets.act(obs, objects=truth + 0.05) - own).max() > 1e-5
+    finally:
+        offsets.close()
+
+
+def test_positions_of_the_wrong_size_or_for_a_head_without_a_read_out_are_refused(runs, rig):
+    obs = rig.observe(images=True)
+    policy = load_policy(runs["objects"])
+    try:
+        with pytest.raises(ConfigError, match=r"reads 2 objects' positions \(6 values\), got 3"):
+            policy.act(obs, objects=np.zeros(3))
+    finally:
+        policy.close()
+    plain = load_policy(runs["plain"])
+    try:
+        with pytest.raises(ConfigError, match="no object read-out"):
+            plain.act(obs, objects=np.zeros(6))
+    finally:
+        plain.close()
+    with pytest.raises(ConfigError, match="replaces an object read-out"):
+        RegressionEvalPolicy(runs["plain"], oracle=rig)
+
+
+def test_the_oracle_evaluation_policy_acts_on_the_rigs_true_positions(runs, rig):
+    oracle = RegressionEvalPolicy(runs["objects"], oracle=rig)
+    own = RegressionEvalPolicy(runs["objects"])
+    try:
+        assert oracle.name.endswith("(true object positions)")
+        obs = rig.observe(images=True)
+        truth = np.concatenate([p[:3] for p in rig.object_poses().values()])
+        want = own.policy.act(obs, objects=truth)
+        assert np.array_equal(oracle.act(obs), want)
+    finally:
+        oracle.close()
+        own.close()
