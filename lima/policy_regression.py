@@ -7,6 +7,12 @@ absolute joint targets: the predicted deltas added to the measured q. ``act(obse
 hands a head with an object read-out the objects' positions from elsewhere (the simulator's, to measure
 how much of a policy's error is perception) in place of what its read-out places; with
 ``keep_readout`` set, ``last_readout`` holds what the read-out placed at the last call.
+
+``hold_objects`` names objects (indices in the recorded order) that stay where they stand until the task
+puts something on them, as Stack Cup's blue cup does: the read-out's first placing of them in a trial,
+made while nothing covers them, is kept for the whole trial (their offsets to the wrist follow the
+wrist by kinematics). Once the carried object is over such an object it hides it from the cameras, and
+the read-out's placing of it drifts by about a centimetre then (``bench_readout_oracle``).
 """
 
 from __future__ import annotations
@@ -37,12 +43,15 @@ class RegressionPolicy:
         self._wrists = None  # forward kinematics for the read-out's wrist offsets, built when needed
         self.keep_readout = False  # True: each act also stores the read-out's positions (metres)
         self.last_readout: np.ndarray | None = None
+        self.hold_objects: tuple[int, ...] = ()  # objects whose first read-out of a trial is kept
+        self._held: np.ndarray | None = None  # (3 n,) the trial's first read-out positions, metres
 
     def reset(self, instruction: str | None = None, seed: int = 0) -> None:
         if instruction is not None:
             self.instruction = instruction
         self.inference_s = []
         self.generator = torch.Generator().manual_seed(seed)
+        self._held = None
 
     @torch.no_grad()
     def act(self, observation, objects: np.ndarray | None = None) -> np.ndarray:
@@ -50,7 +59,12 @@ class RegressionPolicy:
         in the recorded order) given to the head in place of its read-out's."""
         t0 = time.perf_counter()
         obs = encode_observation(self, observation)
-        placed = None if objects is None else torch.from_numpy(self._readout_layout(objects, obs["q"]))
+        placed, read = None, None
+        if objects is not None:
+            placed = torch.from_numpy(self._readout_layout(objects, obs["q"]))
+        elif self.hold_objects:
+            read = self.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))[0].numpy()
+            placed = torch.from_numpy(self._with_held(read, obs["q"]))
         chunk = self.model.predict(
             obs["views"], obs["state"], self.generator, obs.get("velocity"), objects=placed
         )
@@ -59,8 +73,9 @@ class RegressionPolicy:
             chunk = chunk + obs["q"]
         self.inference_s.append(time.perf_counter() - t0)
         if self.keep_readout:  # outside the timing: a diagnostic, not part of the policy
-            read = self.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))
-            self.last_readout = read[0].numpy().astype(np.float64)  # (object_dims,)
+            if read is None:
+                read = self.model.predict_objects(obs["views"], obs["state"], obs.get("velocity"))[0].numpy()
+            self.last_readout = read.astype(np.float64)  # (object_dims,)
         return chunk.numpy().astype(np.float64)
 
     def _readout_layout(self, objects: np.ndarray, q: torch.Tensor) -> np.ndarray:
@@ -79,6 +94,22 @@ class RegressionPolicy:
 
             self._wrists = WristPositions()
         return readout_targets(objects, q.numpy()[None], self._wrists if self.config.object_offsets else None)
+
+    def _with_held(self, read: np.ndarray, q: torch.Tensor) -> np.ndarray:
+        """(1, object_dims): the read-out's placing ``read`` (metres) with the held objects where the
+        trial's first call placed them."""
+        n = self.config.object_dims // (6 if self.config.object_offsets else 3)
+        bad = [i for i in self.hold_objects if not 0 <= i < n]
+        if bad:
+            raise ConfigError(f"hold_objects {bad} name no object: the read-out places {n} (0..{n - 1})")
+        if self._held is None:
+            self._held = read[: 3 * n].copy()
+        held = self._readout_layout(self._held, q)[0]  # positions, and offsets to this q's wrist
+        out = read.astype(np.float32).copy()
+        for i in self.hold_objects:
+            for start in (0, 3 * n) if self.config.object_offsets else (0,):
+                out[start + 3 * i : start + 3 * i + 3] = held[start + 3 * i : start + 3 * i + 3]
+        return out[None]
 
     def close(self) -> None:
         pass

@@ -81,7 +81,7 @@ def test_positions_of_the_wrong_size_or_for_a_head_without_a_read_out_are_refuse
             plain.act(obs, objects=np.zeros(6))
     finally:
         plain.close()
-    with pytest.raises(ConfigError, match="replaces an object read-out"):
+    with pytest.raises(ConfigError, match="replace an object read-out"):
         RegressionEvalPolicy(runs["plain"], oracle=rig)
 
 
@@ -97,3 +97,27 @@ def test_the_oracle_evaluation_policy_acts_on_the_rigs_true_positions(runs, rig)
     finally:
         oracle.close()
         own.close()
+
+
+def test_held_objects_stay_where_the_trials_first_read_out_placed_them(runs, rig):
+    policy = load_policy(runs["objects"])
+    try:
+        policy.reset("stack the cups", seed=0)
+        policy.keep_readout, policy.hold_objects = True, (0, 1)
+        policy.act(rig.observe(images=True))
+        first = policy.last_readout[:6].copy()
+        blue = rig.object_poses()["cup_blue"]
+        rig.task.place(rig.data, "cup_blue", blue[:3] + [0.03, 0.03, 0.0], blue[3:])
+        rig.set_joint_positions(rig.measured_joints())  # mj_forward: the moved cup is in the views
+        later = rig.observe(images=True)
+        held = policy.act(later)
+        assert not np.allclose(policy.last_readout[:6], first)  # the read-out saw the move...
+        assert np.array_equal(held, policy.act(later, objects=first))  # ...the head acts on the first
+        policy.reset("stack the cups", seed=0)  # a new trial places them afresh
+        fresh = policy.act(later)
+        assert np.array_equal(fresh, policy.act(later, objects=policy.last_readout[:6]))
+        policy.hold_objects = (2,)
+        with pytest.raises(ConfigError, match=r"hold_objects \[2\] name no object: the read-out places 2"):
+            policy.act(later)
+    finally:
+        policy.close()

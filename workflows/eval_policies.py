@@ -88,18 +88,24 @@ class RegressionEvalPolicy(_TrainedRunPolicy):
 
     ``oracle``: the simulated rig whose task objects' true positions the head gets at every call in
     place of its read-out's (a head trained with ``object_aux``). Not a policy for deployment: it
-    measures how much of the closed-loop error is perception, on the same trained head."""
+    measures how much of the closed-loop error is perception, on the same trained head. ``hold``: the
+    objects (indices in the recorded order) whose first read-out of a trial is kept for the trial
+    (:class:`~lima.policy_regression.RegressionPolicy`'s ``hold_objects``)."""
 
-    def __init__(self, run: str | Path, oracle: SimRig | None = None):
+    def __init__(self, run: str | Path, oracle: SimRig | None = None, hold: tuple[int, ...] = ()):
         from lima.policy import load_policy
 
         run = Path(run)
         policy = load_policy(run)
-        if oracle is not None and not getattr(policy.config, "object_dims", 0):
+        if (oracle is not None or hold) and not getattr(policy.config, "object_dims", 0):
             policy.close()
-            raise ConfigError(f"{run}: the oracle replaces an object read-out, and this head has none")
+            raise ConfigError(
+                f"{run}: the oracle and hold replace an object read-out, and this head has none"
+            )
         self.oracle = oracle
-        self._adopt(run, policy, f"regression:{run.name}" + (" (true object positions)" if oracle else ""))
+        policy.hold_objects = tuple(hold)
+        how = " (true object positions)" if oracle else (f" (objects {list(hold)} held)" if hold else "")
+        self._adopt(run, policy, f"regression:{run.name}{how}")
 
     def act(self, observation) -> np.ndarray:
         if self.oracle is None:
