@@ -1,15 +1,18 @@
-"""How much of a regression head's closed-loop failure is perception: the same trained head rolled out
-with its own object read-out, and with the simulator's true object positions in its place.
+"""How much of a policy's closed-loop failure is perception: the same trained run (a regression head or
+a LiMA chunk Refiner with an object read-out) rolled out with its own object read-out, and with the
+simulator's true object positions in its place.
 
     python -m benchmarks.bench_readout_oracle --run runs/sc/pq_fast/runs/regression_objects \\
         --out runs/sc/oracle --trials 20 --eval-seed 22000 --ensemble 0.01 \\
         --results benchmarks/results/readout_oracle_stack_cup
 
 A head trained with ``object_aux`` and ``objects_only`` sees the views only through its read-out of the
-objects' positions (and, with ``object_offsets``, their offsets to the right wrist). Both rows use the
-same weights, the same trial seeds and the same execution; the only difference is where those positions
-come from. The gap between the rows is what perfect perception would buy this head; what the oracle row
-still fails is the head's control.
+objects' positions (and, with ``object_offsets``, their offsets to the right wrist); LiMA's chunk
+Refiner reads them beside its view features. The rows use the same weights, the same trial seeds and
+the same execution; the only difference is where those positions come from. The gap between the rows is
+what perfect perception would buy this run; what the oracle row still fails is its control. ``--hold``
+adds a row that needs no truth: the named objects stay where the trial's first read-out placed them
+(:mod:`lima.held_objects`).
 
 With its own read-out the rollout also records, at every call, how far the read-out's positions are from
 the truth (horizontal, cm): over all calls, and over the calls while the first object (the one the task
@@ -28,29 +31,43 @@ from pathlib import Path
 import numpy as np
 
 from robots.sim_rig import SimRig
-from workflows.eval_policies import RegressionEvalPolicy
+from workflows.eval_policies import LimaEvalPolicy, RegressionEvalPolicy
+from workflows.eval_policy import EvalPolicy
 
 LIFTED_M = 0.03  # the first object this far above its start: carried (or placed)
 
 
-class _ReadoutWatch(RegressionEvalPolicy):
-    """The head with its own read-out, recording the read-out's error against the rig's truth."""
+def _trained(run: Path, **kw):
+    """The evaluation policy of a ``lima train`` run, regression head or LiMA, by its saved config."""
+    config = json.loads((run / "checkpoints" / "last" / "config.json").read_text())
+    return (
+        RegressionEvalPolicy(run, **kw) if config.get("model") == "regression" else LimaEvalPolicy(run, **kw)
+    )
 
-    def __init__(self, run: Path, rig: SimRig):
-        super().__init__(run)
-        self.rig = rig
-        self.policy.keep_readout = True
+
+class _ReadoutWatch(EvalPolicy):
+    """A run with its own read-out, recording the read-out's error against the rig's truth."""
+
+    def __init__(self, inner, rig: SimRig):
+        self.inner, self.rig, self.name = inner, rig, inner.name
+        inner.policy.keep_readout = True
         self.errors: dict[str, list[np.ndarray]] = {"all": [], "lifted": []}
         self._start_z: float | None = None
 
     def reset(self, seed: int, instruction: str) -> None:
-        super().reset(seed, instruction)
+        self.inner.reset(seed, instruction)
         self._start_z = None
 
+    def timing(self) -> dict[str, float]:
+        return self.inner.timing()
+
+    def close(self) -> None:
+        self.inner.close()
+
     def act(self, observation) -> np.ndarray:
-        chunk = self.policy.act(observation)
+        chunk = self.inner.act(observation)
         truth = np.stack([p[:3] for p in self.rig.object_poses().values()])  # (n, 3)
-        read = self.policy.last_readout[: truth.size].reshape(truth.shape)  # the positions, not offsets
+        read = self.inner.policy.last_readout[: truth.size].reshape(truth.shape)  # the positions, not offsets
         if self._start_z is None:
             self._start_z = float(truth[0, 2])
         err = [np.hypot(*(read[i, :2] - truth[i, :2])) for i in range(len(truth))]
@@ -63,6 +80,17 @@ class _ReadoutWatch(RegressionEvalPolicy):
         return chunk
 
 
+def _readout_stats(errors: dict[str, list[np.ndarray]]) -> dict:
+    """Mean and 90th percentile of each column of the recorded read-out errors, cm."""
+    out = {}
+    for k, v in errors.items():
+        if v:
+            v = np.asarray(v)
+            out[k] = {"calls": len(v), "mean_cm": v.mean(0).round(3).tolist(),
+                      "p90_cm": np.percentile(v, 90, 0).round(3).tolist()}  # fmt: skip
+    return out
+
+
 def _closest_offsets(report_dir: Path) -> list[float]:
     report = json.loads((report_dir / "report.json").read_text())
     return [t["measures"].get("cup_offset_m_min", float("nan")) * 100 for t in report["trials"]]
@@ -70,13 +98,19 @@ def _closest_offsets(report_dir: Path) -> list[float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run", type=Path, required=True, help="a regression run trained with object_aux")
+    ap.add_argument("--run", type=Path, required=True, help="a run trained with object_aux")
     ap.add_argument("--out", type=Path, required=True, help="evaluation reports")
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--eval-seed", type=int, default=22000)
     ap.add_argument("--ensemble", type=float, default=0.01, help="temporal ensembling weight m")
+    ap.add_argument(
+        "--hold", nargs="*", default=[], metavar="OBJECT",
+        help="also a row with these objects held where the trial's first read-out placed them "
+        "(RegressionPolicy.hold_objects), e.g. cup_blue",
+    )  # fmt: skip
     ap.add_argument("--results", type=Path, default=None, help="write <results>.md / .json")
+    ap.add_argument("--reuse", action="store_true", help="rows whose report exists are read, not rerun")
     args = ap.parse_args()
 
     from workflows.evaluate import EvalConfig, evaluate
@@ -86,28 +120,36 @@ def main() -> None:
                      ensemble=args.ensemble, image_size=128, video_trials=1)  # fmt: skip
     rows, watch = [], {}
 
-    def own(rig: SimRig) -> RegressionEvalPolicy:
-        watch["policy"] = _ReadoutWatch(args.run, rig)
+    def own(rig: SimRig) -> EvalPolicy:
+        watch["policy"] = _ReadoutWatch(_trained(args.run), rig)
         return watch["policy"]
 
-    for label, make in (
-        ("own read-out", own),
-        ("true positions", lambda rig: RegressionEvalPolicy(args.run, rig)),
-    ):
-        report_dir = args.out / label.replace(" ", "_")
-        summ = evaluate(make, report_dir, cfg).to_json()["summary"]
+    def held(rig: SimRig) -> EvalPolicy:
+        names = list(rig.object_poses())  # the recorded order
+        unknown = sorted(set(args.hold) - set(names))
+        if unknown:
+            raise SystemExit(f"--hold {unknown}: the task's objects are {names}")
+        return _trained(args.run, hold=tuple(names.index(n) for n in args.hold))
+
+    variants = [("own read-out", own)]
+    if args.hold:
+        variants.append((f"own read-out, {' '.join(args.hold)} held", held))
+    variants.append(("true positions", lambda rig: _trained(args.run, oracle=rig)))
+    readout = None
+    for label, make in variants:
+        report_dir = args.out / label.replace(" ", "_").replace(",", "")
+        if args.reuse and (report_dir / "report.json").is_file():
+            summ = json.loads((report_dir / "report.json").read_text())["summary"]
+        else:
+            summ = evaluate(make, report_dir, cfg).to_json()["summary"]
+        if make is own:
+            saved = report_dir / "readout_error.json"
+            if "policy" in watch:
+                saved.write_text(json.dumps(_readout_stats(watch["policy"].errors), indent=2) + "\n")
+            readout = json.loads(saved.read_text()) if saved.is_file() else None  # a reused report
         offsets = _closest_offsets(report_dir)
         rows.append({"objects": label, **summ, "closest_offset_cm_mean": float(np.nanmean(offsets))})
         print(f"[oracle] {label}: {summ}", flush=True)
-    errors = {k: np.asarray(v) for k, v in watch["policy"].errors.items() if v}
-    readout = {
-        k: {
-            "calls": len(v),
-            "mean_cm": v.mean(0).round(3).tolist(),
-            "p90_cm": np.percentile(v, 90, 0).round(3).tolist(),
-        }
-        for k, v in errors.items()
-    }
     result = {
         "command": "python -m benchmarks.bench_readout_oracle " + shlex.join(sys.argv[1:]),
         "machine": summary(),
@@ -124,7 +166,7 @@ def main() -> None:
 
 def _markdown(result: dict, args) -> str:
     lines = [
-        f"# Perception or control: the regression head with its read-out and with the true positions, "
+        f"# Perception or control: a run with its object read-out and with the true positions, "
         f"on `{args.task}` (simulation)",
         "",
         f"Machine: {result['machine']}.",
@@ -158,7 +200,9 @@ def _markdown(result: dict, args) -> str:
         "|---|---|---|---|---|",
     ]
     names = {"all": "every call", "lifted": f"first object lifted > {100 * LIFTED_M:.0f} cm"}
-    for k, v in result["readout_error"].items():
+    if result["readout_error"] is None:
+        lines.append("| not recorded: the own read-out row's report was reused | | | | |")
+    for k, v in (result["readout_error"] or {}).items():
         cells = [f"{m:.2f} ({p:.2f})" for m, p in zip(v["mean_cm"], v["p90_cm"], strict=True)]
         lines.append(f"| {names[k]} | {v['calls']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -27,6 +27,7 @@ from torch import nn
 from lima.batching import CONSTANT_STD
 from lima.configuration_lima import LimaConfig
 from lima.dit import TimestepEmbedder
+from lima.held_objects import merge_placed
 from lima.latent_layout import DREAMER_SLOTS, REFINER_SLOTS
 from robots.errors import ConfigError
 
@@ -101,20 +102,30 @@ class ChunkRefiner(nn.Module):
             return x0, context.objects
         return x0
 
-    def context(self, z_given: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor) -> ChunkContext:
+    def context(
+        self,
+        z_given: torch.Tensor,
+        z_int: torch.Tensor,
+        state: torch.Tensor,
+        objects: torch.Tensor | None = None,
+    ) -> ChunkContext:
         """What the prediction reads besides the noisy chunk: the current views of ``z_given`` (a
         Refiner-layout latent whose view slots are the observation), Z_int's imagined views and the
-        state. It is the same at every bridge step, so the sampler computes it once (:meth:`sampler`)."""
+        state. It is the same at every bridge step, so the sampler computes it once (:meth:`sampler`).
+        ``objects`` (B, object_dims) metres replace the read-out's placing where not NaN
+        (:mod:`lima.held_objects`); the context's ``objects`` stays the read-out's own."""
         views = [z_given[:, :, i] for i in _CURRENT]  # 3 x (B, C, h, w)
         if self.config.future_visual_intent:
             views += [z_int[:, :, i] for i in _IMAGINED]
         f = self.view_proj(self.conv(torch.cat(views, dim=1)).flatten(1))  # (B, 6 C, h, w) -> (B, hidden)
         parts = [f, self.state(state)]
-        objects = None
+        read = None
         if self.config.object_dims:
-            objects = self.object_readout(f)  # (B, 3 n) normalized
-            parts.append(self.object_embed(objects))
-        return ChunkContext(torch.cat(parts, dim=-1), objects)
+            read = self.object_readout(f)  # (B, 3 n) normalized
+            parts.append(self.object_embed(merge_placed(read, objects, self.object_mean, self.object_std)))
+        elif objects is not None:
+            raise ConfigError("objects were given to a Refiner without an object read-out (object_aux = 0)")
+        return ChunkContext(torch.cat(parts, dim=-1), read)
 
     def predict(self, context: ChunkContext, z_t: torch.Tensor, t: torch.Tensor, z_int: torch.Tensor):
         """The x0 prediction (Refiner layout) from z_t's noisy chunk at bridge time t (B,)."""
@@ -130,10 +141,15 @@ class ChunkRefiner(nn.Module):
         return x0
 
     def sampler(
-        self, z_given: torch.Tensor, z_int: torch.Tensor, state: torch.Tensor
-    ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-        """``(z_t, t) -> x0``, as :meth:`forward` with these inputs, for a sampler whose view slots and
-        intent stay fixed over its steps: the views' features are computed once, not at every step
-        (a 10-step bridge at one observation: 85 against 94 ms on this CPU)."""
-        context = self.context(z_given, z_int, state)
-        return lambda z_t, t: self.predict(context, z_t, t, z_int)
+        self,
+        z_given: torch.Tensor,
+        z_int: torch.Tensor,
+        state: torch.Tensor,
+        objects: torch.Tensor | None = None,
+    ) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch.Tensor], torch.Tensor | None]:
+        """(``(z_t, t) -> x0``, as :meth:`forward` with these inputs, for a sampler whose view slots and
+        intent stay fixed over its steps; the read-out's placing, normalized, or None): the views'
+        features are computed once, not at every step (a 10-step bridge at one observation: 85 against
+        94 ms on this CPU). ``objects`` as for :meth:`context`."""
+        context = self.context(z_given, z_int, state, objects)
+        return (lambda z_t, t: self.predict(context, z_t, t, z_int)), context.objects

@@ -277,19 +277,27 @@ class LimaModel(nn.Module):
         lag: torch.Tensor | None = None,
         offset: torch.Tensor | None = None,
         velocity: torch.Tensor | None = None,
-    ) -> torch.Tensor:
+        objects: torch.Tensor | None = None,
+        return_objects: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """The execution latent (Refiner layout): the bridge from X1, or an ablation's sampler; ``lag``
         (B,) is the intent's age in control steps (None: fresh), ``offset`` (B, 56) re-refers a relative
         prior to the current state (:meth:`LimaProcessor.bridge_prior`); ``velocity`` (B, 56) normalized,
-        for a Refiner with ``velocity_input``."""
+        for a Refiner with ``velocity_input``. A chunk Refiner with an object read-out: ``objects``
+        (B, object_dims) metres replace its placing where not NaN (:mod:`lima.held_objects`), and
+        ``return_objects`` returns (latent, what the read-out placed, metres)."""
         c = self.config
+        readout = isinstance(self.refiner, ChunkRefiner) and c.object_dims
+        if (objects is not None or return_objects) and not readout:
+            raise ConfigError("objects are read and handed in by a chunk Refiner with object_aux only")
         state = self.refiner_state(state, velocity)
         steps = steps or c.bridge.sampling_steps
         x1 = self.processor.bridge_prior(z_int, views, lag, offset)
         r = _mask(REFINE_TARGET, x1)
 
+        read = None
         if isinstance(self.refiner, ChunkRefiner):  # its view features once for all the steps
-            net = self.refiner.sampler(x1, z_int, state)
+            net, read = self.refiner.sampler(x1, z_int, state, objects)
         else:
 
             def net(x, t):
@@ -298,8 +306,13 @@ class LimaModel(nn.Module):
         def predict(x_t, t):
             return torch.where(r, net(torch.where(r, x_t, x1), t), x1)
 
+        def answer(z: torch.Tensor):
+            if not return_objects:
+                return z
+            return z, read * self.refiner.object_std + self.refiner.object_mean
+
         if c.refiner_prior == "bridge" and c.objective == "bridge":
-            return self.bridge.sample(x1, predict, steps, generator)
+            return answer(self.bridge.sample(x1, predict, steps, generator))
         # ablations: a straight path x_t = (1 - t) x0 + t src from src = Gaussian noise (cross-attention
         # variant) or src = X1 (flow matching), integrated deterministically with x0 prediction
         if c.objective == "flow_matching":
@@ -311,4 +324,4 @@ class LimaModel(nn.Module):
         for t, s_ in itertools.pairwise(ts):
             x0_hat = predict(x, torch.full((b,), float(t), device=x.device))
             x = x0_hat + (float(s_) / float(t)) * (x - x0_hat)  # stays on the path through x0_hat
-        return x
+        return answer(x)

@@ -34,6 +34,7 @@ from lima.augment import random_latent_shift
 from lima.batching import CONSTANT_STD
 from lima.configuration_regression import RegressionConfig
 from lima.dit import TimestepEmbedder
+from lima.held_objects import merge_placed
 from lima.spatial_softmax import SpatialSoftmax
 from lima.tokenizers import ConvAutoencoder
 from robots.errors import ConfigError
@@ -117,9 +118,9 @@ class LatentRegressionModel(nn.Module):
     ) -> torch.Tensor:
         """(B, K, 56) normalized chunk from the views' latents (camera order as given), the state and,
         with ``velocity_input``, the normalized joint velocities; with flow matching one sample, drawn
-        with ``generator``. ``objects`` (B, 3 n) in metres, the read-out's layout, replaces what the
-        read-out places: handing the head the simulator's positions measures how much of its error
-        is perception."""
+        with ``generator``. ``objects`` (B, object_dims) in metres, the read-out's layout, replaces what
+        the read-out places wherever it is not NaN (:mod:`lima.held_objects`; handing the head the
+        simulator's positions measures how much of its error is perception)."""
         cond, _ = self._condition(views, state, velocity, objects=objects)
         if self.config.objective == "l1":
             return self._chunk(self.head(cond))
@@ -143,7 +144,7 @@ class LatentRegressionModel(nn.Module):
         self, views, state, velocity=None, generator=None, objects=None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(the MLP's input from the views, state and read-out (B, width), the read-out or None);
-        ``objects`` (metres) given, the MLP gets them in place of the read-out."""
+        ``objects`` (metres) given, the MLP gets them in place of the read-out where not NaN."""
         if len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         if self.config.velocity_input:
@@ -165,8 +166,7 @@ class LatentRegressionModel(nn.Module):
         read = None
         if self.config.object_dims:
             read = self.object_readout(f)  # (B, 3 n) normalized
-            placed = read if objects is None else (objects - self.object_mean) / self.object_std
-            parts.append(self.object_embed(placed))
+            parts.append(self.object_embed(merge_placed(read, objects, self.object_mean, self.object_std)))
         elif objects is not None:
             raise ConfigError("objects were given to a head without an object read-out (object_aux = 0)")
         return torch.cat(parts, dim=-1), read

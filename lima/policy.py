@@ -18,6 +18,7 @@ import torch
 from lima.batching import intent_offset
 from lima.checkpoint import load_model
 from lima.chunk_blend import ChunkBlender
+from lima.held_objects import HeldObjects, readout_layout
 from lima.intent_lag import lag_steps
 from lima.observation import encode_observation, saved_velocity_stats
 from lima.runtime import CPU_THREADS, AsyncRuntime, RuntimeThreads
@@ -60,6 +61,25 @@ class Policy:
             raise ConfigError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
         self.blender = ChunkBlender(blend_steps, self.fps)
+        # a chunk Refiner's object read-out: objects kept where a trial first placed them
+        # (lima.held_objects), and with keep_readout what it placed at the last call (metres)
+        self.held = HeldObjects((), self.config.object_dims, self.config.object_offsets)
+        self.keep_readout = False
+        self.last_readout: np.ndarray | None = None
+
+    @property
+    def hold_objects(self) -> tuple[int, ...]:
+        """Objects (indices in the recorded order) whose first read-out of a trial is kept for it."""
+        return self.held.hold
+
+    @hold_objects.setter
+    def hold_objects(self, hold) -> None:
+        held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)
+        if held and self.config.refiner_arch != "chunk_mlp":
+            raise ConfigError(
+                "held objects need the chunk Refiner's object read-out (refiner_arch chunk_mlp)"
+            )
+        self.held = held
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:
@@ -73,6 +93,7 @@ class Policy:
         self.generator = torch.Generator().manual_seed(seed)
         self.blender.reset()
         self.lag_clipped = 0
+        self.held.reset()
 
     # --- runtime callbacks -------------------------------------------------------------------------
     def _dream(self, obs: dict) -> torch.Tensor:
@@ -91,15 +112,33 @@ class Policy:
                 offset = torch.from_numpy(
                     intent_offset(src["q"].numpy(), obs["q"].numpy(), std)[None]
                 ).float()
+        objects, q = obs.get("objects"), obs["q"].numpy()
+        if objects is None and self.held and self.held.positions is not None:
+            objects = torch.from_numpy(self.held.layout(q))
+        reads = self.keep_readout or (self.held and self.held.positions is None) or objects is not None
         z = self.model.refine(z_int, obs["views"], obs["state"], self.generator, lag=lag, offset=offset,
-                              velocity=obs.get("velocity"))  # fmt: skip
+                              velocity=obs.get("velocity"), objects=objects,
+                              return_objects=bool(reads))  # fmt: skip
+        if reads:
+            z, read = z
+            read = read[0].numpy()
+            if self.held and self.held.positions is None:  # the trial's first call: nothing covers them
+                self.held.remember(read)
+            self.last_readout = read.astype(np.float64)
         chunk = self.model.processor.unnormalize(self.model.processor.read_chunk(z))[0]  # (K, 56)
         return chunk + obs["q"] if self.config.relative_actions else chunk
 
     # --- public --------------------------------------------------------------------------------------
     @torch.no_grad()
-    def act(self, observation) -> np.ndarray:
+    def act(self, observation, objects: np.ndarray | None = None) -> np.ndarray:
+        """(K, 56) joint targets. ``objects``: (3 n,) the task objects' positions (metres, world frame,
+        in the recorded order) given to a chunk Refiner with a read-out in place of its placing."""
         obs = encode_observation(self, observation)
+        if objects is not None:
+            c = self.config
+            obs["objects"] = torch.from_numpy(
+                readout_layout(objects, obs["q"].numpy(), c.object_dims, c.object_offsets)
+            )
         chunk = self.runtime.step(obs).numpy().astype(np.float64)
         return self.blender(chunk, obs["time"])
 

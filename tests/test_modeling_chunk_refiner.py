@@ -126,7 +126,8 @@ def test_its_sampler_predicts_as_forward_with_the_views_read_once():
     given, z_int, state = torch.randn(shape), torch.randn(shape), torch.randn(2, 56)
     calls = []
     hook = refiner.conv.register_forward_hook(lambda *a: calls.append(1))
-    predict = refiner.sampler(given, z_int, state)
+    predict, read = refiner.sampler(given, z_int, state)
+    assert read.shape == (2, 6)  # the read-out's placing, once
     for t in (1.0, 0.5, 0.1):  # bridge states that differ from ``given`` only in the action slots
         z_t = given.clone()
         model.processor.write_chunk(z_t, torch.randn(2, cfg.chunk, 56))
@@ -134,3 +135,32 @@ def test_its_sampler_predicts_as_forward_with_the_views_read_once():
         assert torch.allclose(predict(z_t, tt), refiner(z_t, tt, z_int, state), atol=1e-6)
     hook.remove()
     assert len(calls) == 1 + 3  # the sampler's views once, then forward's once a call; predict's none
+
+
+def test_objects_handed_to_refine_replace_the_read_outs_placing_where_given():
+    torch.manual_seed(0)
+    model = _model(object_aux=1.0, object_dims=6).eval()
+    cfg = model.config
+    batch = _batch(1, cfg, torch.Generator().manual_seed(1))
+    shape = (1, cfg.latent_channels, 8, cfg.latent_hw, cfg.latent_hw)
+    z_int = torch.randn(shape, generator=torch.Generator().manual_seed(4))
+
+    def refined(objects=None):
+        return model.refine(z_int, batch["latents"], batch["state"], torch.Generator().manual_seed(5),
+                            objects=objects, return_objects=True)  # fmt: skip
+
+    own, read = refined()
+    assert read.shape == (1, 6)  # metres: two objects' xyz
+    nan = torch.full((1, 6), float("nan"))
+    assert torch.equal(refined(nan)[0], own)  # NaN: the read-out's own placing stands
+    assert torch.allclose(refined(read)[0], own, atol=1e-5)  # its own placing handed back
+    moved = read.clone()
+    moved[0, 3:] += 0.05  # the second object only
+    other, read_again = refined(moved)
+    assert not torch.allclose(other, own, atol=1e-5)
+    assert torch.equal(read_again, read)  # what comes back is what the read-out placed
+    with pytest.raises(ConfigError, match="objects of shape"):
+        refined(torch.zeros(1, 3))
+    plain = _model()
+    with pytest.raises(ConfigError, match="chunk Refiner with object_aux only"):
+        plain.refine(z_int, batch["latents"], batch["state"], return_objects=True)

@@ -116,8 +116,7 @@ def test_held_objects_stay_where_the_trials_first_read_out_placed_them(runs, rig
         policy.reset("stack the cups", seed=0)  # a new trial places them afresh
         fresh = policy.act(later)
         assert np.array_equal(fresh, policy.act(later, objects=policy.last_readout[:6]))
-        policy.hold_objects = (2,)
-        with pytest.raises(ConfigError, match=r"hold_objects \[2\] name no object: the read-out places 2"):
-            policy.act(later)
+        with pytest.raises(ConfigError, match=r"held objects \[2\] name no object: the read-out places 2"):
+            policy.hold_objects = (2,)
     finally:
         policy.close()

@@ -29,12 +29,24 @@ from workflows.eval_policy import EvalPolicy
 
 
 class _TrainedRunPolicy(EvalPolicy):
-    """A ``lima train`` run's policy (``self.policy``: ``reset / act / close``) behind this interface."""
+    """A ``lima train`` run's policy (``self.policy``: ``reset / act / close``) behind this interface.
+
+    For a run with an object read-out (``object_aux``), ``oracle`` is the simulated rig whose task
+    objects' true positions the model gets at every call in place of its read-out's placing. That is
+    not a policy to deploy: it measures how much of the closed-loop error is perception, on the same
+    trained model. ``hold``: the objects (indices in the recorded order) whose first placing of a trial
+    is kept for the trial (``hold_objects``, :mod:`lima.held_objects`)."""
 
     policy: Any
+    oracle: SimRig | None = None
 
-    def _adopt(self, run: Path, policy, name: str) -> None:
-        self.run, self.policy, self.name = run, policy, name
+    def _adopt(self, run: Path, policy, name: str, oracle: SimRig | None = None, hold=()) -> None:
+        if (oracle is not None or hold) and not getattr(policy.config, "object_dims", 0):
+            policy.close()
+            raise ConfigError(f"{run}: the oracle and hold replace an object read-out, and this run has none")
+        policy.hold_objects = tuple(hold)
+        how = " (true object positions)" if oracle else (f" (objects {list(hold)} held)" if hold else "")
+        self.run, self.policy, self.name, self.oracle = run, policy, name + how, oracle
         self.cameras = policy.cameras
         self.chunk = policy.config.chunk
 
@@ -42,7 +54,10 @@ class _TrainedRunPolicy(EvalPolicy):
         self.policy.reset(instruction, seed=seed)
 
     def act(self, observation) -> np.ndarray:
-        return self.policy.act(observation)
+        if self.oracle is None:
+            return self.policy.act(observation)
+        poses = self.oracle.object_poses()  # the order the recorder writes /frames/object_poses in
+        return self.policy.act(observation, objects=np.concatenate([p[:3] for p in poses.values()]))
 
     def close(self) -> None:
         self.policy.close()
@@ -57,6 +72,8 @@ class LimaEvalPolicy(_TrainedRunPolicy):
         blend_steps: int = 4,
         sampling_noise: float | None = None,
         asynchronous: bool | None = None,
+        oracle: SimRig | None = None,
+        hold: tuple[int, ...] = (),
     ):
         from lima.policy import Policy
 
@@ -66,7 +83,8 @@ class LimaEvalPolicy(_TrainedRunPolicy):
         )
         overrides = [f"sampling_noise={sampling_noise:g}"] if sampling_noise is not None else []
         overrides += [] if asynchronous is None else [f"asynchronous={asynchronous}"]
-        self._adopt(run, policy, f"lima:{run.name}" + (f" ({', '.join(overrides)})" if overrides else ""))
+        name = f"lima:{run.name}" + (f" ({', '.join(overrides)})" if overrides else "")
+        self._adopt(run, policy, name, oracle, hold)
 
     def timing(self) -> dict[str, float]:
         st = self.policy.runtime.stats
@@ -84,34 +102,14 @@ class LimaEvalPolicy(_TrainedRunPolicy):
 
 
 class RegressionEvalPolicy(_TrainedRunPolicy):
-    """A trained regression-baseline run (``lima train --preset regression``).
-
-    ``oracle``: the simulated rig whose task objects' true positions the head gets at every call in
-    place of its read-out's (a head trained with ``object_aux``). Not a policy for deployment: it
-    measures how much of the closed-loop error is perception, on the same trained head. ``hold``: the
-    objects (indices in the recorded order) whose first read-out of a trial is kept for the trial
-    (:class:`~lima.policy_regression.RegressionPolicy`'s ``hold_objects``)."""
+    """A trained regression-baseline run (``lima train --preset regression``); ``oracle`` and ``hold``
+    as for every trained run (:class:`_TrainedRunPolicy`)."""
 
     def __init__(self, run: str | Path, oracle: SimRig | None = None, hold: tuple[int, ...] = ()):
         from lima.policy import load_policy
 
         run = Path(run)
-        policy = load_policy(run)
-        if (oracle is not None or hold) and not getattr(policy.config, "object_dims", 0):
-            policy.close()
-            raise ConfigError(
-                f"{run}: the oracle and hold replace an object read-out, and this head has none"
-            )
-        self.oracle = oracle
-        policy.hold_objects = tuple(hold)
-        how = " (true object positions)" if oracle else (f" (objects {list(hold)} held)" if hold else "")
-        self._adopt(run, policy, f"regression:{run.name}{how}")
-
-    def act(self, observation) -> np.ndarray:
-        if self.oracle is None:
-            return self.policy.act(observation)
-        poses = self.oracle.object_poses()  # the order the recorder writes /frames/object_poses in
-        return self.policy.act(observation, objects=np.concatenate([p[:3] for p in poses.values()]))
+        self._adopt(run, load_policy(run), f"regression:{run.name}", oracle, hold)
 
     def timing(self) -> dict[str, float]:
         s = self.policy.inference_s
