@@ -4,10 +4,12 @@ something on them, as Stack Cup's blue cup does.
 An object read-out (``object_aux``: the regression head's, the chunk Refiner's) places the task objects
 from the current views at every call. Once the carried cup is over the blue one, the cup and the hand
 hide the blue cup from the cameras and the read-out's placing of it drifts: in closed loop its error
-there was about a centimetre, against 0.2 cm while nothing covered it, and P2 allows 1.5 cm
-(``benchmarks/results/readout_oracle_stack_cup.md``). Such an object's first placing in a trial, made
-while nothing covers it, is the better estimate for the rest of the trial. Its offsets to the right
-wrist (``object_offsets``) then follow the wrist by forward kinematics of the measured q.
+while the red cup was lifted averaged 1.8 cm (2-3.7 cm in a trial traced frame by frame, 0.1-0.3 cm
+before), and P2 allows 1.5 cm (``benchmarks/results/readout_oracle_stack_cup.md``). Such an object's
+first placing in a trial, made while nothing covers it, is then the better estimate. Its offsets to the
+right wrist (``object_offsets``) follow the wrist by forward kinematics of the measured q. Measured on
+Stack Cup, holding the blue cup did not lift success beyond noise (7/20 against 6/20), so nothing holds
+by default.
 
 The positions handed to a model are in the read-out's layout (metres), NaN where the read-out's own
 placing stands (:func:`merge_placed`).
