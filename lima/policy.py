@@ -74,12 +74,8 @@ class Policy:
 
     @hold_objects.setter
     def hold_objects(self, hold) -> None:
-        held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)
-        if held and self.config.refiner_arch != "chunk_mlp":
-            raise ConfigError(
-                "held objects need the chunk Refiner's object read-out (refiner_arch chunk_mlp)"
-            )
-        self.held = held
+        # only the chunk Refiner has a read-out (object_aux needs refiner_arch "chunk_mlp")
+        self.held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:

@@ -99,14 +99,17 @@ def test_a_full_transmit_queue_is_waited_out_not_fatal():
     host, peer = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
     node = MitActuatorNode(peer, {i: MitRanges() for i in range(1, 23)}).start()
     try:
-        tx = BoundedTxBus(host, txqueuelen=10)
+        # the queue drains at 10 kbit/s (13 ms a frame), not 1 Mbit/s: at 130 us a frame a host slower
+        # than one send per 130 us never fills it (a full suite here once sent 44 with tx_full 0)
+        tx = BoundedTxBus(host, txqueuelen=10, bitrate=10_000)
         with pytest.raises(can.CanOperationError, match="No buffer space"):  # the fake refuses as the kernel
             for i in range(1, 23):
                 tx.send(can.Message(arbitration_id=i, data=b"\xff" * 8, is_extended_id=False))
         time.sleep(0.01)
         while host.recv(timeout=0.01) is not None:  # the replies to those frames
             pass
-        mb = MitMotorBus(tx, {f"m{i}": MitMotor(i) for i in range(1, 23)}, reply_timeout_s=0.05)
+        # a send waits out a full queue until the reply timeout: long enough for frames 13 ms apart
+        mb = MitMotorBus(tx, {f"m{i}": MitMotor(i) for i in range(1, 23)}, reply_timeout_s=1.0)
         mb.enable()
         out = mb.positions(**{f"m{i}": 0.1 for i in range(1, 23)})
         assert all(s is not None for s in out.values()) and mb.counters.send_errors == 0
