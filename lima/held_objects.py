@@ -23,7 +23,7 @@ import torch
 from lima.object_targets import readout_targets
 from robots.errors import ConfigError
 
-__all__ = ["HeldObjects", "merge_placed", "readout_layout"]
+__all__ = ["HeldObjects", "ReadoutHolds", "merge_placed", "readout_layout"]
 
 
 def merge_placed(read: torch.Tensor, objects: torch.Tensor | None, mean, std) -> torch.Tensor:
@@ -101,3 +101,25 @@ class HeldObjects:
             for start in (0, 3 * n) if self.offsets else (0,):
                 out[start + 3 * i : start + 3 * i + 3] = full[start + 3 * i : start + 3 * i + 3]
         return out[None]
+
+
+class ReadoutHolds:
+    """What a policy with an object read-out offers besides acting (both :class:`~lima.policy.Policy`
+    and :class:`~lima.policy_regression.RegressionPolicy`): ``hold_objects``, and with ``keep_readout``
+    the read-out's placing of the last call in ``last_readout`` (metres). Needs ``self.config``."""
+
+    config: object
+
+    def _init_readout(self) -> None:
+        self.held = HeldObjects((), self.config.object_dims, self.config.object_offsets)
+        self.keep_readout = False
+        self.last_readout: np.ndarray | None = None
+
+    @property
+    def hold_objects(self) -> tuple[int, ...]:
+        """Objects (indices in the recorded order) whose first read-out of a trial is kept for it."""
+        return self.held.hold
+
+    @hold_objects.setter
+    def hold_objects(self, hold) -> None:
+        self.held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)

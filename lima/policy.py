@@ -18,14 +18,14 @@ import torch
 from lima.batching import intent_offset
 from lima.checkpoint import load_model
 from lima.chunk_blend import ChunkBlender
-from lima.held_objects import HeldObjects, readout_layout
+from lima.held_objects import ReadoutHolds, readout_layout
 from lima.intent_lag import lag_steps
 from lima.observation import encode_observation, saved_velocity_stats
 from lima.runtime import CPU_THREADS, AsyncRuntime, RuntimeThreads
 from robots.errors import ConfigError
 
 
-class Policy:
+class Policy(ReadoutHolds):
     def __init__(
         self,
         model,
@@ -61,21 +61,7 @@ class Policy:
             raise ConfigError("run has LimaConfig.intent_lag but no saved 'fps' to measure intent ages with")
         self.lag_clipped = 0  # Refiner calls whose intent was older than LimaConfig.intent_lag (clipped)
         self.blender = ChunkBlender(blend_steps, self.fps)
-        # a chunk Refiner's object read-out: objects kept where a trial first placed them
-        # (lima.held_objects), and with keep_readout what it placed at the last call (metres)
-        self.held = HeldObjects((), self.config.object_dims, self.config.object_offsets)
-        self.keep_readout = False
-        self.last_readout: np.ndarray | None = None
-
-    @property
-    def hold_objects(self) -> tuple[int, ...]:
-        """Objects (indices in the recorded order) whose first read-out of a trial is kept for it."""
-        return self.held.hold
-
-    @hold_objects.setter
-    def hold_objects(self, hold) -> None:
-        # only the chunk Refiner has a read-out (object_aux needs refiner_arch "chunk_mlp")
-        self.held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)
+        self._init_readout()  # a chunk Refiner's object read-out: held objects, keep_readout
 
     @classmethod
     def load(cls, run: str | Path, instruction: str | None = None, **kw) -> Policy:

@@ -20,13 +20,13 @@ import time
 import numpy as np
 import torch
 
-from lima.held_objects import HeldObjects, readout_layout
+from lima.held_objects import ReadoutHolds, readout_layout
 from lima.observation import encode_observation, saved_velocity_stats
 
 __all__ = ["RegressionPolicy"]
 
 
-class RegressionPolicy:
+class RegressionPolicy(ReadoutHolds):
     def __init__(self, model, state: dict, instruction: str | None = None):
         self.model, self.state_info = model, state
         self.config = model.config
@@ -37,18 +37,7 @@ class RegressionPolicy:
         self.instruction = instruction or ""
         self.inference_s: list[float] = []
         self.generator = torch.Generator().manual_seed(0)
-        self.keep_readout = False  # True: each act also stores the read-out's positions (metres)
-        self.last_readout: np.ndarray | None = None
-        self.held = HeldObjects((), self.config.object_dims, self.config.object_offsets)
-
-    @property
-    def hold_objects(self) -> tuple[int, ...]:
-        """Objects (indices in the recorded order) whose first read-out of a trial is kept for it."""
-        return self.held.hold
-
-    @hold_objects.setter
-    def hold_objects(self, hold) -> None:
-        self.held = HeldObjects(tuple(hold), self.config.object_dims, self.config.object_offsets)
+        self._init_readout()  # held objects, keep_readout / last_readout
 
     def reset(self, instruction: str | None = None, seed: int = 0) -> None:
         if instruction is not None:
