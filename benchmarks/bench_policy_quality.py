@@ -66,6 +66,10 @@ REGRESSION_VARIANTS = {
     "regression_objects": {"velocity_input": True, "object_aux": 1.0, "objects_only": True,
                            "object_offsets": True},
 }  # fmt: skip
+# and its MLP trained on the recorded positions with 3 mm of noise in place of the read-out (teacher
+# forcing, RegressionConfig.object_teacher), the read-out trained by its own loss alone
+REGRESSION_VARIANTS["regression_objects_teacher"] = {**REGRESSION_VARIANTS["regression_objects"],
+                                                     "object_teacher": 0.003}  # fmt: skip
 
 
 def _args() -> argparse.Namespace:

@@ -67,6 +67,13 @@ class RegressionConfig:
     # with object_aux: the read-out also places each object relative to the right wrist (world axes),
     # the offsets a placing chunk must close (lima/object_targets.py says why); no kinematics at run time
     object_offsets: bool = False
+    # with object_aux: teacher forcing of the read-out's path. In training the MLP gets the recorded
+    # positions (and offsets) with Gaussian noise of this std (metres) in place of the read-out, which
+    # then learns from its own loss alone; at run time it gets the read-out. Perception and control are
+    # then trained apart: a head trained on its own read-out learns to place from a read-out that errs by
+    # centimetres, and given the true positions it still lowered the cup 1.4-5 cm off in 8 of 20 trials
+    # (benchmarks/results/readout_oracle_stack_cup.md). 0: the MLP gets the read-out in training too.
+    object_teacher: float = 0.0
     object_dims: int = 0  # coordinates read out (3 per object, 6 with offsets); the trainer sets it
     # how the chunk is learned: "l1" regresses it (one chunk per observation: where demonstrations
     # answer "when" or "where" in more than one way it learns their median), "flow_matching" learns to
@@ -103,6 +110,8 @@ class RegressionConfig:
             bad("latent_shift", "must be >= 0")
         if self.object_aux < 0:
             bad("object_aux", "must be >= 0")
+        if not self.object_teacher >= 0:
+            bad("object_teacher", "must be >= 0 (a noise std, metres)")
         if self.object_dims < 0 or self.object_dims % 3:
             bad("object_dims", "must be a multiple of 3 (xyz per object)")
         if self.intent_lag != 0:
@@ -113,6 +122,8 @@ class RegressionConfig:
         """The inputs that need another one."""
         if self.objects_only and not self.object_aux > 0:
             bad("objects_only", "needs object_aux > 0 (the read-out it routes the views through)")
+        if self.object_teacher and not self.object_aux > 0:
+            bad("object_teacher", "needs object_aux > 0 (the read-out whose path it teaches)")
         if self.object_offsets and not self.object_aux > 0:
             bad("object_offsets", "needs object_aux > 0 (the read-out that places the offsets)")
         if self.velocity_input and not self.state_input:

@@ -9,7 +9,7 @@ state (B, 56) normalized [with ``velocity_input``: and the joint velocities (B, 
   --MLP--> (B, state_width) (zeros with ``state_input`` off)
 with ``object_aux``: (B, hidden) --linear--> (B, 3 n) the objects' normalized positions, trained against
 the recorded ones, --linear--> (B, state_width) into the MLP beside the others (``objects_only``: instead
-of the view features)
+of the view features; ``object_teacher``: in training the recorded positions with noise go in its place)
 with ``objective = "flow_matching"``: the noisy chunk x_t (B, K x M) --linear--> (B, hidden), plus the
 embedding of its time t, beside the others; the MLP then predicts the clean chunk x0 from it
 [all] --MLP--> (B, K x M): a chunk of the M joints that move in the data, normalized deltas to the
@@ -189,7 +189,14 @@ class LatentRegressionModel(nn.Module):
         views = batch["latents"]
         if self.config.latent_shift and self.training:
             views = random_latent_shift([views], self.config.latent_shift, generator)[0]
-        cond, objects = self._condition(views, batch["state"], batch.get("velocity"), generator)
+        teach = None
+        if self.config.object_teacher and self.training:
+            if "objects" not in batch:
+                raise ConfigError("object_teacher needs the episodes' recorded object positions")
+            recorded = batch["objects"]  # (B, object_dims) metres
+            noise = torch.randn(recorded.shape, generator=generator, device=recorded.device)
+            teach = recorded + self.config.object_teacher * noise
+        cond, objects = self._condition(views, batch["state"], batch.get("velocity"), generator, teach)
         target = batch["action"][..., self.moving]  # (B, K, M)
         pad = batch.get("action_is_pad")
         keep = torch.ones(target.shape[:2], device=target.device) if pad is None else (~pad).to(target.dtype)

@@ -120,3 +120,55 @@ def test_held_objects_stay_where_the_trials_first_read_out_placed_them(runs, rig
             policy.hold_objects = (2,)
     finally:
         policy.close()
+
+
+def _head(**overrides):
+    from lima.modeling_regression import LatentRegressionModel
+
+    cfg = RegressionConfig(
+        image_size=64, chunk=4, hidden=32, conv_width=8, object_aux=1.0, objects_only=True, object_dims=6,
+        velocity_input=False, **overrides,
+    )  # fmt: skip
+    return LatentRegressionModel(cfg, np.zeros(56), np.full(56, 0.1))
+
+
+def _batch(b: int = 4) -> dict:
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    return {
+        "latents": {cam: torch.randn(b, 16, 8, 8, generator=g) for cam in ("head", "left", "right")},
+        "state": torch.randn(b, 56, generator=g),
+        "action": torch.randn(b, 4, 56, generator=g),
+        "objects": torch.randn(b, 6, generator=g) * 0.1,
+    }
+
+
+def test_teacher_forcing_trains_the_read_out_on_its_own_loss_and_the_mlp_on_the_recorded_positions():
+    import torch
+
+    batch = _batch()
+    forced, own = _head(object_teacher=0.003), _head()
+    own.load_state_dict(forced.state_dict())
+    for model in (forced, own):
+        model.train()
+        model.zero_grad()
+        model.losses(batch, torch.Generator().manual_seed(1))["loss"].backward()
+        total = model.object_readout.weight.grad.clone()
+        model.zero_grad()  # the gradient of the read-out's own loss alone
+        read = model._condition(batch["latents"], batch["state"])[1]
+        target = (batch["objects"] - model.object_mean) / model.object_std
+        torch.nn.functional.l1_loss(read, target).backward()
+        model.own_grad = total, model.object_readout.weight.grad.clone()
+    assert torch.allclose(*forced.own_grad, atol=1e-7)  # the action loss does not reach the read-out
+    assert not torch.allclose(*own.own_grad, atol=1e-7)  # without teacher forcing it does
+    # the MLP saw the recorded positions (noise of 3 mm): handed in at eval, the same chunk within that noise
+    forced.eval()
+    with torch.no_grad():
+        truth = forced.predict(batch["latents"], batch["state"], objects=batch["objects"])
+        read = forced.predict(batch["latents"], batch["state"])
+    assert not torch.allclose(truth, read)
+    with pytest.raises(ConfigError, match="object_teacher"):
+        RegressionConfig(object_teacher=0.003)  # no read-out to teach
+    with pytest.raises(ConfigError, match="object_teacher"):
+        _head(object_teacher=-1.0)
