@@ -16,8 +16,10 @@ adds a row that needs no truth: the named objects stay where the trial's first r
 
 With its own read-out the rollout also records, at every call, how far the read-out's positions are from
 the truth (horizontal, cm): over all calls, and over the calls while the first object (the one the task
-moves: Stack Cup's red cup) is lifted more than 3 cm above where the trial started it. The relative error
-(first object minus second) is what placing one on the other depends on.
+moves: Stack Cup's red cup) is lifted more than 3 cm above where the trial started it, at each trial's
+first call (what a hold keeps) and over the approach: the second before the lifted first object first
+comes within 5 cm of the second one. The relative error (first object minus second) is what placing one
+on the other depends on.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import argparse
 import json
 import shlex
 import sys
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +38,11 @@ from workflows.eval_policies import LimaEvalPolicy, RegressionEvalPolicy
 from workflows.eval_policy import EvalPolicy
 
 LIFTED_M = 0.03  # the first object this far above its start: carried (or placed)
+# the approach: the calls before the carried object first comes this close (horizontally) to the other
+# one. The errors over every call are dominated by what follows a failure (a tipped or knocked cup, which
+# no demonstration shows); what placing depends on is the read-out while the cup is brought over.
+NEAR_M = 0.05
+APPROACH_CALLS = 30  # 1 s at 30 Hz with a chunk every step
 
 
 def _trained(run: Path, **kw):
@@ -51,12 +59,16 @@ class _ReadoutWatch(EvalPolicy):
     def __init__(self, inner, rig: SimRig):
         self.inner, self.rig, self.name = inner, rig, inner.name
         inner.policy.keep_readout = True
-        self.errors: dict[str, list[np.ndarray]] = {"all": [], "lifted": []}
+        self.errors: dict[str, list[np.ndarray]] = {"all": [], "lifted": [], "first": [], "approach": []}
         self._start_z: float | None = None
+        self._recent: deque[np.ndarray] = deque(maxlen=APPROACH_CALLS)
+        self._near = False
 
     def reset(self, seed: int, instruction: str) -> None:
         self.inner.reset(seed, instruction)
         self._start_z = None
+        self._recent.clear()
+        self._near = False
 
     def timing(self) -> dict[str, float]:
         return self.inner.timing()
@@ -68,15 +80,24 @@ class _ReadoutWatch(EvalPolicy):
         chunk = self.inner.act(observation)
         truth = np.stack([p[:3] for p in self.rig.object_poses().values()])  # (n, 3)
         read = self.inner.policy.last_readout[: truth.size].reshape(truth.shape)  # the positions, not offsets
-        if self._start_z is None:
+        first_call = self._start_z is None
+        if first_call:
             self._start_z = float(truth[0, 2])
         err = [np.hypot(*(read[i, :2] - truth[i, :2])) for i in range(len(truth))]
         if len(truth) >= 2:
             err.append(np.hypot(*((read[0, :2] - read[1, :2]) - (truth[0, :2] - truth[1, :2]))))
         row = 100 * np.asarray(err)  # cm
         self.errors["all"].append(row)
-        if truth[0, 2] - self._start_z > LIFTED_M:
+        if first_call:
+            self.errors["first"].append(row)
+        lifted = truth[0, 2] - self._start_z > LIFTED_M
+        if lifted:
             self.errors["lifted"].append(row)
+        self._recent.append(row)
+        near = len(truth) >= 2 and np.hypot(*(truth[0, :2] - truth[1, :2])) < NEAR_M
+        if lifted and near and not self._near:  # the first time it comes over the other: the approach
+            self._near = True
+            self.errors["approach"].extend(self._recent)
         return chunk
 
 
@@ -199,7 +220,13 @@ def _markdown(result: dict, args) -> str:
         "| calls | n | first object | second object | first minus second |",
         "|---|---|---|---|---|",
     ]
-    names = {"all": "every call", "lifted": f"first object lifted > {100 * LIFTED_M:.0f} cm"}
+    names = {
+        "all": "every call",
+        "lifted": f"first object lifted > {100 * LIFTED_M:.0f} cm",
+        "first": "each trial's first call",
+        "approach": f"the {APPROACH_CALLS} calls before the first object, lifted, first comes within "
+        f"{100 * NEAR_M:.0f} cm of the second",
+    }
     if result["readout_error"] is None:
         lines.append("| not recorded: the own read-out row's report was reused | | | | |")
     for k, v in (result["readout_error"] or {}).items():

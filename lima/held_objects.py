@@ -17,6 +17,8 @@ placing stands (:func:`merge_placed`).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 
@@ -37,6 +39,21 @@ def merge_placed(read: torch.Tensor, objects: torch.Tensor | None, mean, std) ->
     return torch.where(torch.isnan(given), read, given)
 
 
+_PER_THREAD = threading.local()
+
+
+def shared_wrists():
+    """This thread's :class:`robots.wrist_positions.WristPositions`: building one parses the rig's model
+    (about 0.7 s here) and its kinematics then take 0.15 ms, so a policy handed positions at every call
+    must not build one per call; one per thread, because its ``MjData`` is written on every call."""
+    wrists = getattr(_PER_THREAD, "wrists", None)
+    if wrists is None:
+        from robots.wrist_positions import WristPositions
+
+        wrists = _PER_THREAD.wrists = WristPositions()
+    return wrists
+
+
 def readout_layout(
     positions: np.ndarray, q: np.ndarray, object_dims: int, offsets: bool, wrists=None
 ) -> np.ndarray:
@@ -51,9 +68,7 @@ def readout_layout(
             f"the model reads {wants // 3} objects' positions ({wants} values), got {positions.shape[1]}"
         )
     if offsets and wrists is None:
-        from robots.wrist_positions import WristPositions
-
-        wrists = WristPositions()
+        wrists = shared_wrists()
     return readout_targets(positions, np.asarray(q, np.float32).reshape(1, -1), wrists if offsets else None)
 
 
@@ -73,7 +88,6 @@ class HeldObjects:
             )
         self.hold = tuple(hold)
         self.positions: np.ndarray | None = None  # (3 n,) metres: the trial's first placing
-        self._wrists = None
 
     def __bool__(self) -> bool:
         return bool(self.hold)
@@ -90,11 +104,7 @@ class HeldObjects:
         wrist of ``q``), NaN for the rest."""
         if self.positions is None:
             raise ConfigError("no placing remembered yet this trial (remember the first read-out)")
-        if self.offsets and self._wrists is None:
-            from robots.wrist_positions import WristPositions
-
-            self._wrists = WristPositions()
-        full = readout_layout(self.positions, q, self.object_dims, self.offsets, self._wrists)[0]
+        full = readout_layout(self.positions, q, self.object_dims, self.offsets)[0]
         out = np.full_like(full, np.nan)
         n = self.count
         for i in self.hold:

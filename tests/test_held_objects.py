@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from lima.configuration_lima import preset
-from lima.held_objects import HeldObjects, merge_placed, readout_layout
+from lima.held_objects import HeldObjects, merge_placed, readout_layout, shared_wrists
 from lima.policy import load_policy
 from lima.trainer import TrainConfig, train
 from robots.errors import ConfigError
@@ -16,6 +16,23 @@ from robots.layout import RIGHT_ARM
 from robots.sim_rig import SimRig
 from robots.wrist_positions import WristPositions
 from workflows.eval_policies import LimaEvalPolicy
+
+
+def test_the_wrists_kinematics_are_built_once_per_thread_and_layouts_agree_with_a_fresh_one():
+    import threading
+
+    here = shared_wrists()
+    assert shared_wrists() is here  # a policy handed positions at every call builds it once
+    other = []
+    t = threading.Thread(target=lambda: other.append(shared_wrists()))
+    t.start()
+    t.join()
+    assert other[0] is not here  # its MjData is written on every call: never shared across threads
+    q = np.zeros(56)
+    q[RIGHT_ARM] = [0.3, -1.0, 1.2, -1.5, -1.5, 0.2]
+    positions = np.array([0.4, -0.2, 0.0, 0.55, -0.1, 0.0])
+    fresh = readout_layout(positions, q, 12, offsets=True, wrists=WristPositions())
+    assert np.array_equal(readout_layout(positions, q, 12, offsets=True), fresh)
 
 
 def test_the_layout_holds_the_held_objects_and_their_offsets_to_the_wrist_of_q():
