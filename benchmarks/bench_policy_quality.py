@@ -58,6 +58,8 @@ VARIANTS = {
 # and without the random shift of the views: a shifted view moves the objects 8 px against the read-out's
 # targets and the proprioception (the regression head stacked 7/40 without it, 1/40 with)
 VARIANTS["lima_chunk_mlp_objects_noshift"] = {**VARIANTS["lima_chunk_mlp_objects"], "latent_shift": 0}
+# and the Refiner's MLP taught on the recorded positions with 3 mm of noise (LimaConfig.object_teacher)
+VARIANTS["lima_chunk_mlp_objects_teacher"] = {**VARIANTS["lima_chunk_mlp_objects"], "object_teacher": 0.003}
 # the regression head (the floor LiMA must beat), as preset, with the joint velocities as an input, and
 # with the views reaching its MLP only through that read-out of the objects and their wrist offsets
 REGRESSION_VARIANTS = {

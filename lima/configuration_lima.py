@@ -105,6 +105,10 @@ class LimaConfig:
     # with object_aux: the read-out also places each object relative to the right wrist (world axes),
     # the offsets a placing chunk must close (lima/object_targets.py)
     object_offsets: bool = False
+    # with object_aux: teacher forcing of the read-out's path, as RegressionConfig.object_teacher: in
+    # training the Refiner's MLP gets the recorded positions (and offsets) with Gaussian noise of this
+    # std (metres) in place of its read-out, which learns from its own loss alone. 0: off.
+    object_teacher: float = 0.0
     object_dims: int = 0  # coordinates read out (3 per object, 6 with offsets); the trainer sets it
     # AdamW peak learning rate for a model of this size (``TrainConfig.peak_lr = None`` takes it). The
     # paper's 1e-4 is for its 2B + 1B models; tiny learned half as fast at 1e-4 (Stack Cup, 2000 steps
@@ -204,6 +208,10 @@ class LimaConfig:
             bad("object_aux", "the object read-out is the chunk_mlp Refiner's (refiner_arch='chunk_mlp')")
         if self.object_offsets and not self.object_aux > 0:
             bad("object_offsets", "needs object_aux > 0 (the read-out that places the offsets)")
+        if not self.object_teacher >= 0:
+            bad("object_teacher", "must be >= 0 (a noise std, metres)")
+        if self.object_teacher and not self.object_aux > 0:
+            bad("object_teacher", "needs object_aux > 0 (the read-out whose path it teaches)")
         if self.object_dims < 0 or self.object_dims % 3:
             bad("object_dims", "must be a multiple of 3 (xyz per object)")
         slot = self.latent_channels * self.latent_hw**2

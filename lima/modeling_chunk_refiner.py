@@ -91,10 +91,12 @@ class ChunkRefiner(nn.Module):
         z_int: torch.Tensor,
         state: torch.Tensor,
         return_objects: bool = False,
+        objects: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """The x0 prediction (Refiner layout); with ``return_objects`` also the object read-out (B, 3 n),
-        normalized (a Refiner built with ``object_aux``)."""
-        context = self.context(z_t, z_int, state)
+        normalized (a Refiner built with ``object_aux``). ``objects`` as for :meth:`context` (teacher
+        forcing hands in the recorded positions)."""
+        context = self.context(z_t, z_int, state, objects)
         x0 = self.predict(context, z_t, t, z_int)
         if return_objects:
             if context.objects is None:

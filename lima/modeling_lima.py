@@ -182,7 +182,11 @@ class LimaModel(nn.Module):
                 raise ConfigError(
                     "object_aux needs the episodes' recorded object positions (batch 'objects')"
                 )
-            x0_hat, objects = self.refiner(x_t, tb, z_int, state, return_objects=True)
+            teach = None
+            if c.object_teacher and self.training:  # the MLP gets the recorded positions, with noise
+                noise = torch.randn(batch["objects"].shape, generator=generator, device=x0.device)
+                teach = batch["objects"] + c.object_teacher * noise  # (B, object_dims) metres
+            x0_hat, objects = self.refiner(x_t, tb, z_int, state, return_objects=True, objects=teach)
             target = (batch["objects"] - self.refiner.object_mean) / self.refiner.object_std
             object_loss = F.l1_loss(objects, target)
         else:

@@ -164,3 +164,26 @@ def test_objects_handed_to_refine_replace_the_read_outs_placing_where_given():
     plain = _model()
     with pytest.raises(ConfigError, match="chunk Refiner with object_aux only"):
         plain.refine(z_int, batch["latents"], batch["state"], return_objects=True)
+
+
+def test_teacher_forcing_keeps_the_action_loss_off_the_read_out():
+    """``object_teacher``: the Refiner's MLP gets the recorded positions (with noise), so the read-out's
+    gradient is its own loss's alone and does not change with the actions."""
+
+    def readout_grad(model, batch) -> torch.Tensor:
+        model.train()
+        model.zero_grad()
+        model.losses(batch, torch.Generator().manual_seed(2))["loss"].backward()
+        return model.refiner.object_readout.weight.grad.clone()
+
+    cfg_kw = dict(object_aux=1.0, object_dims=6, latent_shift=0, intent_lag=0)
+    batch = _batch(4, _model(**cfg_kw).config, torch.Generator().manual_seed(1))
+    batch["objects"] = torch.randn(4, 6, generator=torch.Generator().manual_seed(3)) * 0.1
+    other = dict(batch, action=batch["action"] + 1.0)  # the same views and objects, other actions
+    for teacher, same in ((0.003, True), (0.0, False)):
+        torch.manual_seed(0)
+        model = _model(object_teacher=teacher, **cfg_kw)
+        a, b = readout_grad(model, batch), readout_grad(model, other)
+        assert torch.allclose(a, b, atol=1e-7) is same, teacher
+    with pytest.raises(ConfigError, match="object_teacher"):
+        _model(object_teacher=0.003)  # no read-out to teach
