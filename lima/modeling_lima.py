@@ -31,6 +31,7 @@ from lima.latent_layout import CAMERA_SLOTS, DREAMER_SLOTS, REFINER_SLOTS
 from lima.modeling_chunk_refiner import ChunkRefiner
 from lima.modeling_dreamer import FutureDreamer
 from lima.modeling_refiner import MotionRefiner
+from lima.object_targets import taught_objects
 from lima.processor_lima import LimaProcessor
 from lima.tokenizers import ConvAutoencoder, LearnedTextEncoder
 from robots.errors import ConfigError
@@ -184,8 +185,7 @@ class LimaModel(nn.Module):
                 )
             teach = None
             if c.object_teacher and self.training:  # the MLP gets the recorded positions, with noise
-                noise = torch.randn(batch["objects"].shape, generator=generator, device=x0.device)
-                teach = batch["objects"] + c.object_teacher * noise  # (B, object_dims) metres
+                teach = taught_objects(batch["objects"], c.object_teacher, generator)
             x0_hat, objects = self.refiner(x_t, tb, z_int, state, return_objects=True, objects=teach)
             target = (batch["objects"] - self.refiner.object_mean) / self.refiner.object_std
             object_loss = F.l1_loss(objects, target)

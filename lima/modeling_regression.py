@@ -35,6 +35,7 @@ from lima.batching import CONSTANT_STD
 from lima.configuration_regression import RegressionConfig
 from lima.dit import TimestepEmbedder
 from lima.held_objects import merge_placed
+from lima.object_targets import taught_objects
 from lima.spatial_softmax import SpatialSoftmax
 from lima.tokenizers import ConvAutoencoder
 from robots.errors import ConfigError
@@ -193,9 +194,7 @@ class LatentRegressionModel(nn.Module):
         if self.config.object_teacher and self.training:
             if "objects" not in batch:
                 raise ConfigError("object_teacher needs the episodes' recorded object positions")
-            recorded = batch["objects"]  # (B, object_dims) metres
-            noise = torch.randn(recorded.shape, generator=generator, device=recorded.device)
-            teach = recorded + self.config.object_teacher * noise
+            teach = taught_objects(batch["objects"], self.config.object_teacher, generator)
         cond, objects = self._condition(views, batch["state"], batch.get("velocity"), generator, teach)
         target = batch["action"][..., self.moving]  # (B, K, M)
         pad = batch.get("action_is_pad")

@@ -14,8 +14,9 @@ from forward kinematics of the recorded state.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
-__all__ = ["add_wrist_offsets", "readout_targets"]
+__all__ = ["add_wrist_offsets", "readout_targets", "taught_objects"]
 
 
 def readout_targets(objects: np.ndarray, state: np.ndarray, wrists=None) -> np.ndarray:
@@ -42,3 +43,11 @@ def add_wrist_offsets(dataset) -> None:
     for ep in dataset.episodes:
         if ep.get("objects") is not None:
             ep["objects"] = readout_targets(ep["objects"], ep["state"], wrists)
+
+
+def taught_objects(recorded: torch.Tensor, std: float, generator: torch.Generator | None) -> torch.Tensor:
+    """What teacher forcing (``object_teacher``) hands a read-out's reader in training: the recorded
+    targets (B, D) in metres with Gaussian noise of ``std`` metres, so that it learns to act on a placing
+    about as good as the read-out's, not on an exact one."""
+    noise = torch.randn(recorded.shape, generator=generator, device=recorded.device)
+    return recorded + std * noise
