@@ -130,6 +130,10 @@ def main() -> None:
         help="also a row with these objects held where the trial's first read-out placed them "
         "(RegressionPolicy.hold_objects), e.g. cup_blue",
     )  # fmt: skip
+    ap.add_argument(
+        "--rows", nargs="+", default=["own", "held", "true"], choices=["own", "held", "true"],
+        help="which rows to roll out (held: only with --hold)",
+    )  # fmt: skip
     ap.add_argument("--results", type=Path, default=None, help="write <results>.md / .json")
     ap.add_argument("--reuse", action="store_true", help="rows whose report exists are read, not rerun")
     args = ap.parse_args()
@@ -152,10 +156,13 @@ def main() -> None:
             raise SystemExit(f"--hold {unknown}: the task's objects are {names}")
         return _trained(args.run, hold=tuple(names.index(n) for n in args.hold))
 
-    variants = [("own read-out", own)]
+    variants = [("own", "own read-out", own)]
     if args.hold:
-        variants.append((f"own read-out, {' '.join(args.hold)} held", held))
-    variants.append(("true positions", lambda rig: _trained(args.run, oracle=rig)))
+        variants.append(("held", f"own read-out, {' '.join(args.hold)} held", held))
+    variants.append(("true", "true positions", lambda rig: _trained(args.run, oracle=rig)))
+    variants = [(label, make) for row, label, make in variants if row in args.rows]
+    if not variants:
+        raise SystemExit(f"--rows {args.rows}: nothing to roll out (a held row needs --hold)")
     readout = None
     for label, make in variants:
         report_dir = args.out / label.replace(" ", "_").replace(",", "")
