@@ -235,7 +235,7 @@ def _markdown(result: dict, args) -> str:
         f"{100 * NEAR_M:.0f} cm of the second",
     }
     if result["readout_error"] is None:
-        lines.append("| not recorded: the own read-out row's report was reused | | | | |")
+        lines.append("| not recorded: the own read-out row was reused or not rolled out | | | | |")
     for k, v in (result["readout_error"] or {}).items():
         cells = [f"{m:.2f} ({p:.2f})" for m, p in zip(v["mean_cm"], v["p90_cm"], strict=True)]
         lines.append(f"| {names[k]} | {v['calls']} | " + " | ".join(cells) + " |")
