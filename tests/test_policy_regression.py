@@ -162,12 +162,12 @@ def test_teacher_forcing_trains_the_read_out_on_its_own_loss_and_the_mlp_on_the_
         model.own_grad = total, model.object_readout.weight.grad.clone()
     assert torch.allclose(*forced.own_grad, atol=1e-7)  # the action loss does not reach the read-out
     assert not torch.allclose(*own.own_grad, atol=1e-7)  # without teacher forcing it does
-    # the MLP saw the recorded positions (noise of 3 mm): handed in at eval, the same chunk within that noise
-    forced.eval()
-    with torch.no_grad():
-        truth = forced.predict(batch["latents"], batch["state"], objects=batch["objects"])
-        read = forced.predict(batch["latents"], batch["state"])
-    assert not torch.allclose(truth, read)
+    # the MLP is fed the recorded positions: other recorded positions (the same views) change the action
+    # loss under teacher forcing, and without it they only reach the read-out's own loss
+    moved = dict(batch, objects=batch["objects"] + 1.0)
+    for model, changes in ((forced, True), (own, False)):
+        a, b = (model.losses(x, torch.Generator().manual_seed(1))["refine"] for x in (batch, moved))
+        assert (not torch.equal(a, b)) is changes  # exact: without it the action loss never sees them
     with pytest.raises(ConfigError, match="object_teacher"):
         RegressionConfig(object_teacher=0.003)  # no read-out to teach
     with pytest.raises(ConfigError, match="object_teacher"):
