@@ -8,7 +8,9 @@ while the red cup was lifted averaged 1.8 cm (2-3.7 cm in a trial traced frame b
 before), and P2 allows 1.5 cm (``benchmarks/results/readout_oracle_stack_cup.md``). Such an object's
 first placing in a trial, made while nothing covers it, is then the better estimate. Its offsets to the
 right wrist (``object_offsets``) follow the wrist by forward kinematics of the measured q. Measured on
-Stack Cup, holding the blue cup did not lift success beyond noise (7/20 against 6/20), so nothing holds
+Stack Cup, holding the blue cup did not lift a head trained on its own read-out beyond noise (7/20
+against 6/20), and lifted one taught on the recorded positions (``object_teacher``) from 4/20 to 11/20
+(``readout_oracle_teacher_stack_cup.md``). Which objects stay put is the task's to say, so nothing holds
 by default.
 
 The positions handed to a model are in the read-out's layout (metres), NaN where the read-out's own
