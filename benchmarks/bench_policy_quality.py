@@ -104,6 +104,10 @@ def _args() -> argparse.Namespace:
         help="also roll every method out temporally ensembled (a chunk every step, weights exp(-M i)), "
         "a row each ('METHOD ens M'), beside 8 actions per chunk",
     )  # fmt: skip
+    ap.add_argument(
+        "--no-plain", action="store_true",
+        help="roll out only the --ensembles rows, not 8 actions per chunk",
+    )  # fmt: skip
     ap.add_argument("--methods", default="scripted,lima,act,lima_gaussian_prior,lima_no_visual_intent")
     ap.add_argument(
         "--results", type=Path, default=None,
@@ -128,6 +132,8 @@ def main() -> None:
     from workflows.machine import describe
     from workflows.open_loop import open_loop_check
 
+    if args.no_plain and not args.ensembles:
+        sys.exit("--no-plain leaves no rollout: name at least one --ensembles M")
     methods = args.methods.split(",")
     episodes = sorted(args.data.glob("episode_*.h5"))
     if not episodes:
@@ -149,23 +155,25 @@ def main() -> None:
             make, steps, t_train = _scripted(args.task)
         else:
             sys.exit(f"unknown method {m!r}")
-        reps = {m: _evaluated(args, make, report_dir, ec, evaluate)}
-        for e in args.ensembles:  # the same run, a chunk every step, ensembled
-            ens = dataclasses.replace(ec, execute_steps=1, ensemble=e)
-            reps[f"{m} ens {e:g}"] = _evaluated(
-                args, make, report_dir.with_name(f"{m}_ens{e:g}"), ens, evaluate
-            )
-        timing = run / TIMING  # the minutes a reused run took when it was trained
+        # the training's minutes and open-loop fit are kept beside the run before any rollout, so that a
+        # benchmark stopped during its rollouts still reports them when rerun with --reuse
+        timing = run / TIMING
         if t_train:
             timing.parent.mkdir(parents=True, exist_ok=True)
             timing.write_text(json.dumps({"train_minutes": t_train / 60}))
         minutes = json.loads(timing.read_text())["train_minutes"] if timing.is_file() else None
         figures = {}
         if m in VARIANTS or m in REGRESSION_VARIANTS:
-            path = run / "bench_learning.json"  # kept beside the run, so --reuse does not redo them
+            path = run / "bench_learning.json"
             if not (args.reuse and path.is_file()):
                 path.write_text(json.dumps(_learning_figures(run, args, open_loop_check)))
             figures = json.loads(path.read_text())
+        reps = {} if args.no_plain else {m: _evaluated(args, make, report_dir, ec, evaluate)}
+        for e in args.ensembles:  # the same run, a chunk every step, ensembled
+            ens = dataclasses.replace(ec, execute_steps=1, ensemble=e)
+            reps[f"{m} ens {e:g}"] = _evaluated(
+                args, make, report_dir.with_name(f"{m}_ens{e:g}"), ens, evaluate
+            )
         for name, rep in reps.items():
             rows[name] = {"summary": rep["summary"], "policy": rep["policy"], "train_steps": steps,
                           "train_minutes": minutes} | figures  # fmt: skip

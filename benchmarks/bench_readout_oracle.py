@@ -117,14 +117,22 @@ def _closest_offsets(report_dir: Path) -> list[float]:
     return [t["measures"].get("cup_offset_m_min", float("nan")) * 100 for t in report["trials"]]
 
 
-def main() -> None:
+def _args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", type=Path, required=True, help="a run trained with object_aux")
     ap.add_argument("--out", type=Path, required=True, help="evaluation reports")
     ap.add_argument("--task", default="stack_cup")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--eval-seed", type=int, default=22000)
-    ap.add_argument("--ensemble", type=float, default=0.01, help="temporal ensembling weight m")
+    ap.add_argument(
+        "--ensemble", type=float, default=0.01,
+        help="temporal ensembling weight m (a chunk every step); --execution names any execution",
+    )  # fmt: skip
+    ap.add_argument(
+        "--execution", default=None,
+        help="N (N actions per chunk) or ensM (a chunk every step, ensembled with weight M); "
+        "default: ens<--ensemble>",
+    )  # fmt: skip
     ap.add_argument(
         "--hold", nargs="*", default=[], metavar="OBJECT",
         help="also a row with these objects held where the trial's first read-out placed them "
@@ -137,12 +145,19 @@ def main() -> None:
     ap.add_argument("--results", type=Path, default=None, help="write <results>.md / .json")
     ap.add_argument("--reuse", action="store_true", help="rows whose report exists are read, not rerun")
     args = ap.parse_args()
+    args.execution = args.execution or f"ens{args.ensemble:g}"
+    return args
 
+
+def main() -> None:
+    args = _args()
+    from workflows.chunk_execution import parse_execution
     from workflows.evaluate import EvalConfig, evaluate
     from workflows.machine import summary
 
-    cfg = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, execute_steps=1,
-                     ensemble=args.ensemble, image_size=128, video_trials=1)  # fmt: skip
+    execute_steps, ensemble = parse_execution(args.execution)
+    cfg = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, execute_steps=execute_steps,
+                     ensemble=ensemble, image_size=128, video_trials=1)  # fmt: skip
     rows, watch = [], {}
 
     def own(rig: SimRig) -> EvalPolicy:
@@ -192,6 +207,15 @@ def main() -> None:
         args.results.with_suffix(".md").write_text(_markdown(result, args))
 
 
+def _execution_text(args) -> str:
+    from workflows.chunk_execution import parse_execution
+
+    steps, m = parse_execution(args.execution)
+    if m is None:
+        return f"{steps} action{'s' if steps > 1 else ''} of each chunk before the next"
+    return f"a chunk every step, temporally ensembled (m = {m:g})"
+
+
 def _markdown(result: dict, args) -> str:
     lines = [
         f"# Perception or control: a run with its object read-out and with the true positions, "
@@ -199,8 +223,7 @@ def _markdown(result: dict, args) -> str:
         "",
         f"Machine: {result['machine']}.",
         f"Command: `{result['command']}`",
-        f"Run: `{args.run}`. Trials: {args.trials} on seeds {args.eval_seed}.., a chunk every step, "
-        f"temporally ensembled (m = {args.ensemble:g}).",
+        f"Run: `{args.run}`. Trials: {args.trials} on seeds {args.eval_seed}.., {_execution_text(args)}.",
         "",
     ]
     stages = list(result["rows"][0]["stage_rates"])

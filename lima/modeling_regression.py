@@ -111,7 +111,7 @@ class LatentRegressionModel(nn.Module):
 
     def predict(
         self,
-        views: dict[str, torch.Tensor],
+        views: dict[str, torch.Tensor] | None,
         state: torch.Tensor,
         generator: torch.Generator | None = None,
         velocity: torch.Tensor | None = None,
@@ -121,7 +121,8 @@ class LatentRegressionModel(nn.Module):
         with ``velocity_input``, the normalized joint velocities; with flow matching one sample, drawn
         with ``generator``. ``objects`` (B, object_dims) in metres, the read-out's layout, replaces what
         the read-out places wherever it is not NaN (:mod:`lima.held_objects`; handing the head the
-        simulator's positions measures how much of its error is perception)."""
+        simulator's positions measures how much of its error is perception). ``views`` may be None where
+        they cannot change the chunk (:meth:`sees_no_views`)."""
         cond, _ = self._condition(views, state, velocity, objects=objects)
         if self.config.objective == "l1":
             return self._chunk(self.head(cond))
@@ -146,7 +147,13 @@ class LatentRegressionModel(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(the MLP's input from the views, state and read-out (B, width), the read-out or None);
         ``objects`` (metres) given, the MLP gets them in place of the read-out where not NaN."""
-        if len(views) != self.cameras:
+        if views is None:  # only where nothing the MLP reads comes from the views
+            if not self.sees_no_views(objects):
+                raise ConfigError(
+                    "no views given: only a head with objects_only, handed every object's position, "
+                    "acts without them"
+                )
+        elif len(views) != self.cameras:
             raise ConfigError(f"the head was built for {self.cameras} cameras, got {sorted(views)}")
         if self.config.velocity_input:
             if velocity is None:
@@ -159,18 +166,30 @@ class LatentRegressionModel(nn.Module):
                     given = (u >= self.config.velocity_dropout).to(state.dtype)
                 parts = [state, velocity * given, given]
             state = torch.cat(parts, dim=-1)  # (B, 112) or (B, 113)
+        parts = [self.state(state if self.config.state_input else torch.zeros_like(state))]
+        read = None
+        if views is None:  # objects_only, every object given: the MLP reads only the state and them
+            given = (objects.to(state.dtype) - self.object_mean) / self.object_std
+            parts.append(self.object_embed(given))
+            return torch.cat(parts, dim=-1), read
         x = torch.cat(list(views.values()), dim=1)  # (B, 3 C, h, w)
         f = self.view_proj(self.conv(x).flatten(1))  # (B, 4 W h w / 16) or (B, 2 P cams) -> (B, hidden)
-        parts = [self.state(state if self.config.state_input else torch.zeros_like(state))]
         if not self.config.objects_only:
             parts.insert(0, f)
-        read = None
         if self.config.object_dims:
             read = self.object_readout(f)  # (B, 3 n) normalized
             parts.append(self.object_embed(merge_placed(read, objects, self.object_mean, self.object_std)))
         elif objects is not None:
             raise ConfigError("objects were given to a head without an object read-out (object_aux = 0)")
         return torch.cat(parts, dim=-1), read
+
+    def sees_no_views(self, objects: torch.Tensor | None) -> bool:
+        """Whether the chunk is the same whatever the views are: a head that sees the views only
+        through its object read-out (``objects_only``), handed every object's position (no NaN)."""
+        return bool(
+            self.config.objects_only and self.config.object_dims and objects is not None
+            and not torch.isnan(objects).any()
+        )  # fmt: skip
 
     def _denoise(self, cond: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The clean chunk (B, K M) predicted from the noisy one at time t (B,)."""

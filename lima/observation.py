@@ -15,24 +15,18 @@ from robots.errors import ConfigError
 __all__ = ["encode_observation", "observation_time", "saved_velocity_stats"]
 
 
-def encode_observation(policy, observation) -> dict:
+def encode_observation(policy, observation, views: bool = True) -> dict:
     """A rig observation (or a dict with ``images``, ``q``) as a policy's model takes it: each of
     ``policy.cameras`` resized to the model's views and encoded by its frozen tokenizer, the state
     normalized, the raw q and the observation's time (seconds, or None). A policy whose
-    ``velocity_stats`` is set also gets the measured joint velocities (``qd``), normalized as in training."""
-    images = observation.images if hasattr(observation, "images") else observation["images"]
+    ``velocity_stats`` is set also gets the measured joint velocities (``qd``), normalized as in training.
+    With ``views`` False the images are not read (``"views"`` is None): for a model that is handed
+    everything it would read from them."""
     q = observation.q if hasattr(observation, "q") else observation["q"]
-    missing = [c for c in policy.cameras if c not in images]
-    if missing:
-        raise ConfigError(f"observation lacks camera images {missing}")
-    size = policy.config.image_size
-    tensors = {}
-    for cam in policy.cameras:
-        img = images[cam]
-        if img.shape[:2] != (size, size):
-            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-        tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
-    views = policy.model.encode(tensors)
+    if views:
+        views = policy.model.encode(_view_tensors(policy, observation))
+    else:
+        views = None
     q = np.asarray(q, np.float32)
     if q.shape != (policy.config.action_dim,):
         raise ConfigError(f"observation q must be ({policy.config.action_dim},), got {q.shape}")
@@ -48,6 +42,22 @@ def encode_observation(policy, observation) -> dict:
             raise ConfigError(f"observation qd must be {q.shape}, got {qd.shape}")
         out["velocity"] = torch.from_numpy(normalize_velocity(stats, qd)[None]).float()
     return out
+
+
+def _view_tensors(policy, observation) -> dict[str, torch.Tensor]:
+    """Each of ``policy.cameras``' images as a (1, 3, S, S) float tensor in [0, 1] at the model's size."""
+    images = observation.images if hasattr(observation, "images") else observation["images"]
+    missing = [c for c in policy.cameras if c not in images]
+    if missing:
+        raise ConfigError(f"observation lacks camera images {missing}")
+    size = policy.config.image_size
+    tensors = {}
+    for cam in policy.cameras:
+        img = images[cam]
+        if img.shape[:2] != (size, size):
+            img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        tensors[cam] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
+    return tensors
 
 
 def saved_velocity_stats(config, state: dict) -> NormStats | None:

@@ -51,12 +51,14 @@ class RegressionPolicy(ReadoutHolds):
         """(K, 56) joint targets. ``objects``: (3 n,) the task objects' positions (metres, world frame,
         in the recorded order) given to the head in place of its read-out's."""
         t0 = time.perf_counter()
-        obs = encode_observation(self, observation)
-        placed, read, q = None, None, obs["q"].numpy()
+        c = self.config
+        q = np.asarray(observation.q if hasattr(observation, "q") else observation["q"], np.float32)
+        placed, read = None, None
         if objects is not None:
-            c = self.config
             placed = torch.from_numpy(readout_layout(objects, q, c.object_dims, c.object_offsets))
-        elif self.held:
+        blind = self.blind_with_objects and self.model.sees_no_views(placed)
+        obs = encode_observation(self, observation, views=not blind)
+        if objects is None and self.held:
             if self.held.positions is None:  # the trial's first call: nothing covers the objects yet
                 read = self._readout(obs)
                 self.held.remember(read)
@@ -71,6 +73,12 @@ class RegressionPolicy(ReadoutHolds):
         if self.keep_readout:  # outside the timing: a diagnostic, not part of the policy
             self.last_readout = (self._readout(obs) if read is None else read).astype(np.float64)
         return chunk.numpy().astype(np.float64)
+
+    @property
+    def blind_with_objects(self) -> bool:
+        """Whether ``act`` handed every object's position reads no images: the head sees the views only
+        through its read-out (``objects_only``) and no read-out is kept for diagnostics."""
+        return bool(self.config.objects_only and self.config.object_dims and not self.keep_readout)
 
     def _readout(self, obs: dict) -> np.ndarray:
         """(object_dims,) what the read-out places from these views, metres."""

@@ -42,6 +42,7 @@ def test_an_ensemble_with_more_than_one_step_per_chunk_is_refused():
 def test_executions_are_parsed_from_their_command_line_spelling():
     assert parse_execution("8") == (8, None)
     assert parse_execution("ens0.01") == (1, 0.01)
-    for bad in ("0", "x", "ens-1", "ens"):
+    assert parse_execution("ens-0.1") == (1, -0.1)  # the newest chunk favoured
+    for bad in ("0", "x", "ensnan", "ens"):
         with pytest.raises(ConfigError, match=f"execution {bad!r}"):
             parse_execution(bad)

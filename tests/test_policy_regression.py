@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from lima.configuration_regression import RegressionConfig
 from lima.policy import load_policy
@@ -97,6 +98,44 @@ def test_the_oracle_evaluation_policy_acts_on_the_rigs_true_positions(runs, rig)
     finally:
         oracle.close()
         own.close()
+
+
+def test_a_head_that_sees_the_views_only_through_its_read_out_needs_no_images_when_handed_every_object(
+    runs, rig
+):
+    rendered = rig.observe(images=True)
+    blind = rig.observe(images=False)
+    assert blind.images == {}
+    truth = np.concatenate([p[:3] for p in rig.object_poses().values()])
+    policy = load_policy(runs["objects"])
+    try:
+        assert policy.blind_with_objects
+        want = policy.act(rendered, objects=truth)
+        assert np.array_equal(policy.act(blind, objects=truth), want)  # the same chunk, bit for bit
+        with pytest.raises(ConfigError, match="lacks camera images"):  # its own read-out needs them
+            policy.act(blind)
+        partial = truth.copy()
+        partial[:3] = np.nan  # the first cup left to the read-out
+        with pytest.raises(ConfigError, match="lacks camera images"):
+            policy.act(blind, objects=partial)
+        with pytest.raises(ConfigError, match="handed every object's position"):
+            policy.model.predict(None, torch.zeros(1, 56), objects=torch.full((1, 12), float("nan")))
+        policy.keep_readout = True  # the read-out kept for diagnostics is read from the views
+        assert not policy.blind_with_objects
+    finally:
+        policy.close()
+    oracle, own = RegressionEvalPolicy(runs["objects"], oracle=rig), RegressionEvalPolicy(runs["objects"])
+    try:
+        assert not oracle.needs_images and own.needs_images
+        assert np.array_equal(oracle.act(blind), want)
+    finally:
+        oracle.close()
+        own.close()
+    plain_state = RegressionEvalPolicy(runs["positions"], hold=(1,))
+    try:
+        assert plain_state.needs_images  # held objects come from a read-out of the views
+    finally:
+        plain_state.close()
 
 
 def test_held_objects_stay_where_the_trials_first_read_out_placed_them(runs, rig):

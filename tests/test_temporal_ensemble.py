@@ -37,8 +37,20 @@ def test_a_chunk_that_has_run_out_no_longer_votes():
     np.testing.assert_array_equal(ens(np.array([[7.0]])), [[7.0]])  # a new trial starts empty
 
 
+def test_a_negative_weight_favours_the_newest_chunk_without_overflow():
+    a, b = np.array([[0.0], [10.0]]), np.array([[4.0], [8.0]])
+    ens = TemporalEnsemble(-0.5)
+    ens(a)
+    w = np.exp(0.5 * np.arange(2))
+    assert ens(b)[0, 0] == pytest.approx((w @ [10.0, 4.0]) / w.sum())  # closer to b's 4 than the mean
+    steep = TemporalEnsemble(-1000.0)  # exp(1000) overflows; normalized, it is the newest chunk alone
+    steep(a)
+    assert steep(b)[0, 0] == pytest.approx(4.0)
+
+
 def test_bad_weights_and_chunks_are_named():
-    with pytest.raises(ConfigError, match="m must be >= 0"):
-        TemporalEnsemble(-1.0)
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(ConfigError, match="m must be a finite number"):
+            TemporalEnsemble(bad)
     with pytest.raises(ConfigError, match=r"\(K, D\) chunk"):
         TemporalEnsemble()(np.zeros(3))

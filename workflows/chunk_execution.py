@@ -60,5 +60,5 @@ def parse_execution(text: str) -> tuple[int, float | None]:
         steps, m = (1, float(text.removeprefix("ens"))) if text.startswith("ens") else (int(text), None)
         ChunkExecution(steps, m)
     except (ValueError, ConfigError) as err:
-        raise ConfigError(f"execution {text!r}: want N >= 1 actions per chunk or ensM with M >= 0") from err
+        raise ConfigError(f"execution {text!r}: want N >= 1 actions per chunk or ensM with M finite") from err
     return steps, m

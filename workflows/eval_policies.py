@@ -50,6 +50,13 @@ class _TrainedRunPolicy(EvalPolicy):
         self.cameras = policy.cameras
         self.chunk = policy.config.chunk
 
+    @property
+    def needs_images(self) -> bool:
+        """False for a run handed the true positions that reads the views only through its read-out
+        (``RegressionPolicy.blind_with_objects``): the evaluator then renders nothing, and the chunks
+        are the same as with the images."""
+        return not (self.oracle is not None and getattr(self.policy, "blind_with_objects", False))
+
     def reset(self, seed: int, instruction: str) -> None:
         self.policy.reset(instruction, seed=seed)
 

@@ -9,6 +9,7 @@ execution it was measured with), and the data recipe, training command and measu
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -31,9 +32,9 @@ class ShippedCard:
     def __post_init__(self) -> None:
         if self.execute_steps < 1:
             raise ConfigError(f"policy card: execute_steps must be >= 1, got {self.execute_steps}")
-        if self.ensemble is not None and (self.ensemble < 0 or self.execute_steps != 1):
+        if self.ensemble is not None and (not math.isfinite(self.ensemble) or self.execute_steps != 1):
             raise ConfigError(
-                f"policy card: an ensembled rollout runs one action a chunk with M >= 0, got "
+                f"policy card: an ensembled rollout runs one action a chunk with a finite M, got "
                 f"execute_steps {self.execute_steps}, M {self.ensemble}"
             )
 

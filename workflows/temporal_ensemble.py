@@ -5,8 +5,9 @@ Executing a prefix of one chunk and then jumping to the next makes each chunk's 
 error for that stretch, and the seam between chunks a step. Averaging the overlapping predictions for
 the same step (up to K of them) cancels part of the independent error of each and leaves no seam: what
 a small regression model places to a centimetre on average it then commands to less. ACT's weights
-``exp(-m * i)``, ``i = 0`` for the oldest prediction, favour the older chunks (a smoother command);
-``m`` sets how fast the newest one takes over.
+``exp(-m * i)``, ``i = 0`` for the oldest prediction: ``m > 0`` favours the older chunks (a smoother
+command, ACT's choice), ``m = 0`` is the plain mean, and ``m < 0`` favours the newest chunk, which has
+seen the latest state (a faster correction, still without seams).
 
 The caller executes one action per call: the ensemble counts its calls as control steps
 (:class:`workflows.chunk_execution.ChunkExecution` with ``ensemble``).
@@ -27,8 +28,8 @@ class TemporalEnsemble:
     """The weighted mean over the chunks still running of their predictions for the current step."""
 
     def __init__(self, m: float = 0.01):
-        if not m >= 0:
-            raise ConfigError(f"temporal ensemble weight m must be >= 0, got {m}")
+        if not np.isfinite(m):
+            raise ConfigError(f"temporal ensemble weight m must be a finite number, got {m}")
         self.m = m
         self.reset()
 
@@ -45,6 +46,7 @@ class TemporalEnsemble:
         while self._step - self._chunks[0][0] >= len(self._chunks[0][1]):  # that chunk has run out
             self._chunks.popleft()
         preds = np.stack([c[self._step - t0] for t0, c in self._chunks])  # (N, D), oldest first
-        w = np.exp(-self.m * np.arange(len(preds)))
+        e = -self.m * np.arange(len(preds))
+        w = np.exp(e - e.max())  # the same weights once normalized, and no overflow for m << 0
         self._step += 1
         return (w @ preds / w.sum())[None]
