@@ -34,6 +34,16 @@ def test_grasp_times_heights_and_offsets():
     assert f"closest offset median {g.closest_cm:.1f} cm, 1 within 1.5 cm" in summary([g])  # 1.0 cm
 
 
+def test_the_arrival_clearance_is_the_cups_bottom_above_the_blue_rim_where_the_axes_first_meet():
+    t, action, red, blue, lifted = _trial()  # carried at 10 cm to 1 cm of the blue cup's axis
+    g = grasp_of("trial_000", t, action, red, blue, lifted, open_below=6.0)
+    assert g.arrive_clearance_cm == pytest.approx(10.0 - 8.5)  # the blue cup's rim is 8.5 cm up
+    assert "came within 2 cm of the blue cup's axis in 1, at a median of 1.5 cm above its rim" in summary([g])
+    assert "| 1.5 |" in format_table([g])
+    far = grasp_of("trial_001", t, action, red, blue + [0.1, 0.0, 0.0], lifted, open_below=6.0)
+    assert far.arrive_clearance_cm is None  # never over the blue cup
+
+
 def test_wrist_offsets_at_the_grasp_and_their_spread():
     t, action, red, blue, lifted = _trial()
     grasps = []

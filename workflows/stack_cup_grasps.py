@@ -12,6 +12,10 @@ For every trial that grasped (P1), the table gives:
 - how high the cup was when it had first been carried ``CARRIED_CM`` sideways from where it was lifted:
   the expert lifts to about 12.5 cm and then carries, over the blue cup's 8.5 cm rim; a policy that
   blends the lift into the carry (averaging when to start it) cuts the corner into the blue cup's side;
+- how far the cup's bottom was above the blue cup's rim when the cups' axes first came within
+  ``ARRIVE_CM`` of each other (the arrival clearance): the expert aligns the cups about 4.5 cm above the
+  rim and then lowers straight down; a cup that arrives lower meets the rim while still off the axis,
+  wedges there, and tips when the hand lets go;
 - over all trials, whether the cup was taken to where the blue cup is: the cup's position where the
   hand opened (or at the end), fitted on the blue cup's and the red cup's start positions. A slope of 1
   on the blue cup means the policy goes where the blue cup is; 0 means its target ignores it.
@@ -51,10 +55,15 @@ class Grasp:
     blue_xy: tuple[float, float] | None = None  # the blue cup at the start, m
     start_xy: tuple[float, float] | None = None  # the red cup at the start, m
     carry_height_cm: float | None = None  # its height when first CARRIED_CM sideways of the lift; None: never
+    # its bottom above the blue cup's rim when the axes first came within ARRIVE_CM after the lift (None:
+    # never)
+    arrive_clearance_cm: float | None = None
 
 
 # how far sideways of where it was lifted the cup counts as carried (the carry height is read there)
 CARRIED_CM = 3.0
+# how close the cups' axes come for the red cup to count as over the blue one (the arrival clearance)
+ARRIVE_CM = 2.0
 
 
 def grasp_of(
@@ -71,6 +80,9 @@ def grasp_of(
     j = i + int(opened[0]) if len(opened) else None
     carried = np.flatnonzero(np.linalg.norm(red_xyz[i:, :2] - red_xyz[i, :2], axis=1) > CARRIED_CM / 100)
     carry_height = 100 * float(red_xyz[i + carried[0], 2] - z0) if len(carried) else None
+    arrived = np.flatnonzero(offset[i:] < ARRIVE_CM / 100)
+    rim_z = blue_xyz[:, 2] + StackCup().cup.height  # the blue cup's rim (its frame is at its bottom)
+    clearance = 100 * float(red_xyz[i + arrived[0], 2] - rim_z[i + arrived[0]]) if len(arrived) else None
     return Grasp(
         name=name,
         t_grasp=float(t[i] - t[0]),
@@ -86,6 +98,7 @@ def grasp_of(
         blue_xy=tuple(blue_xyz[0, :2]),
         start_xy=tuple(red_xyz[0, :2]),
         carry_height_cm=carry_height,
+        arrive_clearance_cm=clearance,
     )
 
 
@@ -146,15 +159,15 @@ def _fmt_xyz(v: tuple[float, float, float] | None) -> str:
 def format_table(grasps: list[Grasp]) -> str:
     lines = [
         "| trial | grasp (s) | opened (s) | held (s) | height at open (cm) | offset at open (cm) "
-        "| highest (cm) | closest (cm) | wrist - cup at grasp (cm) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| highest (cm) | closest (cm) | arrival clearance (cm) | wrist - cup at grasp (cm) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in grasps:
         held = None if g.t_open is None else g.t_open - g.t_grasp
         lines.append(
             f"| {g.name} | {g.t_grasp:.1f} | {_fmt(g.t_open)} | {_fmt(held)} | {_fmt(g.height_open_cm)} "
             f"| {_fmt(g.offset_open_cm)} | {g.highest_cm:.1f} | {g.closest_cm:.1f} "
-            f"| {_fmt_xyz(g.wrist_cup_cm)} |"
+            f"| {_fmt(g.arrive_clearance_cm)} | {_fmt_xyz(g.wrist_cup_cm)} |"
         )
     return "\n".join(lines)
 
@@ -187,6 +200,12 @@ def summary(grasps: list[Grasp]) -> str:
         parts.append(
             f"carried {CARRIED_CM:g} cm sideways in {len(carry)} at a median height of "
             f"{np.median(carry):.1f} cm, {int((carry < rim).sum())} below the blue cup's rim ({rim:.1f} cm)"
+        )
+    arrive = np.array([g.arrive_clearance_cm for g in grasps if g.arrive_clearance_cm is not None])
+    if len(arrive):
+        parts.append(
+            f"came within {ARRIVE_CM:g} cm of the blue cup's axis in {len(arrive)}, at a median of "
+            f"{np.median(arrive):.1f} cm above its rim (lowest {arrive.min():.1f})"
         )
     if held:
         off = [g.offset_open_cm for g in grasps if g.offset_open_cm is not None]
