@@ -131,11 +131,11 @@ def test_a_head_that_sees_the_views_only_through_its_read_out_needs_no_images_wh
     finally:
         oracle.close()
         own.close()
-    plain_state = RegressionEvalPolicy(runs["positions"], hold=(1,))
+    held = RegressionEvalPolicy(runs["positions"], hold=(1,))
     try:
-        assert plain_state.needs_images  # held objects come from a read-out of the views
+        assert held.needs_images  # held objects come from a read-out of the views
     finally:
-        plain_state.close()
+        held.close()
 
 
 def test_held_objects_stay_where_the_trials_first_read_out_placed_them(runs, rig):
