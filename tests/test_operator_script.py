@@ -107,6 +107,16 @@ def test_disturbances_validate_their_ranges():
         Disturbances(aim_m=0.05)
     with pytest.raises(ValueError, match="pace"):
         Disturbances(pace=-0.1)
+    with pytest.raises(ValueError, match="loose_lower_prob"):
+        Disturbances(loose_lower_prob=2.0)
+    with pytest.raises(ValueError, match="loose_lower_m"):
+        Disturbances(loose_lower_m=0.05)
+    with pytest.raises(ValueError, match=r"unknown disturbances 'shaky'.*human-loose"):
+        Disturbances.named("shaky")
+    assert Disturbances.named("none") is None and Disturbances.named("human") == Disturbances.human()
+    loose = Disturbances.named("human-loose")
+    assert loose.loose_lower_prob > 0 and loose.loose_lower_m > 0
+    assert Disturbances.human().loose_lower_prob == 0  # the human preset records as before
     d = Disturbances.human()
     assert 0 < d.tremor_m < 0.002 and d.delay_s > 0 and 0 < d.aim_m <= 0.02 and 0 < d.pace < 0.5
 
@@ -133,6 +143,21 @@ def test_aim_errors_are_horizontal_and_a_steady_operator_draws_none(sim_rig):
     errs = np.array([shaky.aim_error() for _ in range(400)])
     assert np.all(errs[:, 2] == 0.0)
     assert 0.008 < errs[:, :2].std() < 0.012  # the configured spread, per horizontal axis
+
+
+def test_loose_lowering_offsets_are_horizontal_in_range_and_a_steady_operator_draws_none(sim_rig):
+    steady = make_expert("stack_cup", sim_rig, seed=3)
+    before = steady.rng.bit_generator.state
+    assert steady.loose_offset() is None
+    assert steady.rng.bit_generator.state == before
+    loose = make_expert(
+        "stack_cup", sim_rig, disturbances=Disturbances(loose_lower_prob=0.5, loose_lower_m=0.009), seed=3
+    )
+    draws = [loose.loose_offset() for _ in range(400)]
+    offs = np.array([d for d in draws if d is not None])
+    assert 150 < len(offs) < 250  # about half
+    r = np.hypot(offs[:, 0], offs[:, 1])
+    assert np.all(offs[:, 2] == 0.0) and r.min() >= 0.003 and r.max() <= 0.009
 
 
 def test_an_operators_pace_is_drawn_once_per_episode_within_its_range(sim_rig):

@@ -9,6 +9,9 @@ from pathlib import Path
 from robots.errors import ConfigError
 from workflows.cli_errors import run_command
 
+# the presets of teleop.experts.Disturbances.named (not imported here: it loads every expert)
+DISTURBANCES = "none, human or human-loose"
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -95,7 +98,7 @@ def _add_eval(sub) -> None:
                    "policy must then answer within a control period")  # fmt: skip
     e.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
     e.add_argument("--video-trials", type=int, default=2, help="trials with a saved rollout video")
-    e.add_argument("--disturbances", choices=["none", "human"], default="none", help="scripted policy only")
+    e.add_argument("--disturbances", default="none", help=f"scripted policy only: {DISTURBANCES}")
     e.add_argument("--sampling-noise", type=float, default=None,
                    help="LiMA: bridge sampling noise scale, 0 = deterministic (default 1)")  # fmt: skip
     e.add_argument("--sync", action="store_true", help="LiMA: run the Dreamer on every Refiner call")
@@ -122,7 +125,7 @@ def _add_takeover(sub) -> None:
     tk.add_argument("--ensemble", type=float, default=None, metavar="M",
                     help="the policy's chunks temporally ensembled, as lima eval --ensemble")  # fmt: skip
     tk.add_argument("--image-size", type=int, default=None, help="camera px (default: the policy's)")
-    tk.add_argument("--disturbances", choices=["none", "human"], default="none", help="the expert's")
+    tk.add_argument("--disturbances", default="none", help=f"the expert's: {DISTURBANCES}")
 
 
 def _add_check(sub) -> None:
@@ -254,14 +257,11 @@ def _execute_steps(args: argparse.Namespace) -> int:
 
 
 def _cmd_takeover(args: argparse.Namespace) -> int:
+    from teleop.experts import Disturbances
     from workflows.eval_policies import choose_policy
     from workflows.takeover import TakeoverConfig, record_takeovers
 
-    disturbances = None
-    if args.disturbances == "human":
-        from teleop.experts import Disturbances
-
-        disturbances = Disturbances.human()
+    disturbances = Disturbances.named(args.disturbances)
     if args.policy == "scripted" or args.policy.startswith("replay:"):
         raise ConfigError("--policy must be a trained policy (RUN or lerobot:RUN)")
     choice = choose_policy(args.policy, args.task)
@@ -277,14 +277,11 @@ def _cmd_takeover(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from teleop.experts import Disturbances
     from workflows.eval_policies import choose_policy
     from workflows.evaluate import EvalConfig, evaluate
 
-    disturbances = None
-    if args.disturbances == "human":
-        from teleop.experts import Disturbances
-
-        disturbances = Disturbances.human()
+    disturbances = Disturbances.named(args.disturbances)
     choice = choose_policy(args.policy, args.task, disturbances, sampling_noise=args.sampling_noise,
                            asynchronous=False if args.sync else None)  # fmt: skip
     size = args.image_size or choice.image_size or 128

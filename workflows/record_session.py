@@ -42,7 +42,7 @@ class RecordConfig:
     loop_nice: int | None = None
     retarget_on: str = "auto"  # auto | tick | sample
     seconds: float = 25.0
-    disturbances: str = "none"  # none | human
+    disturbances: str = "none"  # a preset of teleop.experts.Disturbances.named
     dart_noise: float = 0.0
     dart_hand_noise: float = 0.0
     dart_tau: float = 0.5
@@ -71,6 +71,10 @@ class RecordConfig:
             raise ConfigError(f"--operator must be {OPERATORS}")
         if self.dashboard and self.dart_noise:
             raise ConfigError("--dart-noise is for scripted recording without the dashboard")
+        if self.disturbances != "none":
+            from teleop.experts import Disturbances
+
+            Disturbances.named(self.disturbances)  # an unknown name fails here, before anything starts
 
     @classmethod
     def from_namespace(cls, args) -> RecordConfig:
@@ -194,7 +198,7 @@ def _scripted_factory(config: RecordConfig, session: _Session, profile):
             )
 
         return free, profile
-    disturbances = Disturbances.human() if config.disturbances == "human" else None
+    disturbances = Disturbances.named(config.disturbances)
     profile = profile or CalibrationProfile.default("scripted")
 
     def make(i):

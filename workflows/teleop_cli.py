@@ -210,8 +210,9 @@ def _add_record(sub) -> None:
         help="longest episode, s (a scripted expert or a replay ends its episode when it is done)",
     )  # fmt: skip
     r.add_argument(
-        "--disturbances", choices=["none", "human"], default="none",
-        help="scripted expert: add human-like tremor, delay, glove noise, re-grasps, aim errors, pace",
+        "--disturbances", default="none",
+        help="scripted expert: none, human (tremor, delay, glove noise, re-grasps, aim errors, pace) or "
+        "human-loose (human, and cups lowered a few mm off the other's axis, let go where they catch)",
     )  # fmt: skip
     r.add_argument(
         "--dart-noise", type=float, default=0.0, metavar="RAD",

@@ -47,10 +47,14 @@ class CupGeometry:
         top = p_world_bottom[2] + self.height * axis[2] - self.top_radius * spread
         return float(min(bottom, top))
 
-    def nest_height(self) -> float:
-        """Height of a nested copy's bottom above this cup's bottom (where the walls meet)."""
+    def nest_height(self, offset: float = 0.0) -> float:
+        """Height of a nested copy's bottom above this cup's bottom where the walls meet, with the two
+        axes parallel and ``offset`` m apart: every millimetre off the axis catches the copy
+        ``1 / slope`` (about 7) mm higher."""
+        if offset < 0:
+            raise ConfigError(f"nest offset must be >= 0, got {offset}")
         slope = (self.top_radius - self.bottom_radius) / self.height
-        return self.wall / slope
+        return (self.wall + offset) / slope
 
 
 def add_cup(

@@ -16,6 +16,7 @@ wearing trackers and gloves would produce, so they go through ``retarget/`` exac
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -48,6 +49,14 @@ class Disturbances:
     # the operator's speed varies between episodes: every waypoint duration of an episode is scaled by
     # one factor drawn from [1 - pace, 1 + pace]
     pace: float = 0.0
+    # chance that the operator lowers a cup into another with its axis still off the other's, by a
+    # distance drawn from [loose_lower_m / 3, loose_lower_m] in a random direction, and lets go where the
+    # walls meet: tapered cups centre themselves once released, and a person feels the contact rather
+    # than aligning to a millimetre. An expert that always aligns to 4 mm shows a policy only deep nests
+    # at release, so a policy a few millimetres off (its cup caught on the wall 1-2 cm higher) never
+    # sees that state end in letting go (the Stack Cup expert uses it; the others ignore it)
+    loose_lower_prob: float = 0.0
+    loose_lower_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.tremor_m <= 0.01:
@@ -64,6 +73,10 @@ class Disturbances:
             raise ConfigError(f"aim_m must be in [0, 0.03] m, got {self.aim_m}")
         if not 0 <= self.pace <= 0.5:
             raise ConfigError(f"pace must be in [0, 0.5], got {self.pace}")
+        if not 0 <= self.loose_lower_prob <= 1:
+            raise ConfigError(f"loose_lower_prob must be in [0, 1], got {self.loose_lower_prob}")
+        if not 0 <= self.loose_lower_m <= 0.015:
+            raise ConfigError(f"loose_lower_m must be in [0, 0.015] m, got {self.loose_lower_m}")
 
     @classmethod
     def human(cls) -> Disturbances:
@@ -71,6 +84,21 @@ class Disturbances:
         return cls(
             tremor_m=0.0008, delay_s=0.12, glove_noise_deg=1.0, regrasp_prob=0.2, aim_m=0.01, pace=0.15
         )
+
+    @classmethod
+    def human_loose(cls) -> Disturbances:
+        """The human-like operator who, half the time, lowers a cup up to 8 mm off the other's axis and
+        lets go where it catches."""
+        return dataclasses.replace(cls.human(), loose_lower_prob=0.5, loose_lower_m=0.008)
+
+    @classmethod
+    def named(cls, name: str) -> Disturbances | None:
+        """The preset a command line names; ``none`` is no disturbance."""
+        presets = {"none": None, "human": cls.human, "human-loose": cls.human_loose}
+        if name not in presets:
+            raise ConfigError(f"unknown disturbances {name!r}; choose one of {', '.join(presets)}")
+        make = presets[name]
+        return None if make is None else make()
 
 
 class ClutchMap:

@@ -97,6 +97,15 @@ class StackCupExpert(TaskExpert):
         else:
             self.notes.append("gave up: the cup is not in the hand")
 
+    def loose_offset(self) -> np.ndarray | None:
+        """(3,) horizontal offset the cup is lowered with (``Disturbances.loose_lower_prob``), or None."""
+        d = self.disturbances
+        if not d.loose_lower_prob or self.rng.random() >= d.loose_lower_prob:
+            return None
+        r = self.rng.uniform(d.loose_lower_m / 3, d.loose_lower_m)
+        a = self.rng.uniform(0.0, 2 * np.pi)
+        return np.array([r * np.cos(a), r * np.sin(a), 0.0])
+
     def _carry_and_place(self, nest: float) -> Iterator[None]:
         """Carry the held cup over the blue one, correct the aim, lower it in, let go and back off."""
         R = self.script["right"]
@@ -117,7 +126,15 @@ class StackCupExpert(TaskExpert):
             R.add(0.2)
             yield
         T_w, _ = R.last
-        drop = self.body_pos(PICK)[2] - (self.body_pos(BASE)[2] + nest + 0.01)
+        bottom = nest + 0.01  # the cup's bottom this far above the blue cup's when it lets go
+        loose = self.loose_offset()
+        if loose is not None:  # lowered off the axis: it catches on the wall higher up, and is let go there
+            self.notes.append(f"lowered {100 * np.hypot(*loose[:2]):.1f} cm off the axis (disturbance)")
+            T_w[:3, 3] += loose
+            R.add(0.4, T_w)
+            cup = self.rig.task.cup  # type: ignore[union-attr]
+            bottom = max(bottom, cup.nest_height(float(np.hypot(*loose[:2]))))
+        drop = self.body_pos(PICK)[2] - (self.body_pos(BASE)[2] + bottom)
         T_w[2, 3] -= drop
         R.add(1.4, T_w)
         R.add(0.2)
