@@ -41,7 +41,9 @@ class CatchReplay(NamedTuple):
     success: bool | None
 
 
-def catch_step(red: np.ndarray, blue: np.ndarray, cup_height: float, near_cm: float, fps: float) -> int | None:
+def catch_step(
+    red: np.ndarray, blue: np.ndarray, cup_height: float, near_cm: float, fps: float
+) -> int | None:
     """The step a trial's red cup caught: (N, 3) cup bottoms -> the deepest step within ``WINDOW_SECONDS``
     of the first one below the blue rim and within ``near_cm`` of its axis; None if there is none."""
     offset = 100 * np.hypot(*(red[:, :2] - blue[:, :2]).T)
@@ -122,7 +124,8 @@ def _fmt(x: float | None) -> str:
 
 def format_table(rows: list[CatchReplay]) -> str:
     lines = [
-        "| trial | seed | caught at (s) | offset (cm) | above rim (cm) | replay error (cm) | stacked | success |",
+        "| trial | seed | caught at (s) | offset (cm) | above rim (cm) | replay error (cm) | stacked "
+        "| success |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
