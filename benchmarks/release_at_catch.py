@@ -25,8 +25,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from workflows.stack_cup_grasps import catch_step
+
 OPEN_SECONDS = 1.0  # the expert opens the hand over 1 s: snapping it open knocks the cups
-WINDOW_SECONDS = 3.0  # after first sinking in, the deepest point within this long is where it caught
 
 
 class CatchReplay(NamedTuple):
@@ -39,25 +40,6 @@ class CatchReplay(NamedTuple):
     replay_error_cm: float | None  # the replayed red cup against the logged one at that step
     stacked: bool | None
     success: bool | None
-
-
-def catch_step(
-    red: np.ndarray, blue: np.ndarray, cup_height: float, near_cm: float, fps: float
-) -> int | None:
-    """The step a trial's red cup caught: (N, 3) cup bottoms -> the deepest step within ``WINDOW_SECONDS``
-    of the first one below the blue rim and within ``near_cm`` of its axis; None if there is none."""
-    offset = 100 * np.hypot(*(red[:, :2] - blue[:, :2]).T)
-    above = red[:, 2] - blue[:, 2] - cup_height
-    lifted = np.flatnonzero(red[:, 2] > red[0, 2] + cup_height)  # carried over a rim's height first
-    if not len(lifted):
-        return None
-    k0 = int(lifted[0])
-    inside = np.flatnonzero((above[k0:] < 0) & (offset[k0:] < near_cm))
-    if not len(inside):
-        return None
-    first = k0 + int(inside[0])
-    window = np.arange(first, min(len(red), first + round(WINDOW_SECONDS * fps)))
-    return int(window[np.argmin(above[window])])
 
 
 def replay(eval_dir: Path, seconds: float = 4.0, near_cm: float = 1.5) -> list[CatchReplay]:

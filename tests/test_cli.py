@@ -36,6 +36,19 @@ def test_lima_eval_rejects_an_unknown_policy(tmp_path):
     assert res.returncode == 2 and "lima train run folder" in res.stderr
 
 
+def test_an_unknown_disturbance_preset_is_refused_by_name_before_anything_runs(tmp_path):
+    for cmd in (
+        [str(BIN / "lima"), "eval", "--policy", "scripted", "--trials", "1", "--disturbances", "shaky",
+         "--out", str(tmp_path / "eval")],
+        [str(BIN / "lima-teleop"), "record", "--rig", "sim", "--operator", "scripted", "--episodes", "1",
+         "--auto", "--disturbances", "shaky", "--out", str(tmp_path / "rec")],
+    ):  # fmt: skip
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        assert res.returncode == 2 and "unknown disturbances 'shaky'" in res.stderr, res.stderr
+        assert "human-loose" in res.stderr  # the names it knows
+    assert not (tmp_path / "eval").exists() and not (tmp_path / "rec").exists()
+
+
 def test_lima_demo_quick_runs_every_stage_and_writes_its_report(tmp_path):
     res = subprocess.run(
         [str(BIN / "lima"), "demo", "--quick", "--out", str(tmp_path)],

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from robots.layout import RIGHT_HAND
-from workflows.stack_cup_grasps import format_table, grasp_of, summary, trial_grasps
+from workflows.stack_cup_grasps import catch_step, format_table, grasp_of, summary, trial_grasps
 
 
 def _trial(n=90, lift_at=30, open_at=60):
@@ -122,3 +122,35 @@ def test_the_carry_height_tells_a_lift_then_carry_from_a_cut_corner():
     assert g_cut.carry_height_cm < 2.0  # sideways 3 cm after about 6 steps, 1.2 cm up
     text = summary([g_high, g_cut])
     assert "carried 3 cm sideways in 2" in text and "1 below the blue cup's rim (8.5 cm)" in text
+
+
+CUP_H = 0.085  # cup height
+
+
+def _lowered_trial(offset_m: float, lowest_above_rim: float) -> tuple[np.ndarray, np.ndarray]:
+    """A red cup lifted over the rim, brought over the blue one, lowered to ``lowest_above_rim`` below
+    it and lifted back out, at 30 steps a second."""
+    z = np.concatenate([
+        np.zeros(10),
+        np.linspace(0.0, CUP_H + 0.04, 20),  # lifted
+        np.full(20, CUP_H + 0.04),  # carried over
+        np.linspace(CUP_H + 0.04, CUP_H + lowest_above_rim, 20),  # lowered in
+        np.linspace(CUP_H + lowest_above_rim, CUP_H + 0.02, 20),  # pulled back up
+    ])  # fmt: skip
+    x = np.concatenate([np.full(30, 0.2), np.linspace(0.2, offset_m, 20), np.full(40, offset_m)])
+    red = np.stack([x, np.zeros_like(x), z], axis=1)
+    return red, np.zeros_like(red)
+
+
+def test_the_catch_is_the_deepest_point_after_sinking_in_near_the_axis():
+    red, blue = _lowered_trial(0.006, -0.015)
+    k = catch_step(red, blue, CUP_H, near_cm=1.5, fps=30.0)
+    assert k == 69  # the bottom of the lowering
+    assert abs(red[k, 2] - CUP_H + 0.015) < 1e-12
+
+
+def test_no_catch_off_the_axis_or_without_a_lift():
+    red, blue = _lowered_trial(0.03, -0.015)  # lowered 3 cm off the axis: beside the cup, not in it
+    assert catch_step(red, blue, CUP_H, near_cm=1.5, fps=30.0) is None
+    flat = np.zeros((50, 3))
+    assert catch_step(flat, flat.copy(), CUP_H, near_cm=1.5, fps=30.0) is None  # never lifted

@@ -102,6 +102,29 @@ def grasp_of(
     )
 
 
+# after the red cup first sinks into the blue one, its deepest point within this long is where it caught
+WINDOW_SECONDS = 3.0
+
+
+def catch_step(
+    red: np.ndarray, blue: np.ndarray, cup_height: float, near_cm: float, fps: float
+) -> int | None:
+    """The step a trial's red cup caught: (N, 3) cup bottoms -> the deepest step within ``WINDOW_SECONDS``
+    of the first one below the blue rim and within ``near_cm`` of its axis; None if there is none."""
+    offset = 100 * np.hypot(*(red[:, :2] - blue[:, :2]).T)
+    above = red[:, 2] - blue[:, 2] - cup_height
+    lifted = np.flatnonzero(red[:, 2] > red[0, 2] + cup_height)  # carried over a rim's height first
+    if not len(lifted):
+        return None
+    k0 = int(lifted[0])
+    inside = np.flatnonzero((above[k0:] < 0) & (offset[k0:] < near_cm))
+    if not len(inside):
+        return None
+    first = k0 + int(inside[0])
+    window = np.arange(first, min(len(red), first + round(WINDOW_SECONDS * fps)))
+    return int(window[np.argmin(above[window])])
+
+
 def trial_grasps(eval_dir: Path, open_below: float) -> tuple[int, list[Grasp]]:
     """(number of trials, the grasps) of an evaluation folder's ``trials/trial_NNN.npz``."""
     files = sorted((eval_dir / "trials").glob("trial_*.npz"))

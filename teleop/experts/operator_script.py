@@ -49,12 +49,13 @@ class Disturbances:
     # the operator's speed varies between episodes: every waypoint duration of an episode is scaled by
     # one factor drawn from [1 - pace, 1 + pace]
     pace: float = 0.0
-    # chance that the operator lowers a cup into another with its axis still off the other's, by a
-    # distance drawn from [loose_lower_m / 3, loose_lower_m] in a random direction, and lets go where the
-    # walls meet: tapered cups centre themselves once released, and a person feels the contact rather
-    # than aligning to a millimetre. An expert that always aligns to 4 mm shows a policy only deep nests
-    # at release, so a policy a few millimetres off (its cup caught on the wall 1-2 cm higher) never
-    # sees that state end in letting go (the Stack Cup expert uses it; the others ignore it)
+    # chance that the operator lowers a cup into another with its axis off the other's, by a distance
+    # drawn from [loose_lower_m / 3, loose_lower_m] in a random direction (the Stack Cup expert moves
+    # there after its aim correction), and lets go where the walls meet: tapered cups centre themselves
+    # once released, and a person feels the contact rather than aligning to a millimetre. An expert
+    # that always aligns to 4 mm shows a policy only deep nests at release, so a policy a few millimetres
+    # off (its cup caught on the wall 1-2 cm higher) never sees that state end in letting go (the Stack
+    # Cup expert uses it; the others ignore it)
     loose_lower_prob: float = 0.0
     loose_lower_m: float = 0.0
 
