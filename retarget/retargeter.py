@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
+import numba
 import numpy as np
 
-from retarget.frame_kernel import N_DIAG, retarget_frame
+from retarget.frame_kernel import DISENGAGED, N_DIAG, retarget_frame
 from retarget.hand_map import HandRetargeter
 from retarget.input_guard import REASONS, GuardConfig, GuardState, SampleGuard
 from retarget.one_euro import OneEuroConfig, OneEuroFilter
@@ -69,14 +71,43 @@ class SideDiagnostics:
 
 @dataclass
 class RetargetResult:
+    """One frame's command, with its diagnostics. ``sides`` is built on first read: a live loop needs
+    only the hold flags every tick, and building the per-side objects every frame cost about 20 us of a
+    cold frame's 200 (measured in the recording loop, ``benchmarks/bench_retarget.py``)."""
+
     command: np.ndarray  # (56,) joint targets within limits and per-step change limits
-    sides: dict[str, SideDiagnostics]
     filter_lag_s: float  # largest One-Euro lag among the filters this frame
     compute_s: float  # time spent in step()
+    arm_holding: bool  # an arm held this frame (a guard's reason, a malformed frame, or disengaged)
+    hand_holding: bool
+    codes: np.ndarray = field(repr=False)  # (2, N_DIAG) the kernel's diagnostics, left then right
+    wrist_targets: np.ndarray = field(repr=False)  # (2, 4, 4) wrist targets given to the IK
+    malformed: str = ""  # why the frame was refused ("" = it was not)
 
     @property
     def holding(self) -> bool:
-        return any(d.arm_hold or d.hand_hold for d in self.sides.values())
+        return self.arm_holding or self.hand_holding
+
+    @cached_property
+    def sides(self) -> dict[str, SideDiagnostics]:
+        if self.malformed:
+            why = f"malformed: {self.malformed}"
+            return {s: SideDiagnostics(arm_hold=why, hand_hold=why) for s in SIDES}
+        sides = {}
+        for i, s in enumerate(SIDES):
+            arm, hand, pos, rot, clamped, limited, finger, before, after = self.codes[i].tolist()
+            d = SideDiagnostics(ik_position_error=pos, ik_rotation_error=rot, clamped=int(clamped),
+                                rate_limited=int(limited))  # fmt: skip
+            if arm:
+                d.arm_hold = _ARM_REASONS[int(arm)]
+            else:
+                d.T_base_target = self.wrist_targets[i].copy()
+            if hand:
+                d.hand_hold = REASONS[int(hand)]
+            if finger:
+                d.pinch_finger, d.pinch_gap = FINGERS[int(finger)], (before, after)
+            sides[s] = d
+        return sides
 
 
 class Retargeter:
@@ -167,6 +198,23 @@ class Retargeter:
             *self.wrist_filter.state, *self.glove_filter.state,
             self._anchors, self._anchored, self._pinch_state,
         )  # fmt: skip
+        self._bind_kernel()
+
+    def _bind_kernel(self) -> None:
+        """Resolve the compiled kernel for these arrays' types once and call it directly from then on.
+
+        Why: numba's dispatcher types every argument on every call to find that same overload; over the
+        kernel's 58 arguments that cost about 20 us of a cold frame's 200 in the recording loop
+        (``benchmarks/bench_retarget.py``). Safe because every argument ``step`` passes keeps the type
+        it has here: the state and input buffers are allocated once, ``t_s`` and ``rate_scale`` are
+        floats, the output a new float64 (56,) array; a new profile rebuilds the configuration and
+        comes through here again.
+        """
+        args = (
+            self._x_in, self._i_in, 0.0, 1.0, *self._state, *self._static, np.empty(DIM), self._diag,
+            self._meta, self._targets,
+        )  # fmt: skip
+        self._kernel = retarget_frame.compile(tuple(numba.typeof(a) for a in args))
 
     def reset(self, q_current: np.ndarray) -> None:
         """Start from the robot's current joints (the first command equals them)."""
@@ -199,12 +247,12 @@ class Retargeter:
             frame.validate()
         except OperatorFrameError as exc:
             self.counts["malformed"] += 1
-            diags = {
-                s: SideDiagnostics(arm_hold=f"malformed: {exc}", hand_hold=f"malformed: {exc}") for s in SIDES
-            }
             self.counts["arm_holds"] += 2
             self.counts["hand_holds"] += 2
-            return RetargetResult(self.command.copy(), diags, 0.0, time.perf_counter() - t0)
+            codes, targets = np.zeros((2, N_DIAG)), np.zeros((2, 4, 4))
+            return RetargetResult(
+                self.command.copy(), 0.0, time.perf_counter() - t0, True, True, codes, targets, str(exc)
+            )
         if self._t_origin_ns is None:
             self._t_origin_ns = now_ns
         # seconds since the first frame: absolute monotonic seconds (1e4 s and more) would round each dt
@@ -224,29 +272,27 @@ class Retargeter:
         i_in[12], i_in[13] = bool(frame.engaged), now_ns
         out, diag = np.empty(DIM), self._diag
         rate_scale = 1.0 if dt_s is None else min(1.0, max(0.0, dt_s / self.period))
-        retarget_frame(
+        self._kernel(
             x_in, i_in, t_s, rate_scale, *self._state, *self._static, out, diag, self._meta, self._targets
         )
-        return RetargetResult(out, self._diagnostics(diag), float(self._meta[0]), time.perf_counter() - t0)
+        arm_holding, hand_holding = self._count_holds(diag)
+        codes, targets = diag.copy(), self._targets.copy()
+        return RetargetResult(
+            out, float(self._meta[0]), time.perf_counter() - t0, arm_holding, hand_holding, codes, targets
+        )
 
-    def _diagnostics(self, diag: np.ndarray) -> dict[str, SideDiagnostics]:
-        sides = {}
-        for i, s in enumerate(SIDES):
-            arm, hand, pos, rot, clamped, limited, finger, before, after = diag[i].tolist()
-            d = SideDiagnostics(ik_position_error=pos, ik_rotation_error=rot, clamped=int(clamped),
-                                rate_limited=int(limited))  # fmt: skip
+    def _count_holds(self, diag: np.ndarray) -> tuple[bool, bool]:
+        """Count this frame's holds (per side, and per guard reason); return whether an arm, a hand held."""
+        arm_any = hand_any = False
+        for i, (arm, hand) in enumerate(diag[:, :2].tolist()):
+            s = SIDES[i]
             if arm:
-                d.arm_hold = _ARM_REASONS[int(arm)]
+                arm_any = True
                 self.counts["arm_holds"] += 1
-                if d.arm_hold != "disengaged":
-                    self.wrist_guard[s].counts[d.arm_hold] += 1
-            else:
-                d.T_base_target = self._targets[i].copy()
+                if arm != DISENGAGED:
+                    self.wrist_guard[s].counts[REASONS[int(arm)]] += 1
             if hand:
-                d.hand_hold = REASONS[int(hand)]
+                hand_any = True
                 self.counts["hand_holds"] += 1
-                self.glove_guard[s].counts[d.hand_hold] += 1
-            if finger:
-                d.pinch_finger, d.pinch_gap = FINGERS[int(finger)], (before, after)
-            sides[s] = d
-        return sides
+                self.glove_guard[s].counts[REASONS[int(hand)]] += 1
+        return arm_any, hand_any

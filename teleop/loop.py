@@ -143,8 +143,8 @@ class TeleopLoop:
                     raise StationError("sample-driven retargeting failed") from worker.error
                 result = worker.latest()  # the command in force for the coming period
             self.stats.ticks += 1
-            self.stats.arm_hold_ticks += int(any(d.arm_hold for d in result.sides.values()))
-            self.stats.hand_hold_ticks += int(any(d.hand_hold for d in result.sides.values()))
+            self.stats.arm_hold_ticks += int(result.arm_holding)
+            self.stats.hand_hold_ticks += int(result.hand_holding)
             if on_step is not None:
                 on_step(k, obs, result)
             self.rig.step()

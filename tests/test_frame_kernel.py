@@ -145,6 +145,9 @@ def test_kernel_matches_the_components_frame_by_frame(stream):
         res = rt.step(f, now_ns=f.t_ns)
         cmd, holds = ref.step(f, now_ns=f.t_ns)
         np.testing.assert_allclose(res.command, cmd, atol=1e-9)
+        # the flags a loop reads every tick agree with the per-side diagnostics (built on first read)
+        assert res.arm_holding == any(holds[s][0] for s in SIDES)
+        assert res.hand_holding == any(holds[s][1] for s in SIDES)
         for s in SIDES:
             assert (res.sides[s].arm_hold, res.sides[s].hand_hold) == holds[s]
             kinds |= {h for h in holds[s] if h}

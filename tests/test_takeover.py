@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 
 import h5py
 import numpy as np
@@ -12,6 +13,9 @@ from recorder import schema
 from recorder.dataset import EpisodeDataset
 from recorder.episode_file import inspect_episode, load_episode
 from recorder.errors import EpisodeFormatError
+from robots.tasks.stack_cup import BASE, PICK
+from teleop.experts import ExpertOperator
+from teleop.experts.stack_cup import StackCupExpert
 from workflows.eval_policies import ScriptedEvalPolicy
 from workflows.eval_policy import EvalPolicy
 from workflows.takeover import TakeoverConfig, record_takeovers
@@ -165,3 +169,54 @@ def test_lima_takeover_records_corrections_after_a_trained_run(episodes_64, tmp_
     assert ep["images"]["head"].shape[1:] == (64, 64, 3)  # the run's view size, taken from its config
     assert len(EpisodeDataset(out)) == ep["state"].shape[0] - 15
     assert main(["takeover", "--policy", "scripted", "--out", str(out)]) == 2  # a policy must be trained
+
+
+class _LowersOffAxisAndHolds(StackCupExpert):
+    """A policy's failure, played by the expert: the red cup carried ``off`` m off the blue cup's axis,
+    lowered until the walls (or the rim) meet, and held there with the hand still closed."""
+
+    off = 0.0
+
+    def _carry_and_place(self, nest: float) -> Iterator[None]:
+        R = self.script["right"]
+        cup_from_wrist = self.body_pos(PICK) - self.T_base_wrist("right")[:3, 3]
+        above = self.body_pos(BASE) + [self.off, 0.0, nest + 0.10] - cup_from_wrist
+        R.add(1.8, self._wrist_at(above))
+        R.add(0.3)
+        yield
+        cup = self.rig.task.cup
+        T_w, _ = R.last
+        T_w[2, 3] -= nest + 0.10 - (min(cup.nest_height(self.off), cup.height) - 0.004)  # 4 mm past the catch
+        R.add(1.4, T_w)
+        R.add(30.0)  # and never lets go
+        yield
+
+
+class _HolderPolicy(ScriptedEvalPolicy):
+    def __init__(self, rig, off: float):
+        super().__init__(rig, "stack_cup")
+        self.name, self.off = "holder", off
+
+    def reset(self, seed: int, instruction: str) -> None:
+        super().reset(seed, instruction)
+        self._expert = _LowersOffAxisAndHolds(self.rig, profile=self.profile, seed=seed)
+        self._expert.off = self.off
+        self.source = ExpertOperator(self._expert)
+
+
+@pytest.mark.parametrize(
+    ("off", "note"),
+    [(0.005, "letting go"), (0.015, "lifting it clear")],
+)
+def test_a_cup_held_on_the_blue_cup_is_let_go_near_the_axis_and_placed_again_far_off(off, note, tmp_path):
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(11.0, 11.0), max_seconds=30.0, image_size=64)
+    (res,) = record_takeovers(lambda rig: _HolderPolicy(rig, off), tmp_path, cfg, log=lambda _: None)
+    (first,) = [n for n in res.notes if n.startswith("takeover:")]
+    assert first.startswith("takeover: the cup rests on the blue cup") and first.endswith(note), res.notes
+    with h5py.File(res.path, "r") as f:
+        red = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][:, 0, :3]
+        blue = f[f"{schema.FRAMES}/{schema.OBJECT_POSES}"][:, 1, :3]
+    k = res.takeover_frame
+    assert np.hypot(*(red[k] - blue[k])[:2]) > 0.003  # the policy left it off the axis, above the nest
+    assert res.success and res.expert_finished and not res.done_before_takeover
+    assert np.hypot(*(red[-1] - blue[-1])[:2]) < 0.002  # and the expert left it on the axis, nested

@@ -119,6 +119,13 @@ class StackCup(Task):
             "cup_offset_m": float(np.hypot(rel[0], rel[1])),
         }
 
+    def held_on_blue(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """The right hand touches the red cup while the red cup rests on the blue one, off the table: a
+        cup lowered in (or caught on the blue cup's wall) and not yet let go. P1 does not hold then (it
+        needs the cup clear of the blue one), so this is how an expert taking over tells the state."""
+        touching = self._contacts(model, data)
+        return {("hand", "red"), ("blue", "red")} <= touching and ("red", "table") not in touching
+
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData) -> TaskStatus:
         red_p = data.xpos[self._ids[PICK]]
         red_R = data.xmat[self._ids[PICK]].reshape(3, 3)

@@ -22,6 +22,10 @@ from teleop.experts.registry import register_expert
 # The grasp geometry of the joint-space script (palm behind the cup, fingers around it, thumb up), with
 # the wrist higher on the cup: the fingers then stay clear of the blue rim when the cups nest.
 GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m
+# A held cup resting on the blue one within this of its axis is let go where it is: the tapered walls
+# centre it (the loose operator's lowerings, up to 8 mm off, all stacked); farther off it is lifted
+# clear and placed again.
+LET_GO_WITHIN = 0.008  # m
 
 
 def wrap_joints() -> np.ndarray:
@@ -52,11 +56,23 @@ class StackCupExpert(TaskExpert):
         status = self.rig.task_status()
         return bool(status.stages["grasp_cup"])
 
+    def _cup_on_blue_in_hand(self) -> bool:
+        return self.rig.task.held_on_blue(self.rig.model, self.rig.data)  # type: ignore[union-attr]
+
     def plan(self) -> Iterator[None]:
         grip = self.gloves["right"].shape_for_joints(wrap_joints())
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
-        if self.takeover and self._cup_in_hand():  # a policy's grasp: close the hand on it, lift it clear
+        if self.takeover and self._cup_on_blue_in_hand():  # a policy lowered it in but kept holding it
+            offset = self.rig.task_measures()["cup_offset_m"]
+            where = f"{100 * offset:.1f} cm off the axis"
+            if offset <= LET_GO_WITHIN:
+                self.notes.append(f"takeover: the cup rests on the blue cup {where}: letting go")
+                yield from self._let_go(self.script["right"].last[0])
+                return
+            self.notes.append(f"takeover: the cup rests on the blue cup {where}: lifting it clear")
+            yield from lift_held(self, "right", PICK, grip)
+        elif self.takeover and self._cup_in_hand():  # a policy's grasp: close the hand on it, lift it clear
             self.notes.append("takeover: the cup is in the hand")
             yield from lift_held(self, "right", PICK, grip)
         else:
@@ -138,6 +154,11 @@ class StackCupExpert(TaskExpert):
         T_w[2, 3] -= drop
         R.add(1.4, T_w)
         R.add(0.2)
+        yield from self._let_go(T_w)
+
+    def _let_go(self, T_w: np.ndarray) -> Iterator[None]:
+        """Open the right hand with the wrist held at ``T_w``, then back off and up, clear of the cups."""
+        R = self.script["right"]
         R.add(1.0, hand=OPEN_HAND)  # opened over 1 s: snapping open knocks the cups
         back = T_w.copy()
         back[0, 3] -= 0.06
