@@ -12,6 +12,12 @@ wrist present (2), wrist valid (2), glove present (2), glove valid (2), engaged,
 ``diag[side]`` = arm code, hand code, IK position error, IK orientation error, clamped, rate limited,
 pinch finger, gap before, gap after; ``meta_out`` = (filter lag s,); ``wrist_targets[side]`` = the
 wrist target (4x4, rig base frame) the IK was given, where the arm moved this frame.
+
+The configuration (limits, chains, maps: fixed until the profile changes) comes packed into one float
+and one int buffer (:func:`pack_config`, names in ``CONFIG_FLOAT`` / ``CONFIG_INT``) and is unpacked into
+views at the kernel's start. Why: numba unboxes every array argument on every call, and with the
+configuration passed array by array (58 arguments) that cost about 25 us of a cold frame in the
+recording loop; two buffers cost two unboxings.
 """
 
 from __future__ import annotations
@@ -25,9 +31,80 @@ from retarget.one_euro import one_euro_update
 from retarget.pinch import refine_pinch
 from retarget.rotation_kernels import quat_to_matrix_into
 from retarget.wrist_ik import arm_ik_step
+from robots.errors import ConfigError
 
 DISENGAGED = len(REASONS)  # arm code after the guard's codes: the clutch is released
 N_DIAG = 9
+# the packed configuration's arrays, in buffer order (the kernel unpacks them by these positions)
+CONFIG_FLOAT = (
+    "guard_p", "wf_p", "gf_p", "R_rig_tracking",
+    "arm_placements", "arm_axes", "arm_T_jf", "T_base_armbase", "T_armbase_base", "arm_home", "arm_lo",
+    "arm_hi", "arm_step_max", "ik_weights",
+    "M", "base", "glove_open", "glove_span", "glove_lo",
+    "tip_placements", "tip_axes", "tip_T", "pinch_p", "pose_matrix", "pose_mask",
+    "lower", "upper", "max_step",
+)  # fmt: skip
+CONFIG_INT = ("arm_qidx", "tip_qidx", "tip_n", "pinch_cols", "pinch_ncols", "calibrated")
+_MAX_NDIM = 5
+
+
+def pack_config(
+    arrays: dict[str, np.ndarray], names: tuple[str, ...], dtype
+) -> tuple[np.ndarray, np.ndarray]:
+    """``arrays[name]`` for ``names``, in order, as one flat ``dtype`` buffer, and the (len(names), 6)
+    int64 layout the kernel reads them back with: offset, then the shape padded with ones."""
+    missing = [n for n in names if n not in arrays]
+    if missing:
+        raise ConfigError(f"configuration arrays missing: {missing}")
+    layout = np.ones((len(names), 1 + _MAX_NDIM), dtype=np.int64)
+    parts, offset = [], 0
+    for k, name in enumerate(names):
+        given, want = np.asarray(arrays[name]), np.dtype(dtype)
+        if given.dtype.kind != want.kind:
+            raise ConfigError(f"configuration array {name!r} is {given.dtype}; its buffer holds {want}")
+        a = np.ascontiguousarray(given, dtype=want)
+        if a.ndim > _MAX_NDIM:
+            raise ConfigError(f"configuration array {name!r} has {a.ndim} dimensions, at most {_MAX_NDIM}")
+        layout[k, 0] = offset
+        layout[k, 1 : 1 + a.ndim] = a.shape
+        parts.append(a.ravel())
+        offset += a.size
+    return np.concatenate(parts) if parts else np.zeros(0, dtype), layout
+
+
+@numba.njit(cache=True, inline="always")
+def _span(buf, layout, k, n):
+    o = layout[k, 0]
+    return buf[o : o + n]
+
+
+@numba.njit(cache=True, inline="always")
+def _view1(buf, layout, k):
+    return _span(buf, layout, k, layout[k, 1])
+
+
+@numba.njit(cache=True, inline="always")
+def _view2(buf, layout, k):
+    d = layout[k]
+    return _span(buf, layout, k, d[1] * d[2]).reshape((d[1], d[2]))
+
+
+@numba.njit(cache=True, inline="always")
+def _view3(buf, layout, k):
+    d = layout[k]
+    return _span(buf, layout, k, d[1] * d[2] * d[3]).reshape((d[1], d[2], d[3]))
+
+
+@numba.njit(cache=True, inline="always")
+def _view4(buf, layout, k):
+    d = layout[k]
+    return _span(buf, layout, k, d[1] * d[2] * d[3] * d[4]).reshape((d[1], d[2], d[3], d[4]))
+
+
+@numba.njit(cache=True, inline="always")
+def _view5(buf, layout, k):
+    d = layout[k]
+    return _span(buf, layout, k, d[1] * d[2] * d[3] * d[4] * d[5]).reshape((d[1], d[2], d[3], d[4], d[5]))
 
 
 @numba.njit(cache=True)
@@ -36,14 +113,8 @@ def retarget_frame(  # noqa: C901, PLR0915  (the whole frame in one compiled cal
     # state, updated in place
     command, wg_last, wg_t, gg_last, gg_t, wf_x, wf_dx, wf_meta, gf_x, gf_dx, gf_meta, anchors, anchored,
     pinch_state,
-    # configuration
-    guard_p, wf_p, gf_p, R_rig_tracking, motion_scale,
-    arm_placements, arm_axes, arm_qidx, arm_T_jf, T_base_armbase, T_armbase_base, arm_home, arm_lo, arm_hi,
-    arm_step_max, ik_weights, ik_iterations,
-    M, base, glove_open, glove_span, glove_lo,
-    tip_placements, tip_axes, tip_qidx, tip_n, tip_T, pinch_cols, pinch_ncols, pinch_p, pose_matrix,
-    pose_mask, calibrated,
-    lower, upper, max_step,
+    # configuration: packed arrays (pack_config), then scalars
+    cfg_f, cfg_f_layout, cfg_i, cfg_i_layout, motion_scale, ik_iterations,
     # outputs
     out, diag, meta_out, wrist_targets,
 ) -> None:  # fmt: skip
@@ -52,6 +123,29 @@ def retarget_frame(  # noqa: C901, PLR0915  (the whole frame in one compiled cal
     ``rate_scale`` in (0, 1] scales the per-step change limits (arm IK and the final clamp): the time
     since the last command over the nominal period, when frames come faster than the nominal rate.
     """
+    F, FL, I, IL = cfg_f, cfg_f_layout, cfg_i, cfg_i_layout  # noqa: E741  (views by CONFIG_* position)
+    guard_p, wf_p, gf_p, R_rig_tracking = (
+        _view1(F, FL, 0),
+        _view1(F, FL, 1),
+        _view1(F, FL, 2),
+        _view2(F, FL, 3),
+    )
+    arm_placements, arm_axes, arm_T_jf = _view4(F, FL, 4), _view3(F, FL, 5), _view3(F, FL, 6)
+    T_base_armbase, T_armbase_base = _view3(F, FL, 7), _view3(F, FL, 8)
+    arm_home, arm_lo, arm_hi, arm_step_max = (
+        _view2(F, FL, 9),
+        _view2(F, FL, 10),
+        _view2(F, FL, 11),
+        _view2(F, FL, 12),
+    )
+    ik_weights = _view1(F, FL, 13)
+    M, base = _view2(F, FL, 14), _view1(F, FL, 15)
+    glove_open, glove_span, glove_lo = _view1(F, FL, 16), _view1(F, FL, 17), _view1(F, FL, 18)
+    tip_placements, tip_axes, tip_T = _view5(F, FL, 19), _view4(F, FL, 20), _view4(F, FL, 21)
+    pinch_p, pose_matrix, pose_mask = _view1(F, FL, 22), _view3(F, FL, 23), _view3(F, FL, 24)
+    lower, upper, max_step = _view1(F, FL, 25), _view1(F, FL, 26), _view1(F, FL, 27)
+    arm_qidx, tip_qidx, tip_n = _view2(I, IL, 0), _view3(I, IL, 1), _view2(I, IL, 2)
+    pinch_cols, pinch_ncols, calibrated = _view2(I, IL, 3), _view1(I, IL, 4), _view1(I, IL, 5)
     now_ns, engaged = i_in[13], i_in[12] != 0
     target = command.copy()
     diag[:] = 0.0

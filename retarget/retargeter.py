@@ -24,7 +24,7 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from retarget.frame_kernel import DISENGAGED, N_DIAG, retarget_frame
+from retarget.frame_kernel import CONFIG_FLOAT, CONFIG_INT, DISENGAGED, N_DIAG, pack_config, retarget_frame
 from retarget.hand_map import HandRetargeter
 from retarget.input_guard import REASONS, GuardConfig, GuardState, SampleGuard
 from retarget.one_euro import OneEuroConfig, OneEuroFilter
@@ -176,23 +176,48 @@ class Retargeter:
         M = np.zeros((44, 40))  # both glove maps as one block-diagonal map
         M[:22, :20], M[22:, 20:] = h[0].M, h[1].M
         tips = [r.tips for r in p]
+        arrays = {
+            "guard_p": self.config.guard.as_array(),
+            "wf_p": self.wrist_filter.params,
+            "gf_p": self.glove_filter.params,
+            "R_rig_tracking": self.profile.R_rig_tracking,
+            "arm_placements": np.stack([k.chain.placements for k in ik]),
+            "arm_axes": np.stack([k.chain.axes for k in ik]),
+            "arm_qidx": np.stack([k.chain.q_index for k in ik]),
+            "arm_T_jf": np.stack([k.chain.T_joint_frame for k in ik]),
+            "T_base_armbase": np.stack([k.T_base_armbase for k in ik]),
+            "T_armbase_base": np.stack([k.T_armbase_base for k in ik]),
+            "arm_home": np.stack([k.home for k in ik]),
+            "arm_lo": np.stack([k.lower for k in ik]),
+            "arm_hi": np.stack([k.upper for k in ik]),
+            "arm_step_max": np.stack([k.step_max for k in ik]),
+            "ik_weights": ik[0].weights,
+            "M": M,
+            "base": np.concatenate([x.base for x in h]),
+            "glove_open": np.concatenate([x.open for x in h]),
+            "glove_span": np.concatenate([x.span for x in h]),
+            "glove_lo": np.concatenate([x.lo for x in h]),
+            "tip_placements": np.stack([t.placements for t in tips]),
+            "tip_axes": np.stack([t.axes for t in tips]),
+            "tip_qidx": np.stack([t.q_index for t in tips]),
+            "tip_n": np.stack([t.n_joints for t in tips]),
+            "tip_T": np.stack([t.T_joint_tip for t in tips]),
+            "pinch_cols": p[0].cols,
+            "pinch_ncols": p[0].n_cols,
+            "pinch_p": p[0].params,
+            "pose_matrix": np.stack([r.pose_matrix for r in p]),
+            "pose_mask": np.stack([r.pose_mask for r in p]),
+            "calibrated": np.array([int(bool(r.pinch_poses)) for r in p]),
+            "lower": self.lower,
+            "upper": self.upper,
+            "max_step": self.max_step,
+        }
         self._static = (
-            self.config.guard.as_array(), self.wrist_filter.params, self.glove_filter.params,
-            np.ascontiguousarray(self.profile.R_rig_tracking, dtype=float), float(self.profile.motion_scale),
-            np.stack([k.chain.placements for k in ik]), np.stack([k.chain.axes for k in ik]),
-            np.stack([k.chain.q_index for k in ik]), np.stack([k.chain.T_joint_frame for k in ik]),
-            np.stack([k.T_base_armbase for k in ik]), np.stack([k.T_armbase_base for k in ik]),
-            np.stack([k.home for k in ik]), np.stack([k.lower for k in ik]), np.stack([k.upper for k in ik]),
-            np.stack([k.step_max for k in ik]), ik[0].weights, ik[0].config.iterations,
-            M, np.concatenate([x.base for x in h]), np.concatenate([x.open for x in h]),
-            np.concatenate([x.span for x in h]), np.concatenate([x.lo for x in h]),
-            np.stack([t.placements for t in tips]), np.stack([t.axes for t in tips]),
-            np.stack([t.q_index for t in tips]), np.stack([t.n_joints for t in tips]),
-            np.stack([t.T_joint_tip for t in tips]), p[0].cols, p[0].n_cols, p[0].params,
-            np.stack([r.pose_matrix for r in p]), np.stack([r.pose_mask for r in p]),
-            np.array([int(bool(r.pinch_poses)) for r in p], dtype=np.int64),
-            self.lower, self.upper, self.max_step,
-        )  # fmt: skip
+            *pack_config(arrays, CONFIG_FLOAT, np.float64),
+            *pack_config(arrays, CONFIG_INT, np.int64),
+            float(self.profile.motion_scale),
+            int(ik[0].config.iterations),
+        )
         self._state = (
             self.command, self._wg_last, self._wg_t, self._gg_last, self._gg_t,
             *self.wrist_filter.state, *self.glove_filter.state,
@@ -204,7 +229,7 @@ class Retargeter:
         """Resolve the compiled kernel for these arrays' types once and call it directly from then on.
 
         Why: numba's dispatcher types every argument on every call to find that same overload; over the
-        kernel's 58 arguments that cost about 20 us of a cold frame's 200 in the recording loop
+        kernel's 28 arguments that cost about 20 us of a cold frame's 200 in the recording loop
         (``benchmarks/bench_retarget.py``). Safe because every argument ``step`` passes keeps the type
         it has here: the state and input buffers are allocated once, ``t_s`` and ``rate_scale`` are
         floats, the output a new float64 (56,) array; a new profile rebuilds the configuration and

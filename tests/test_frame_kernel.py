@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from retarget.frame_kernel import _view1, _view2, _view5, pack_config
 from retarget.hand_map import HandRetargeter
 from retarget.input_guard import SampleGuard
 from retarget.one_euro import OneEuroFilter
@@ -17,6 +18,7 @@ from retarget.operator_frame import SIDES, OperatorFrame
 from retarget.pinch import PinchRefiner
 from retarget.retargeter import RetargetConfig, Retargeter
 from retarget.wrist_ik import WristIK, WristIKConfig
+from robots.errors import ConfigError
 from robots.layout import ARM_SLICES, HAND_SLICES, joint_limits
 from robots.rig_description import home_configuration
 from robots.rotations import quat_to_matrix
@@ -170,3 +172,17 @@ def test_holds_are_counted_by_reason(stream):
     assert rt.counts["arm_holds"] == seen["arm"] > 0 and rt.counts["hand_holds"] == seen["hand"] > 0
     guard_counts = sum(sum(rt.wrist_guard[s].counts.values()) for s in SIDES)
     assert guard_counts == seen["arm"] - sum(f.engaged is False for f in frames) * 2
+
+
+def test_the_packed_configuration_reads_back_as_the_arrays_it_packs():
+    rng = np.random.default_rng(0)
+    arrays = {"a": rng.normal(size=(3, 4)), "b": rng.normal(size=(2, 5, 5, 4, 4)), "c": rng.normal(size=7)}
+    buf, layout = pack_config(arrays, ("c", "a", "b"), np.float64)
+    assert buf.shape == (7 + 12 + 800,) and layout[:, 0].tolist() == [0, 7, 19]
+    np.testing.assert_array_equal(_view1(buf, layout, 0), arrays["c"])
+    np.testing.assert_array_equal(_view2(buf, layout, 1), arrays["a"])
+    np.testing.assert_array_equal(_view5(buf, layout, 2), arrays["b"])
+    with pytest.raises(ConfigError, match="'a' is float64; its buffer holds int64"):
+        pack_config(arrays, ("a",), np.int64)
+    with pytest.raises(ConfigError, match=r"missing: \['d'\]"):
+        pack_config(arrays, ("a", "d"), np.float64)
