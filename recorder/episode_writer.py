@@ -222,11 +222,23 @@ class EpisodeWriter:
             self._op_pending[path].append((int(t_ns), v, bool(valid)))
 
     def finish(
-        self, success: bool | None = None, stages: dict[str, bool] | None = None, counts: dict | None = None
+        self,
+        success: bool | None = None,
+        stages: dict[str, bool] | None = None,
+        counts: dict | None = None,
+        labels_from_frame: int | None = None,
     ) -> Path:
-        """Drain, write the outcome, rename into place. Returns the finished file's path."""
+        """Drain, write the outcome, rename into place. Returns the finished file's path.
+
+        ``labels_from_frame``: where the demonstrator's labels start, when that was decided while
+        recording (a takeover on a cue); None keeps the value given at the start. One outside the
+        recorded frames is refused, and the episode stays unfinished (its frames are kept)."""
         self._stop_thread()
         self._raise_if_failed()
+        n = self.counts["frames"]
+        if labels_from_frame is not None and not 0 <= labels_from_frame < n:
+            self._file.close()  # the frames stay on disk, in the partial file
+            raise RecorderError(f"labels_from_frame {labels_from_frame} outside the {n} frames recorded")
         try:
             self._file.close()
             with h5py.File(self.partial_path, "r+") as f:
@@ -238,6 +250,8 @@ class EpisodeWriter:
                 f.attrs["stages"] = json.dumps(stages or {})
                 f.attrs["counts"] = json.dumps({**self.counts, **(counts or {})})
                 f.attrs["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+                if labels_from_frame is not None:
+                    f.attrs[schema.LABELS_FROM_FRAME] = int(labels_from_frame)
             _fsync(self.partial_path)
             os.replace(self.partial_path, self.final_path)
             _fsync_dir(self.directory)

@@ -225,3 +225,20 @@ def test_object_poses_round_trip_and_survive_recovery(tmp_path):
         f.attrs["object_names"] = json.dumps(["red_cup"])
     with pytest.raises(EpisodeFormatError, match="object_names"):
         inspect_episode(path)
+
+
+def test_labels_from_frame_decided_while_recording_is_written_at_finish(tmp_path):
+    # a takeover on a cue: the demonstrator's labels start where the expert stepped in, known only then
+    w = EpisodeWriter(tmp_path, META)
+    for k in range(10):
+        w.add_frame(fake_obs(k), np.zeros(56))
+    path = w.finish(success=True, labels_from_frame=6)
+    assert inspect_episode(path).labels_from_frame == 6
+    w = EpisodeWriter(tmp_path, META)
+    for k in range(4):
+        w.add_frame(fake_obs(k), np.zeros(56))
+    with pytest.raises(RecorderError, match="labels_from_frame 4 outside the 4 frames recorded"):
+        w.finish(labels_from_frame=4)
+    assert w.partial_path.exists() and not w.final_path.exists()  # not finished, and nothing lost
+    with h5py.File(w.partial_path) as f:
+        assert f["frames/state"].shape[0] == 4

@@ -220,3 +220,36 @@ def test_a_cup_held_on_the_blue_cup_is_let_go_near_the_axis_and_placed_again_far
     assert np.hypot(*(red[k] - blue[k])[:2]) > 0.003  # the policy left it off the axis, above the nest
     assert res.success and res.expert_finished and not res.done_before_takeover
     assert np.hypot(*(red[-1] - blue[-1])[:2]) < 0.002  # and the expert left it on the axis, nested
+
+
+def test_on_its_cue_the_expert_takes_over_where_the_policy_is_stuck(tmp_path):
+    # the policy lowers the cup onto the blue cup 5 mm off the axis and holds it: the cue (the cup resting
+    # on the blue cup in the hand) holds from the catch on, and the expert steps in 2 s later, long
+    # before the drawn 25 s
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(25.0, 25.0), max_seconds=40.0, image_size=64,
+                         cue_seconds=2.0)  # fmt: skip
+    (res,) = record_takeovers(lambda rig: _HolderPolicy(rig, 0.005), tmp_path, cfg, log=lambda _: None)
+    assert res.cue == "the cup rests on the blue cup in the hand"
+    assert 30 * 6 < res.takeover_frame < 30 * 14, res.takeover_frame
+    assert inspect_episode(res.path).labels_from_frame == res.takeover_frame
+    assert res.success and res.expert_finished and res.notes[0].endswith("letting go")
+
+
+def test_the_cue_does_not_fire_on_the_experts_own_stacking(tmp_path):
+    # the expert's own demonstration rests the cup in the blue one with the hand on it for about 1.5 s
+    # (lowered in, then opened over 1 s): a 2 s cue never fires on it
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(17.0, 17.0), max_seconds=25.0, image_size=64,
+                         cue_seconds=2.0)  # fmt: skip
+    (res,) = record_takeovers(
+        lambda rig: ScriptedEvalPolicy(rig, "stack_cup"), tmp_path, cfg, log=lambda _: None
+    )
+    assert res.cue == "" and res.takeover_frame == 17 * 30 and res.done_before_takeover
+
+
+def test_a_cue_is_asked_only_of_an_expert_that_has_one(tmp_path):
+    with pytest.raises(ValueError, match="cue_seconds must be > 0"):
+        TakeoverConfig(cue_seconds=0.0)
+    with pytest.raises(
+        ValueError, match=r"'make_coffee' has no takeover cue; those with one: \['stack_cup'\]"
+    ):
+        record_takeovers(HoldStill, tmp_path, TakeoverConfig(task="make_coffee", episodes=1, cue_seconds=1.0))

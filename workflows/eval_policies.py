@@ -175,6 +175,12 @@ class ScriptedEvalPolicy(EvalPolicy):
     def trial_notes(self) -> list[str]:
         return list(self._expert.notes) if self._expert is not None else []
 
+    def takeover_cue(self) -> str | None:
+        """The task expert's cue in the rig's state now (``TaskExpert.takeover_cue``), or None."""
+        from teleop.experts import expert_class
+
+        return expert_class(self.task).takeover_cue(self.rig)
+
 
 class ReplayEvalPolicy(EvalPolicy):
     """Recorded actions, open loop: trial ``i`` replays the ``i``-th episode of a folder on its seed."""

@@ -119,6 +119,11 @@ def _add_takeover(sub) -> None:
     )
     tk.add_argument("--policy-seconds", type=float, nargs=2, default=(3.0, 9.0), metavar=("LO", "HI"),
                     help="the policy drives for a uniform draw from [LO, HI] s, then the expert")  # fmt: skip
+    tk.add_argument(
+        "--cue-seconds", type=float, default=None, metavar="S",
+        help="take over once the expert's cue has held S s, if before the drawn time (Stack Cup: the cup "
+        "rests on the blue cup in the hand; the expert's own demonstrations do so for about 1.5 s)",
+    )  # fmt: skip
     tk.add_argument("--max-seconds", type=float, default=40.0, help="longest episode, s")
     tk.add_argument("--execute-steps", type=int, default=None,
                     help="policy actions run per chunk (default 8; 1 with --ensemble)")  # fmt: skip
@@ -269,6 +274,7 @@ def _cmd_takeover(args: argparse.Namespace) -> int:
         task=args.task, episodes=args.episodes, seed=args.seed, policy_seconds=tuple(args.policy_seconds),
         max_seconds=args.max_seconds, execute_steps=_execute_steps(args), ensemble=args.ensemble,
         image_size=args.image_size or choice.image_size or 128, disturbances=disturbances,
+        cue_seconds=args.cue_seconds,
     )  # fmt: skip
     results = record_takeovers(choice.make, args.out, config)
     ok = sum(r.success for r in results)

@@ -44,6 +44,9 @@ class TakeoverConfig:
     image_size: int = 128  # square camera images, as the demonstrations were recorded
     fps: float = 30.0  # control and camera rate, Hz
     disturbances: object | None = field(default=None, compare=False)  # the expert's Disturbances, or None
+    # take over as soon as the expert's cue (TaskExpert.takeover_cue: a state a policy stays stuck in)
+    # has held this long, if that comes before the drawn time; None: always at the drawn time
+    cue_seconds: float | None = None
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -57,6 +60,8 @@ class TakeoverConfig:
                 f"max_seconds {self.max_seconds}"
             )
         ChunkExecution(self.execute_steps, self.ensemble)  # names a bad execute_steps or ensemble
+        if self.cue_seconds is not None and not self.cue_seconds > 0:
+            raise ConfigError(f"cue_seconds must be > 0 (or None: no cue), got {self.cue_seconds}")
 
 
 @dataclass
@@ -71,6 +76,7 @@ class TakeoverResult:
     # the task already succeeded when the expert took over: its frames correct nothing (the Stack Cup
     # expert then reaches for a cup already stacked), and DAgger should not train on them
     done_before_takeover: bool = False
+    cue: str = ""  # the expert's cue it took over on, before the drawn time ("" = at the drawn time)
 
 
 def record_takeovers(
@@ -80,7 +86,7 @@ def record_takeovers(
     log: Callable[[str], None] = print,
 ) -> list[TakeoverResult]:
     """Record ``config.episodes`` corrections into ``out`` (episode files, as ``lima-teleop record``)."""
-    from teleop.experts import expert_takeover_tasks
+    from teleop.experts import expert_cue_tasks, expert_takeover_tasks
     from teleop.recording import episode_meta
 
     config = config or TakeoverConfig()
@@ -88,6 +94,10 @@ def record_takeovers(
         raise ConfigError(
             f"no scripted expert can take over task {config.task!r} mid-task; "
             f"those that can: {expert_takeover_tasks()}"
+        )
+    if config.cue_seconds is not None and config.task not in expert_cue_tasks():
+        raise ConfigError(
+            f"the expert for task {config.task!r} has no takeover cue; those with one: {expert_cue_tasks()}"
         )
     size = (config.image_size, config.image_size)
     results: list[TakeoverResult] = []
@@ -106,23 +116,26 @@ def record_takeovers(
                 writer = EpisodeWriter(
                     out, dataclasses.replace(meta, seed=seed, labels_from_frame=k_takeover)
                 )
-                k, done_before = _drive(rig, obs, policy, expert, writer, config, k_takeover, seed,
-                                        instruction)  # fmt: skip
+                k, k_takeover, done_before, cue = _drive(rig, obs, policy, expert, writer, config, k_takeover,
+                                                         seed, instruction)  # fmt: skip
                 outcome = rig.task_outcome()
                 path = writer.finish(
                     success=outcome.success,
                     stages=outcome.stages,
                     counts={"rejected_commands": rig.filter.counts["rejected"]},
+                    labels_from_frame=k_takeover,
                 )
                 res = TakeoverResult(
                     path, seed, k_takeover, k + 1, outcome.success,
                     expert_finished=expert.done(), notes=expert.trial_notes(),
-                    done_before_takeover=done_before,
+                    done_before_takeover=done_before, cue=cue,
                 )  # fmt: skip
                 results.append(res)
                 log(
                     f"[takeover] {path.name}: seed {seed}, the expert took over at "
-                    f"{k_takeover / rig.fps:.1f} s, {res.frames} frames, success={res.success}"
+                    f"{k_takeover / rig.fps:.1f} s"
+                    + (f" ({cue})" if cue else "")
+                    + f", {res.frames} frames, success={res.success}"
                     + (", the policy had already finished the task" if done_before else "")
                     + (f"  ({'; '.join(res.notes)})" if res.notes else "")
                 )
@@ -132,22 +145,31 @@ def record_takeovers(
 
 
 def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover: int, seed: int,
-           instruction: str) -> tuple[int, bool]:  # fmt: skip
-    """One episode: the policy's chunks until step ``k_takeover``, then the expert until it is done (or
-    the time is up); every frame recorded. Returns the last step's index and whether the task had
-    already succeeded at the takeover. The episode is discarded if anything raises."""
+           instruction: str) -> tuple[int, int, bool, str]:  # fmt: skip
+    """One episode: the policy's chunks until step ``k_takeover`` (or until the expert's cue has held
+    ``config.cue_seconds``), then the expert until it is done (or the time is up); every frame recorded.
+    Returns the last step's index, the takeover's step, whether the task had already succeeded then,
+    and the cue taken over on ("" = none). The episode is discarded if anything raises."""
     max_steps = round(config.max_seconds * rig.fps)
     period_ns = round(1e9 / rig.fps)
+    cue_steps = None if config.cue_seconds is None else max(1, round(config.cue_seconds * rig.fps))
     execution = ChunkExecution(config.execute_steps, config.ensemble)
-    k, done_before = 0, False
+    k, done_before, cue, cued_for = 0, False, "", 0
+    driving = True  # the policy has the robot
     try:
         for k in range(max_steps):
-            if k < k_takeover:
+            if driving and cue_steps is not None:
+                seen = expert.takeover_cue()
+                cued_for = cued_for + 1 if seen else 0
+                if cued_for >= cue_steps and k < k_takeover:
+                    k_takeover, cue = k, seen or ""
+            if driving and k < k_takeover:
                 if execution.needs_chunk:
                     execution.add(policy.act(obs))
                 action = execution.pop()
             else:
-                if k == k_takeover:
+                if driving:
+                    driving = False
                     done_before = rig.task_status().success
                     expert.reset(seed, instruction)  # the robot as the policy left it
                 action = expert.act(obs)[0]
@@ -156,9 +178,9 @@ def _drive(rig, obs, policy, expert, writer, config: TakeoverConfig, k_takeover:
             rig.command(action)
             rig.step()
             obs = rig.observe()
-            if k >= k_takeover and expert.done():
+            if not driving and expert.done():
                 break
     except BaseException:
         writer.discard()
         raise
-    return k, done_before
+    return k, k_takeover, done_before, cue

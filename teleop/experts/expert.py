@@ -78,6 +78,13 @@ class TaskExpert(abc.ABC):
     def plan(self) -> Iterator[None]:
         """Queue waypoints, ``yield`` to let them play, look at the scene, repeat."""
 
+    @classmethod
+    def takeover_cue(cls, rig: SimRig) -> str | None:
+        """What calls for this expert now, in a state a policy is known to stay stuck in (None: nothing).
+        A correction run can take over on it (``TakeoverConfig.cue_seconds``) instead of at a drawn
+        time, so that the corrections start where the policy goes wrong. None for an expert without one."""
+        return None
+
     # --- looking at the scene ---------------------------------------------------------------
     def body_pos(self, name: str) -> np.ndarray:
         return self.rig.data.xpos[self.rig.model.body(name).id].copy()

@@ -10,7 +10,7 @@ from robots.errors import ConfigError
 if TYPE_CHECKING:
     from teleop.experts.expert import TaskExpert
 
-_EXPERTS: dict[str, Callable[..., TaskExpert]] = {}
+_EXPERTS: dict[str, type] = {}
 
 
 def register_expert(task: str) -> Callable[[type], type]:
@@ -34,10 +34,22 @@ def expert_takeover_tasks() -> list[str]:
     return sorted(t for t, cls in _EXPERTS.items() if getattr(cls, "supports_takeover", False))
 
 
-def make_expert(task: str, rig, **kwargs) -> TaskExpert:
-    """The scripted expert for ``task`` on ``rig``; an unknown task lists the tasks that have one."""
+def expert_cue_tasks() -> list[str]:
+    """Tasks whose expert has a takeover cue (``TaskExpert.takeover_cue``: a failure state it steps in on)."""
+    from teleop.experts.expert import TaskExpert
+
+    base = TaskExpert.takeover_cue.__func__  # type: ignore[attr-defined]
+    return sorted(t for t, cls in _EXPERTS.items() if cls.takeover_cue.__func__ is not base)
+
+
+def expert_class(task: str) -> type[TaskExpert]:
+    """The scripted expert class for ``task``; an unknown task lists the tasks that have one."""
     try:
-        cls = _EXPERTS[task]
+        return _EXPERTS[task]
     except KeyError:
         raise ConfigError(f"no scripted expert for task {task!r}; have one: {expert_tasks()}") from None
-    return cls(rig, **kwargs)
+
+
+def make_expert(task: str, rig, **kwargs) -> TaskExpert:
+    """The scripted expert for ``task`` on ``rig``; an unknown task lists the tasks that have one."""
+    return expert_class(task)(rig, **kwargs)

@@ -59,6 +59,15 @@ class StackCupExpert(TaskExpert):
     def _cup_on_blue_in_hand(self) -> bool:
         return self.rig.task.held_on_blue(self.rig.model, self.rig.data)  # type: ignore[union-attr]
 
+    @classmethod
+    def takeover_cue(cls, rig) -> str | None:
+        """The cup rests on the blue cup with the hand still on it: where LiMA's Stack Cup failures hold
+        on (caught on the blue cup's wall, never let go). The expert's own demonstrations spend about
+        1.5 s so, lowering it in and opening the hand over 1 s: give the cue longer than that."""
+        if rig.task.held_on_blue(rig.model, rig.data):
+            return "the cup rests on the blue cup in the hand"
+        return None
+
     def plan(self) -> Iterator[None]:
         grip = self.gloves["right"].shape_for_joints(wrap_joints())
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
