@@ -48,6 +48,8 @@ def main() -> None:
     )  # fmt: skip
     ap.add_argument("--takeover-seed", type=int, default=5000, help="round r records on seeds S + 1000 r + i")
     ap.add_argument("--policy-seconds", type=float, nargs=2, default=(4.0, 16.0), metavar=("LO", "HI"))
+    ap.add_argument("--cue-seconds", type=float, default=None, metavar="S",
+                    help="as lima takeover --cue-seconds (default: off)")  # fmt: skip
     ap.add_argument("--jobs", type=int, default=2, help="lima takeover processes in parallel")
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="training wall clock per round")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
@@ -160,6 +162,8 @@ def _record(args, policy: Path, out: Path, seed: int, total: int) -> list[Path]:
                "--episodes", str(n), "--seed", str(seed + j * per), "--out", str(out / f"job{j}"),
                "--policy-seconds", *map(str, args.policy_seconds), "--max-seconds", "40",
                "--disturbances", "human"]  # fmt: skip
+        if args.cue_seconds is not None:
+            cmd += ["--cue-seconds", str(args.cue_seconds)]
         out.mkdir(parents=True, exist_ok=True)
         log = open(out.parent / f"{out.name}_job{j}.log", "w")  # closed after the process ends
         env = os.environ | {"OMP_NUM_THREADS": "1"}  # one core each: the jobs share the machine
@@ -205,7 +209,9 @@ def _write(args, rows: list[dict], machine: dict, ec, doc_path: Path) -> None:
         f"Command: `{cmd}`",
         f"Each round: {'/'.join(map(str, args.takeovers))} corrections recorded by `lima takeover` with "
         "the previous round's "
-        f"policy driving for U({args.policy_seconds[0]:g}, {args.policy_seconds[1]:g}) s (the expert with "
+        f"policy driving for U({args.policy_seconds[0]:g}, {args.policy_seconds[1]:g}) s"
+        + (f" or until the expert's cue held {args.cue_seconds:g} s" if args.cue_seconds is not None else "")
+        + " (the expert with "
         "human-like disturbances after it; those it finished with success kept), then a new policy trained "
         f"from scratch for {args.budget_minutes:g} min on the {rows[0]['demos'] if rows else '?'} "
         f"demonstrations of `{args.demos}` plus every kept correction. Round 0: `{args.start_policy}`.",
