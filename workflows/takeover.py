@@ -123,7 +123,7 @@ def record_takeovers(
                     success=outcome.success,
                     stages=outcome.stages,
                     counts={"rejected_commands": rig.filter.counts["rejected"]},
-                    labels_from_frame=k_takeover,
+                    labels_from_frame=k_takeover if cue else None,  # a cue moved the takeover earlier
                 )
                 res = TakeoverResult(
                     path, seed, k_takeover, k + 1, outcome.success,
