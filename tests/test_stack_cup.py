@@ -140,3 +140,5 @@ def test_a_cup_knocked_over_reads_its_bottom_a_radius_up_but_not_lifted(rig):
         mujoco.mj_step(rig.model, rig.data)
     m = rig.task_measures()
     assert m["red_height_m"] > 0.02 and abs(m["red_lift_m"]) < 0.003
+    tilt = rig.task.tilt_deg(rig.data)
+    assert 80.0 < tilt[PICK] < 100.0 and tilt[BASE] < 1.0  # on its side; the blue cup stands

@@ -102,6 +102,9 @@ def test_a_takeover_after_the_policy_finished_the_task_says_so(tmp_path):
     )
     assert res.done_before_takeover and res.success
     assert "the policy had already finished the task" in lines[0]
+    # and the expert leaves the stack alone: reaching for a stacked cup can only knock it over
+    assert res.notes == ["takeover: the cup is already stacked, the hand off it: nothing to correct"]
+    assert res.frames == res.takeover_frame + 1
 
 
 def test_takeover_config_and_tasks_are_checked(tmp_path, monkeypatch):
@@ -253,3 +256,33 @@ def test_a_cue_is_asked_only_of_an_expert_that_has_one(tmp_path):
         ValueError, match=r"'make_coffee' has no takeover cue; those with one: \['stack_cup'\]"
     ):
         record_takeovers(HoldStill, tmp_path, TakeoverConfig(task="make_coffee", episodes=1, cue_seconds=1.0))
+
+
+class _KnockedOver(HoldStill):
+    """A policy that has knocked ``cup`` onto its side where it stood, and then holds still."""
+
+    name = "knocker"
+
+    def __init__(self, rig, cup: str):
+        super().__init__(rig)
+        self.cup = cup
+
+    def reset(self, seed: int, instruction: str) -> None:
+        stood = self.rig.object_poses()[self.cup][:3]
+        rim = self.rig.task.cup.top_radius  # lying on its side, the rim is the widest part
+        on_side = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # 90 deg about x; it falls the rest
+        self.rig.task.place(self.rig.data, self.cup, stood + [0.0, 0.0, rim + 0.002], on_side)
+
+
+@pytest.mark.parametrize(
+    ("cup", "why"),
+    [(PICK, "the red cup is knocked over"), (BASE, "the blue cup is knocked over")],
+)
+def test_the_expert_gives_up_at_once_on_a_knocked_over_cup(cup, why, tmp_path):
+    # its side grasp cannot right a cup: re-grasping one only pushes it about until the time is up
+    cfg = TakeoverConfig(episodes=1, seed=0, policy_seconds=(1.0, 1.0), max_seconds=25.0, image_size=64)
+    (res,) = record_takeovers(lambda rig: _KnockedOver(rig, cup), tmp_path, cfg, log=lambda _: None)
+    (note,) = res.notes
+    assert note.startswith(f"takeover: {why} (") and note.endswith("deg from upright): giving up"), note
+    assert res.expert_finished and not res.success
+    assert res.frames == res.takeover_frame + 1  # the episode ends where the expert took over

@@ -119,6 +119,14 @@ class StackCup(Task):
             "cup_offset_m": float(np.hypot(rel[0], rel[1])),
         }
 
+    def tilt_deg(self, data: mujoco.MjData) -> dict[str, float]:
+        """Each cup's axis from the vertical, degrees, by body name (P2 needs both within
+        ``max_tilt_deg``; a cup knocked onto its side is at about 90)."""
+        return {
+            name: float(np.degrees(np.arccos(np.clip(data.xmat[self._ids[name]][8], -1.0, 1.0))))
+            for name in (PICK, BASE)
+        }
+
     def held_on_blue(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """The right hand touches the red cup while the red cup rests on the blue one, off the table: a
         cup lowered in (or caught on the blue cup's wall) and not yet let go. P1 does not hold then (it

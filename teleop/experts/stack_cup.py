@@ -26,6 +26,10 @@ GRASP_HEIGHT = 0.065  # wrist above the cup bottom, m
 # centre it (the loose operator's lowerings, up to 8 mm off, all stacked); farther off it is lifted
 # clear and placed again.
 LET_GO_WITHIN = 0.008  # m
+# A cup this far from upright has fallen over (on its side the taper lays it at about 83 deg): nearer,
+# it may only be leaning on the other cup or pressed by the hand, and settles back when let go (cued
+# takeovers found the blue cup at up to 26 deg under a held red cup, and stacked).
+KNOCKED_OVER_DEG = 60.0
 
 
 def wrap_joints() -> np.ndarray:
@@ -59,6 +63,21 @@ class StackCupExpert(TaskExpert):
     def _cup_on_blue_in_hand(self) -> bool:
         return self.rig.task.held_on_blue(self.rig.model, self.rig.data)  # type: ignore[union-attr]
 
+    def _no_correction(self) -> str:
+        """Why no plan of this expert's has anything to do from here ("": one has). The task may be done
+        already (reaching for a stacked cup can only knock it over). It grasps an upright cup from the
+        side and stacks it on an upright blue cup; it cannot right a knocked-over cup, and re-grasping
+        one only pushes it about until the time is up (the episode is lost either way)."""
+        if self.rig.task_status().success:
+            return "the cup is already stacked, the hand off it: nothing to correct"
+        tilt = self.rig.task.tilt_deg(self.rig.data)  # type: ignore[union-attr]
+        limit = KNOCKED_OVER_DEG
+        if tilt[BASE] > limit:
+            return f"the blue cup is knocked over ({tilt[BASE]:.0f} deg from upright): giving up"
+        if tilt[PICK] > limit and not self._cup_in_hand():
+            return f"the red cup is knocked over ({tilt[PICK]:.0f} deg from upright): giving up"
+        return ""
+
     @classmethod
     def takeover_cue(cls, rig) -> str | None:
         """The cup rests on the blue cup with the hand still on it: where LiMA's Stack Cup failures hold
@@ -72,6 +91,9 @@ class StackCupExpert(TaskExpert):
         grip = self.gloves["right"].shape_for_joints(wrap_joints())
         nest = self.rig.task.cup.nest_height()  # type: ignore[union-attr]
         regrasp = self.rng.random() < self.disturbances.regrasp_prob
+        if self.takeover and (why := self._no_correction()):
+            self.notes.append(f"takeover: {why}")
+            return
         if self.takeover and self._cup_on_blue_in_hand():  # a policy lowered it in but kept holding it
             offset = self.rig.task_measures()["cup_offset_m"]
             where = f"{100 * offset:.1f} cm off the axis"
