@@ -8,8 +8,8 @@ drawn takeover time the expert often steps in long after the policy went wrong, 
 can finish (a cup knocked over); with ``--cue-seconds`` it steps in once its cue (``TaskExpert.
 takeover_cue``: Stack Cup's cup resting on the blue cup in the hand) has held that long. This records
 the episodes exactly as ``lima takeover`` does and reads each one back: when and why the expert took
-over, the cups' state then (tilt from upright, the red cup's offset from the blue cup's axis), what the
-expert did, whether it ended in success, and how many labelled frames it gave.
+over, the cups' state then (tilt from upright, the red cup's horizontal distance from the blue one),
+what the expert did, whether it ended in success, and how many labelled frames it gave.
 
 Results: ``benchmarks/results/takeover_<task>.md`` / ``.json`` (``--results``).
 """
@@ -127,7 +127,7 @@ def _write(args, rows: list[dict], minutes: float, machine: dict) -> None:
         lines.append(f"| {kind} | {len(group)} | {ok} / {len(group)} | {mean:.0f} |")
     lines += [
         "",
-        "| seed | taken over at (s) | cue | red / blue tilt (deg) | red off the blue axis (cm) | success "
+        "| seed | taken over at (s) | cue | red / blue tilt (deg) | red from blue, horizontal (cm) | success "
         "| expert |",
         "|---|---|---|---|---|---|---|",
     ]
