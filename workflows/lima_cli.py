@@ -122,7 +122,8 @@ def _add_takeover(sub) -> None:
     tk.add_argument(
         "--cue-seconds", type=float, default=None, metavar="S",
         help="take over once the expert's cue has held S s, if before the drawn time (Stack Cup: the cup "
-        "rests on the blue cup in the hand; the expert's own demonstrations do so for about 1.5 s)",
+        "rests on the blue cup in the hand; S = 0.5 starts the corrections at the catch, before a policy "
+        "stuck there knocks the cups over: benchmarks/results/takeover_cue_stack_cup.md)",
     )  # fmt: skip
     tk.add_argument("--max-seconds", type=float, default=40.0, help="longest episode, s")
     tk.add_argument("--execute-steps", type=int, default=None,

@@ -82,7 +82,8 @@ class StackCupExpert(TaskExpert):
     def takeover_cue(cls, rig) -> str | None:
         """The cup rests on the blue cup with the hand still on it: where LiMA's Stack Cup failures hold
         on (caught on the blue cup's wall, never let go). The expert's own demonstrations spend about
-        1.5 s so, lowering it in and opening the hand over 1 s: give the cue longer than that."""
+        1.5 s so (lowered in, the hand opened over 1 s): a shorter cue also fires on a policy about to
+        let go well, and the expert then lets go as it would have (within ``LET_GO_WITHIN``)."""
         if rig.task.held_on_blue(rig.model, rig.data):
             return "the cup rests on the blue cup in the hand"
         return None
