@@ -19,6 +19,7 @@ from recorder.episode_file import load_episode
 from robots.layout import ARM_SLICES
 from robots.mit_protocol import MitRanges
 from robots.mit_sim_node import MitActuatorNode
+from robots.real_rig import RealRig
 from robots.rig_description import home_configuration
 from teleop.link_sender import stream
 from teleop.sources import ScriptedOperator
@@ -222,6 +223,15 @@ def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path
             unplugged.add("111")
 
     monkeypatch.setattr(episode_writer.EpisodeWriter, "add_frame", add_frame)
+    held_at_ns: list[int] = []  # when the rig's hold returned: every later servoJ is the frozen pose
+    hold = RealRig.hold
+
+    def timed_hold(self, reason, *args, **kwargs):
+        hold(self, reason, *args, **kwargs)
+        if "ended by an error" in reason:
+            held_at_ns.append(time.monotonic_ns())
+
+    monkeypatch.setattr(RealRig, "hold", timed_hold)
     rc = cli.main([
         "record", "--rig", "real", "--rig-file", str(rig_file), "--operator", "link",
         "--episodes", "1", "--seconds", "4", "--auto", "--out", str(out),
@@ -235,10 +245,16 @@ def test_a_camera_that_stops_ends_the_episode_with_its_frames_kept(lab, tmp_path
     counts = json.loads(ep["attrs"]["counts"])
     assert "DeviceTimeoutError" in counts["ended_by_fault"] and 20 <= len(ep["state"]) < 90, log.out
     assert not ep["attrs"]["success_known"]
-    # the rig held at the fault, while the episode was saved: the last set points are one held pose
+    # the rig held at the fault, while the episode was saved: from the hold on, every set point is the
+    # one it froze at. Judged by the hold's time, not by a count of the last set points: how many servo
+    # ticks fit between the hold and the close depends on the host's load (4 under two busy cores).
+    assert held_at_ns, "the rig never held at the fault"
     for ctl in ctls.values():
-        sent = [np.asarray(c[2][0]) for c in ctl.named("servoJ")]
-        assert len(sent) > 5 and all(np.array_equal(q, sent[-1]) for q in sent[-5:])
+        calls = ctl.named("servoJ")
+        before = [np.asarray(c[2][0]) for c in calls if c[0] <= held_at_ns[0]]
+        after = [np.asarray(c[2][0]) for c in calls if c[0] > held_at_ns[0]]
+        assert len(before) > 5 and after, (len(before), len(after))
+        assert all(np.array_equal(q, before[-1]) for q in after)
 
 
 def test_scripted_operator_is_refused_on_hardware(tmp_path, capsys):
