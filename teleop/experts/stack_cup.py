@@ -71,10 +71,9 @@ class StackCupExpert(TaskExpert):
         if self.rig.task_status().success:
             return "the cup is already stacked, the hand off it: nothing to correct"
         tilt = self.rig.task.tilt_deg(self.rig.data)  # type: ignore[union-attr]
-        limit = KNOCKED_OVER_DEG
-        if tilt[BASE] > limit:
+        if tilt[BASE] > KNOCKED_OVER_DEG:
             return f"the blue cup is knocked over ({tilt[BASE]:.0f} deg from upright): giving up"
-        if tilt[PICK] > limit and not self._cup_in_hand():
+        if tilt[PICK] > KNOCKED_OVER_DEG and not self._cup_in_hand():
             return f"the red cup is knocked over ({tilt[PICK]:.0f} deg from upright): giving up"
         return ""
 
