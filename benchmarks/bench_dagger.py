@@ -23,6 +23,7 @@ Results: ``benchmarks/results/dagger_<task>.md`` / ``.json`` (``--results``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shlex
@@ -40,7 +41,19 @@ def main() -> None:
     ap.add_argument("--tokenizer-from", type=Path, required=True, metavar="RUN", help="frozen tokenizer")
     ap.add_argument("--out", type=Path, required=True, help="corrections, training folders, runs, reports")
     ap.add_argument("--task", default="stack_cup")
-    ap.add_argument("--preset", default="regression", help="what each round trains (a lima train preset)")
+    ap.add_argument(
+        "--preset", default="regression",
+        help="what each round trains: a lima train preset or a variant of bench_policy_quality "
+        "(e.g. lima_chunk_mlp_objects_teacher)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--schedule", default="paper", choices=["paper", "budget"],
+        help="the lr schedule (budget: a cosine over --budget-minutes, as bench_policy_quality --schedule)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--ensemble", type=float, default=None, metavar="M",
+        help="a chunk every step, temporally ensembled (weights exp(-M i)), in the takeovers and the trials",
+    )  # fmt: skip
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument(
         "--takeovers", type=int, nargs="+", default=[60],
@@ -68,6 +81,9 @@ def main() -> None:
 
     ec = EvalConfig(task=args.task, trials=args.trials, seed=args.eval_seed, max_seconds=args.max_seconds,
                     image_size=128, video_trials=1)  # fmt: skip
+    if args.ensemble is not None:
+        ec = dataclasses.replace(ec, execute_steps=1, ensemble=args.ensemble)
+    _config(args.preset)  # an unknown name fails before any recording
     demos = sorted(args.demos.glob("episode_*.h5"))
     if not demos:
         sys.exit(f"no episodes in {args.demos}")
@@ -92,7 +108,7 @@ def _new_round(
 ) -> tuple[Path, Path]:
     """Round ``r``: corrections recorded with ``policy`` (the successful ones added to ``kept``), then a
     fresh run trained on the demonstrations and every kept correction. Returns (the run, its data)."""
-    from lima.trainer import TrainConfig, resolve_preset, train
+    from lima.trainer import TrainConfig, train
     from recorder.episode_file import inspect_episode
 
     rec_dir = args.out / "corrections" / f"round{r}"
@@ -109,16 +125,33 @@ def _new_round(
     tc = TrainConfig(
         steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
         checkpoint_every=args.max_steps, max_minutes=args.budget_minutes,
-        budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from),
+        budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from), schedule=args.schedule,
     )  # fmt: skip
     timing = run / "bench_train_minutes.json"
     if not (args.reuse and (run / "history.json").is_file()):
         t0 = time.perf_counter()
-        train(data, run, resolve_preset(args.preset), tc, progress=False)
+        train(data, run, _config(args.preset), tc, progress=False)
         timing.write_text(json.dumps({"train_minutes": (time.perf_counter() - t0) / 60}))
     if timing.is_file():  # set-up (encoding the new episodes' views) included
         row["train_minutes"] = json.loads(timing.read_text())["train_minutes"]
     return run, data
+
+
+def _config(name: str):
+    """The configuration ``name`` trains: a variant of the policy-quality benchmark or a preset."""
+    from benchmarks.bench_policy_quality import REGRESSION_VARIANTS, VARIANTS
+    from lima.configuration_lima import preset
+    from lima.configuration_regression import RegressionConfig
+    from lima.trainer import resolve_preset
+
+    if name in REGRESSION_VARIANTS:
+        return RegressionConfig(**REGRESSION_VARIANTS[name])
+    if name in VARIANTS:
+        return preset("tiny", **VARIANTS[name])
+    if name in ("regression", "tiny", "paper"):
+        return resolve_preset(name)
+    names = sorted({"regression", "tiny", "paper"} | set(VARIANTS) | set(REGRESSION_VARIANTS))
+    raise SystemExit(f"--preset {name!r}: not a preset or variant; one of {', '.join(names)}")
 
 
 def _measure(args, r: int, policy: Path, data: Path, ec, row: dict) -> None:
@@ -164,6 +197,8 @@ def _record(args, policy: Path, out: Path, seed: int, total: int) -> list[Path]:
                "--disturbances", "human"]  # fmt: skip
         if args.cue_seconds is not None:
             cmd += ["--cue-seconds", str(args.cue_seconds)]
+        if args.ensemble is not None:
+            cmd += ["--ensemble", str(args.ensemble)]
         out.mkdir(parents=True, exist_ok=True)
         log = open(out.parent / f"{out.name}_job{j}.log", "w")  # closed after the process ends
         env = os.environ | {"OMP_NUM_THREADS": "1"}  # one core each: the jobs share the machine
@@ -216,7 +251,12 @@ def _write(args, rows: list[dict], machine: dict, ec, doc_path: Path) -> None:
         f"from scratch for {args.budget_minutes:g} min on the {rows[0]['demos'] if rows else '?'} "
         f"demonstrations of `{args.demos}` plus every kept correction. Round 0: `{args.start_policy}`.",
         f"Evaluation: {ec.trials} trials on seeds {ec.seed}..{ec.seed + ec.trials - 1} every round, "
-        f"{ec.max_seconds:g} s limit, {ec.execute_steps} actions executed per chunk.",
+        f"{ec.max_seconds:g} s limit, "
+        + (
+            f"a chunk every step, temporally ensembled (m = {ec.ensemble:g})."
+            if ec.ensemble is not None
+            else f"{ec.execute_steps} actions executed per chunk."
+        ),
         "",
         "| Round | corrections (kept / recorded) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
