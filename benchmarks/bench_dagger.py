@@ -143,15 +143,17 @@ def _config(name: str):
     from lima.configuration_lima import preset
     from lima.configuration_regression import RegressionConfig
     from lima.trainer import resolve_preset
+    from robots.errors import ConfigError
 
     if name in REGRESSION_VARIANTS:
         return RegressionConfig(**REGRESSION_VARIANTS[name])
     if name in VARIANTS:
         return preset("tiny", **VARIANTS[name])
-    if name in ("regression", "tiny", "paper"):
+    try:
         return resolve_preset(name)
-    names = sorted({"regression", "tiny", "paper"} | set(VARIANTS) | set(REGRESSION_VARIANTS))
-    raise SystemExit(f"--preset {name!r}: not a preset or variant; one of {', '.join(names)}")
+    except ConfigError as err:
+        variants = ", ".join(sorted(set(VARIANTS) | set(REGRESSION_VARIANTS)))
+        raise SystemExit(f"--preset {name!r}: {err}; or a policy-quality variant: {variants}") from None
 
 
 def _measure(args, r: int, policy: Path, data: Path, ec, row: dict) -> None:
