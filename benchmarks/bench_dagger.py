@@ -66,6 +66,11 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="lima takeover processes in parallel")
     ap.add_argument("--budget-minutes", type=float, default=14.0, help="training wall clock per round")
     ap.add_argument("--max-steps", type=int, default=100_000, help="upper bound on optimizer steps")
+    ap.add_argument(
+        "--correction-weight", type=float, default=1.0, metavar="W",
+        help="the corrections' windows drawn W times as often as the demonstrations' (TrainConfig."
+        "episode_weights) in the rounds this run trains",
+    )  # fmt: skip
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--eval-seed", type=int, default=21000, help="trial i on seed S + i, every round")
     ap.add_argument("--max-seconds", type=float, default=25.0, help="simulated time limit per trial")
@@ -126,6 +131,7 @@ def _new_round(
         steps=args.max_steps, warmup_steps=100, decay_steps=10 * args.max_steps,
         checkpoint_every=args.max_steps, max_minutes=args.budget_minutes,
         budget_includes_setup=False, tokenizer_from=str(args.tokenizer_from), schedule=args.schedule,
+        episode_weights=(("episode_fix_*", args.correction_weight),) if args.correction_weight != 1 else (),
     )  # fmt: skip
     timing = run / "bench_train_minutes.json"
     if not (args.reuse and (run / "history.json").is_file()):
@@ -164,6 +170,9 @@ def _measure(args, r: int, policy: Path, data: Path, ec, row: dict) -> None:
 
     hist = json.loads((policy / "history.json").read_text())
     row["train_steps"] = int(hist[-1]["step"])
+    state = json.loads((policy / "checkpoints" / "last" / "state.json").read_text())
+    # what the run was trained with, read from the run (a reused round keeps its own)
+    row["episode_weights"] = state.get("episode_weights", [])
     rates = [h["samples_per_s"] for h in hist[1:] if "samples_per_s" in h]
     row["samples_per_s"] = sum(rates) / len(rates) if rates else None
     for name, folder in (("train", data), ("heldout", args.heldout)):
@@ -227,6 +236,13 @@ def _training_folder(folder: Path, demos: list[Path], corrections: list[Path]) -
     return folder
 
 
+def _weight(row: dict) -> str:
+    if row["round"] == 0:
+        return "-"
+    w = dict(map(tuple, row.get("episode_weights", []))).get("episode_fix_*", 1.0)
+    return f"{w:g}"
+
+
 def _fit(row: dict, name: str) -> str:
     f = row.get(f"open_loop_{name}")
     return "-" if f is None else f"{f['right_wrist_cm']:.2f} ({f['hold_right_wrist_cm']:.2f})"
@@ -262,8 +278,8 @@ def _write(args, rows: list[dict], machine: dict, ec, doc_path: Path) -> None:
         "",
         "| Round | corrections (kept / recorded) | SR | PSR | "
         + " | ".join(f"P{i + 1} {s}" for i, s in enumerate(stages))
-        + " | train steps | fit train (cm) | fit held-out (cm) | closest offset (cm) |",
-        "|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|",
+        + " | train steps | fit train (cm) | fit held-out (cm) | closest offset (cm) | correction weight |",
+        "|---|---|---|---|" + "---|" * len(stages) + "---|---|---|---|---|",
     ]
     for row in rows:
         s = row["summary"]
@@ -274,14 +290,15 @@ def _write(args, rows: list[dict], machine: dict, ec, doc_path: Path) -> None:
             + " | ".join(f"{100 * v:.0f}%" for v in s["stage_rates"].values())
             + f" | {row['train_steps']} | {_fit(row, 'train')} | {_fit(row, 'heldout')} | "
             + ("-" if off is None else f"{100 * off:.1f}")
-            + " |"
+            + f" | {_weight(row)} |"
         )
     lines += [
         "",
         "Fit: open loop (`lima check`), the right wrist's mean distance between the chunk and the recorded "
         f"one over {args.open_loop_samples} sampled frames of the round's training folder (its labelled "
         "frames) and of the held-out episodes; holding still in brackets. Closest offset: the trials' mean "
-        "closest horizontal offset between the cups' axes (Stack Cup's P2 needs 1.5 cm).",
+        "closest horizontal offset between the cups' axes (Stack Cup's P2 needs 1.5 cm). Correction weight: "
+        "how much more often a correction's window is drawn than a demonstration's (read from the run).",
     ]
     args.results.with_suffix(".md").write_text("\n".join(lines) + "\n")
 

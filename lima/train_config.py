@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from lima.episode_weights import check_episode_weights
 from robots.errors import ConfigError
 
 __all__ = ["TrainConfig", "lr_at"]
@@ -55,6 +56,10 @@ class TrainConfig:
     # with its encoded views when they match (linked, not copied): ablations share one visual
     # tokenizer, as the paper's variants share one frozen VAE
     tokenizer_from: str | None = None
+    # (file-name pattern, weight) pairs: windows of the episodes a pattern matches (the first that does)
+    # are drawn that many times as often, with replacement (lima.episode_weights); () draws uniformly.
+    # A DAgger round weights its corrections (``episode_fix_*``) above the demonstrations beside them
+    episode_weights: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.warmup_steps is None:
@@ -77,6 +82,8 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.schedule must be 'paper' or 'budget', got {self.schedule!r}")
         if self.schedule == "budget" and self.max_minutes is None:
             raise ConfigError("TrainConfig.schedule = 'budget' anneals over max_minutes; set max_minutes")
+        check_episode_weights(self.episode_weights)
+        object.__setattr__(self, "episode_weights", tuple((p, float(w)) for p, w in self.episode_weights))
         if self.tokenizer_from is not None and self.joint_tokenizer:
             raise ConfigError(
                 f"TrainConfig.tokenizer_from = {self.tokenizer_from!r} adopts a frozen tokenizer; "

@@ -40,6 +40,7 @@ from lima.checkpoint import (
 )
 from lima.configuration_lima import LimaConfig
 from lima.configuration_regression import RegressionConfig
+from lima.episode_weights import window_weights
 from lima.intent_lag import LaggedIntentWindows
 from lima.latent_cache import (
     LatentCache,
@@ -63,6 +64,7 @@ __all__ = [
     "resolve_preset",
     "setup_run",
     "train",
+    "training_loader",
     "training_windows",
     "update_policy",
 ]
@@ -90,6 +92,7 @@ class TrainRun:
     history: list[dict] = field(default_factory=list)
     tokenizer: dict = field(default_factory=lambda: {"frozen": False})  # its record in state.json
     extra: dict = field(default_factory=dict)  # statistics and facts saved beside each checkpoint
+    draw_weights: np.ndarray | None = None  # per window (``dataset.index``), from ``tc.episode_weights``
 
     @property
     def last(self) -> Path:
@@ -143,6 +146,12 @@ def setup_run(
     device, rank, distributed = _devices(tc.seed)
     window = WindowConfig(chunk=cfg.chunk, future_offsets=(cfg.chunk,), image_size=cfg.image_size)
     dataset = EpisodeDataset(data, window)
+    draw_weights = None
+    if tc.episode_weights:  # checked before any encoding or training: a typo fails at once
+        if distributed:
+            raise ConfigError("TrainConfig.episode_weights is not supported with torchrun (data parallel)")
+        paths = [ep["path"] for ep in dataset.episodes]
+        draw_weights = window_weights(paths, dataset.index, tc.episode_weights)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     if getattr(cfg, "object_offsets", False):
@@ -157,7 +166,8 @@ def setup_run(
         model.set_object_stats(objects.mean(0), objects.std(0))
     run = TrainRun(folder=folder, data=Path(data), cfg=cfg, tc=tc, dataset=dataset, model=model,
                    device=device, action_stats=action_stats, state_stats=state_stats,
-                   velocity_stats=vel_stats, rank=rank, distributed=distributed)  # fmt: skip
+                   velocity_stats=vel_stats, rank=rank, distributed=distributed,
+                   draw_weights=draw_weights)  # fmt: skip
     run.extra = {
         "action_mean": action_stats.mean.tolist(),  # of the relative chunks with relative_actions
         "action_std": action_stats.std.tolist(),
@@ -167,6 +177,7 @@ def setup_run(
         "cameras": list(dataset.cameras),
         "data": str(data),
         "fps": _data_fps(dataset),  # the control rate the chunks were recorded at (intent lag)
+        **({"episode_weights": [list(e) for e in tc.episode_weights]} if tc.episode_weights else {}),
     }
     run.resumed = resume and (run.last / "model.safetensors").is_file()
     if run.resumed:
@@ -258,8 +269,19 @@ def training_windows(
     return windows, workers
 
 
-def _loader(run: TrainRun, windows, workers: int):
+def training_loader(run: TrainRun, windows, workers: int):
+    """The DataLoader over ``windows`` and the distributed sampler whose epoch the loop sets (None on
+    one process). With ``TrainConfig.episode_weights`` windows are drawn with replacement in
+    proportion to their episode's weight, ``len(windows)`` per epoch."""
     sampler = torch.utils.data.DistributedSampler(windows, seed=run.tc.seed) if run.distributed else None
+    draw = None
+    if run.draw_weights is not None:
+        if len(run.draw_weights) != len(windows):
+            raise ConfigError(f"episode weights: {len(run.draw_weights)} weights for {len(windows)} windows")
+        draw = torch.utils.data.WeightedRandomSampler(
+            torch.as_tensor(run.draw_weights, dtype=torch.double), num_samples=len(windows), replacement=True,
+            generator=torch.Generator().manual_seed(run.tc.seed),
+        )  # fmt: skip
     collate_fn = functools.partial(
         collate, dataset=run.dataset, action_stats=run.action_stats, relative=run.cfg.relative_actions,
         state_stats=run.state_stats, velocity_stats=run.velocity_stats,
@@ -267,8 +289,8 @@ def _loader(run: TrainRun, windows, workers: int):
     loader = DataLoader(
         windows,
         batch_size=run.tc.batch_size,
-        shuffle=sampler is None,
-        sampler=sampler,
+        shuffle=sampler is None and draw is None,
+        sampler=sampler if draw is None else draw,
         num_workers=workers,
         collate_fn=collate_fn,
         drop_last=len(run.dataset) >= run.tc.batch_size,
@@ -422,7 +444,7 @@ def train(
         train_model = torch.nn.parallel.DistributedDataParallel(run.model, device_ids=ids)
     windows, workers = training_windows(run, shared_cache, progress)
     ema = _ema_of(run)
-    loader, sampler = _loader(run, windows, workers)
+    loader, sampler = training_loader(run, windows, workers)
     run.extra["tokenizer"] = run.tokenizer
     log = _Log(run, progress)
     clock.start_loop(restart_budget=not tc.budget_includes_setup)

@@ -67,6 +67,11 @@ def _add_train(sub) -> None:
     t.add_argument("--workers", type=int, default=2)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument(
+        "--episode-weight", action="append", default=[], metavar="PATTERN=W",
+        help="draw the windows of episode files matching PATTERN W times as often, e.g. "
+        "'episode_fix_*=3' for a DAgger round's corrections (repeat; the first match counts)",
+    )  # fmt: skip
+    t.add_argument(
         "--tokenizer-steps", type=int, default=500,
         help="steps training the visual tokenizer alone before it is frozen and every view encoded once",
     )  # fmt: skip
@@ -185,13 +190,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from lima.episode_weights import parse_episode_weight
     from lima.trainer import TrainConfig, train
 
     adopt = None if args.tokenizer_from is None else str(args.tokenizer_from)
+    weights = tuple(parse_episode_weight(w) for w in args.episode_weight)
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, peak_lr=args.lr,
                      warmup_steps=args.warmup, num_workers=args.workers, seed=args.seed,
                      tokenizer_steps=args.tokenizer_steps, joint_tokenizer=args.joint_tokenizer,
-                     tokenizer_from=adopt, max_minutes=args.max_minutes, schedule=args.schedule)  # fmt: skip
+                     tokenizer_from=adopt, max_minutes=args.max_minutes, schedule=args.schedule,
+                     episode_weights=weights)  # fmt: skip
     run = train(args.data, args.out, args.preset, tc, resume=args.resume)
     print(f"trained: {run}")
     return 0
